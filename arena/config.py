@@ -1,0 +1,143 @@
+"""Arena configuration: geometry, bodies, timing and match mode.
+
+Numbers come from rSim v1.2 and rSoccer v1.4 (see ../shared/spec/vsss_rsoccer_reference.md,
+sections 1, 2 and 8). Where a 2D model cannot reproduce a 3D effect, the value is calibrated to
+the behaviour rSim was measured to have, and the field says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from typing import Any
+
+
+class Mode(enum.StrEnum):
+    """How a match starts, restarts and ends."""
+
+    RSOCCER = "rsoccer"  # random placement, the episode ends at a goal, 1200 steps
+    MATCH = "match"  # kickoff, kickoff after a goal, free ball, 2000 steps
+    OFFICIAL = "official"  # two 300 s halves with a side swap, free ball, penalty, goal kick
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class ArenaConfig:
+    """Everything that decides how a match plays out, apart from the seed and the actions.
+
+    Stored with each match so that it can be re-simulated.
+    """
+
+    mode: Mode = Mode.MATCH
+    # match length in env steps; None takes the mode's default (see `steps_per_match`)
+    match_steps: int | None = None
+
+    # timing (rSoccer: 0.025 s env step, rSim: 5 ODE substeps)
+    dt_s: float = 0.025
+    substeps: int = 5
+
+    # field (rSim field_type 0): inner faces of the walls
+    field_length_m: float = 1.50
+    field_width_m: float = 1.30
+    goal_width_m: float = 0.40
+    goal_depth_m: float = 0.10
+    corner_sum_m: float = 1.318  # 45° corner walls on |x| + |y| = 1.318 (rSim's wall boxes)
+    goal_area_depth_m: float = 0.15
+    goal_area_width_m: float = 0.70
+    centre_radius_m: float = 0.20
+    free_ball_mark_x_m: float = 0.375
+    free_ball_mark_y_m: float = 0.40
+    penalty_mark_x_m: float = 0.375
+    wall_thickness_m: float = 0.025
+
+    # ball (rSim BallRadius, BallMass)
+    ball_radius_m: float = 0.0215
+    ball_mass_kg: float = 0.043
+    # rSim's constant 0.00422 N friction gives 0.098 m/s^2 on a point mass; a solid sphere rolling
+    # in rSim was measured to slow at 0.14 m/s^2, which is what we reproduce in 2D
+    ball_decel_mps2: float = 0.14
+    ball_stop_speed_mps: float = 0.01
+    ball_wall_restitution: float = 0.5  # rSim ball-wall bounce
+    ball_wall_friction: float = 0.1
+
+    # robot (rSim: 0.075 m square chassis, 0.1528 kg with wheels and casters)
+    robot_size_m: float = 0.075
+    robot_mass_kg: float = 0.153
+    wheel_radius_m: float = 0.026
+    track_m: float = 0.0775
+    max_wheel_radps: float = 440.0 / 60.0 * 2.0 * math.pi  # 46.077 rad/s = 1.198 m/s
+    # rSim's full-forward speed curve rises at 7.6 m/s^2 (wheel grip, not the 0.0725 N·m torque
+    # cap, limits it); the drive force is calibrated to that measurement. The same force cap holds
+    # the robot against sideways pushes (rSim: lateral grip mu 1.0, i.e. 1.5 N; here 1.16 N)
+    robot_accel_mps2: float = 7.6
+    # rSim spins at 29.7 rad/s with full opposite wheels, not the kinematic 30.9 rad/s of the
+    # 0.0775 m track: the wheels slip. The yaw rate command is scaled by this measured ratio.
+    spin_efficiency: float = 29.7 / (2.0 * 1.198 / 0.0775)
+    robot_spin_accel_radps2: float = 300.0
+    robot_friction: float = 0.5  # rSim default surface mu
+    wheel_deadzone_mps: float = 0.05  # rSoccer v_wheel_deadzone
+
+    # rules
+    free_ball_speed_mps: float = 0.1
+    free_ball_time_s: float = 5.0
+    half_time_s: float = 300.0
+    ball_in_area_max_time_s: float = 3.0
+    possession_radius_m: float = 0.1  # the paper's f_bp epsilon
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mode, Mode):
+            try:
+                object.__setattr__(self, "mode", Mode(self.mode))
+            except ValueError:
+                modes = ", ".join(m.value for m in Mode)
+                raise ValueError(f"unknown mode {self.mode!r}: expected one of {modes}") from None
+        if self.match_steps is not None and self.match_steps <= 0:
+            raise ValueError(f"match_steps must be positive, got {self.match_steps}")
+        if self.substeps <= 0 or self.dt_s <= 0:
+            raise ValueError("dt_s and substeps must be positive")
+
+    @property
+    def steps_per_match(self) -> int:
+        """Match length in env steps."""
+        if self.match_steps is not None:
+            return self.match_steps
+        if self.mode is Mode.RSOCCER:
+            return 1200
+        if self.mode is Mode.MATCH:
+            return 2000
+        return 2 * self.steps_per_half
+
+    @property
+    def steps_per_half(self) -> int:
+        """Official mode: steps in one half."""
+        if self.mode is Mode.OFFICIAL and self.match_steps is not None:
+            return self.match_steps // 2
+        return round(self.half_time_s / self.dt_s)
+
+    @property
+    def max_speed_mps(self) -> float:
+        """Top linear wheel speed, rSoccer's max_v (1.198 m/s)."""
+        return self.max_wheel_radps * self.wheel_radius_m
+
+    @property
+    def half_length_m(self) -> float:
+        return self.field_length_m / 2.0
+
+    @property
+    def half_width_m(self) -> float:
+        return self.field_width_m / 2.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict, for storage beside a match."""
+        out = dataclasses.asdict(self)
+        out["mode"] = self.mode.value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ArenaConfig:
+        """The inverse of `to_dict`; unknown keys are an error."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown ArenaConfig fields: {', '.join(unknown)}")
+        return cls(**data)

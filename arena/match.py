@@ -1,0 +1,304 @@
+"""A VSSS 3v3 match: physics, rules, observations and events, one env step at a time.
+
+match = Match(ArenaConfig(mode="match"))
+result = match.reset(seed=7)
+while not result.done:
+    result = match.step(blue_actions, yellow_actions)  # (3, 2) each, in the team's frame
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from arena import rules
+from arena.config import ArenaConfig, Mode
+from arena.events import (
+    AgentError,
+    Event,
+    EventDetector,
+    FreeBall,
+    Goal,
+    GoalKick,
+    HalfTime,
+    InvalidAction,
+    Kickoff,
+    Penalty,
+    robot_label,
+)
+from arena.observe import action_to_wheels, observations, validate_actions
+from arena.physics import Physics
+from arena.state import TEAMS, Team, WorldState, other_team, wrap_angle
+
+_BALL_COLUMNS = np.array([0, 1, 3, 4])  # x, y, vx, vy of the ball's row
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class StepResult:
+    """What one env step produced.
+
+    `obs_blue`/`obs_yellow` are (3, 40) float32 in each team's own frame. `wheel_mps` is the
+    (6, 2) [left, right] wheel rim speed command actually applied, in world robot order (after
+    clipping, the deadzone and NaN replacement). `goal` is the team that scored this step.
+    `terminated` is rSoccer's episode end at a goal (rsoccer mode only); `truncated` is the end
+    of the match clock; `done` is either.
+    """
+
+    state: WorldState
+    obs_blue: np.ndarray
+    obs_yellow: np.ndarray
+    events: tuple[Event, ...]
+    wheel_mps: np.ndarray
+    goal: Team | None = None
+    terminated: bool = False
+    truncated: bool = False
+
+    @property
+    def score(self) -> tuple[int, int]:
+        return self.state.score
+
+    @property
+    def done(self) -> bool:
+        return self.terminated or self.truncated
+
+    def obs(self, team: Team) -> np.ndarray:
+        """The (3, 40) observations of `team`."""
+        return self.obs_blue if team == "blue" else self.obs_yellow
+
+
+class Match:
+    """One match (or rSoccer episode). Call `reset` before `step`; a reset starts afresh."""
+
+    def __init__(self, cfg: ArenaConfig | None = None) -> None:
+        self.cfg = cfg or ArenaConfig()
+        self._physics: Physics | None = None
+        self._state: WorldState | None = None
+        self._pending: list[Event] = []
+        self.detector = EventDetector(self.cfg)
+
+    # --- public API ---------------------------------------------------------------------
+    @property
+    def state(self) -> WorldState:
+        """The current world state (read-only arrays; cheap, no copy)."""
+        if self._state is None:
+            raise RuntimeError("call reset() before reading the state")
+        return self._state
+
+    @property
+    def possession_steps(self) -> tuple[int, int]:
+        """Steps in which blue / yellow was last to control the ball."""
+        blue, yellow = self.detector.possession_steps
+        return blue, yellow
+
+    def reset(self, seed: int | None = None) -> StepResult:
+        """Start a match: a fresh physics space, placement by the mode's rules, step 0."""
+        self._rng = np.random.default_rng(seed)
+        self._physics = Physics(self.cfg)
+        self.detector = EventDetector(self.cfg)
+        self._pending = []
+        self._score = [0, 0]
+        self._half = 1
+        self._swapped = False
+        self._stuck_steps = 0
+        self._area_steps: dict[Team, int] = {}  # consecutive steps the ball is in a team's area
+        self._step = 0
+        events: list[Event] = []
+        if self.cfg.mode is Mode.RSOCCER:
+            self._place(rules.random_placement(self._rng, self.cfg))
+        else:
+            self._first_kicker: Team = TEAMS[int(self._rng.integers(2))]
+            self._kickoff(self._first_kicker, events)
+        self._state = self._snapshot(self._physics.read(), zero_velocity=True)
+        blue, yellow = observations(self._state)
+        return StepResult(self._state, blue, yellow, tuple(events), np.zeros((6, 2)))
+
+    def step(self, blue_actions: np.ndarray, yellow_actions: np.ndarray) -> StepResult:
+        """Advance 0.025 s with each team's (3, 2) wheel actions in its own frame."""
+        if self._physics is None or self._state is None:
+            raise RuntimeError("call reset() before step()")
+        if self._step >= self.cfg.steps_per_match:
+            raise RuntimeError("the match is over: call reset() to start a new one")
+        blue = validate_actions(blue_actions, "blue")
+        yellow = validate_actions(yellow_actions, "yellow")
+        prev = self._state
+        self._step += 1
+        events, self._pending = self._pending, []
+        wheels = np.empty((6, 2))
+        for team, actions, rows in (("blue", blue, wheels[:3]), ("yellow", yellow, wheels[3:])):
+            rows[:], invalid = action_to_wheels(
+                actions, mirrored=prev.attack_sign(team) < 0, cfg=self.cfg
+            )
+            if invalid.any():
+                events.extend(self._invalid_events(team, invalid, prev))
+        physics = self._physics
+        physics.step(wheels)
+        raw = physics.read()
+        if 0.0 < np.hypot(raw[0, 3], raw[0, 4]) < self.cfg.ball_stop_speed_mps:
+            physics.stop_ball()
+        state = self._snapshot(raw, prev=prev)
+        events.extend(self.detector.update(state, physics.touches))
+        goal = self._apply_rules(state, events)
+        if self._state is None:  # a restart re-placed the bodies
+            state = self._snapshot(physics.read(), zero_velocity=True)
+        self._state = state
+        terminated = goal is not None and self.cfg.mode is Mode.RSOCCER
+        truncated = self._step >= self.cfg.steps_per_match
+        if terminated:
+            self._step = self.cfg.steps_per_match  # the episode is over
+        obs_blue, obs_yellow = observations(state)
+        return StepResult(
+            state, obs_blue, obs_yellow, tuple(events), wheels, goal, terminated, truncated
+        )
+
+    def report_agent_error(self, team: Team, message: str, robot: int | None = None) -> None:
+        """Record that `team`'s agent failed; the event is emitted with the next step."""
+        step = self._step + 1
+        ball = self._state.ball if self._state is not None else np.zeros(4)
+        self._pending.append(
+            AgentError(
+                step=step,
+                sim_time_s=step * self.cfg.dt_s,
+                team=team,
+                robot=robot,
+                x=float(ball[0]),
+                y=float(ball[1]),
+                message=str(message),
+            )
+        )
+
+    # --- internals ----------------------------------------------------------------------
+    def _snapshot(
+        self, raw: np.ndarray, *, prev: WorldState | None = None, zero_velocity: bool = False
+    ) -> WorldState:
+        """A WorldState from the (7, 6) physics rows, with finite-difference velocities."""
+        # one (7, 6) block: row 0 the ball, rows 1..6 the robots; the WorldState arrays are
+        # read-only views of it
+        full = np.empty((7, 6))
+        full[:, :3] = raw[:, :3]
+        full[:, 2] = wrap_angle(raw[:, 2])
+        if zero_velocity or prev is None:
+            full[:, 3:] = 0.0
+        else:
+            np.subtract(full[:, :3], self._full[:, :3], out=full[:, 3:])
+            full[:, 5] = wrap_angle(full[:, 5])
+            full[:, 3:] *= 1.0 / self.cfg.dt_s
+        full.setflags(write=False)
+        self._full = full
+        ball = full[0, _BALL_COLUMNS]  # a copy: make it read-only too
+        ball.setflags(write=False)
+        return WorldState(
+            step=self._step,
+            sim_time_s=self._step * self.cfg.dt_s,
+            ball=ball,
+            robots=full[1:],
+            score=(self._score[0], self._score[1]),
+            half=self._half,
+            swapped=self._swapped,
+        )
+
+    def _place(self, placement: rules.Placement) -> None:
+        assert self._physics is not None
+        self._physics.place(placement.ball_xy, placement.robots)
+        self.detector.restart()
+        self._stuck_steps = 0
+        self._area_steps = {}
+        self._state = None  # tells step() to re-read the bodies
+
+    def _attack_sign(self) -> float:
+        return -1.0 if self._swapped else 1.0
+
+    def _common(self, state: WorldState) -> dict:
+        return {
+            "step": state.step,
+            "sim_time_s": state.sim_time_s,
+            "x": float(state.ball[0]),
+            "y": float(state.ball[1]),
+        }
+
+    def _kickoff(self, team: Team, events: list[Event]) -> None:
+        self._place(rules.kickoff_placement(team, self.cfg, attack_sign=self._attack_sign()))
+        events.append(Kickoff(step=self._step, sim_time_s=self._step * self.cfg.dt_s, team=team))
+
+    def _invalid_events(self, team: Team, invalid: np.ndarray, prev: WorldState) -> list[Event]:
+        t = self._step * self.cfg.dt_s
+        bx, by = float(prev.ball[0]), float(prev.ball[1])
+        return [
+            InvalidAction(step=self._step, sim_time_s=t, team=team, robot=int(i), x=bx, y=by)
+            for i in np.flatnonzero(invalid)
+        ]
+
+    def _apply_rules(self, state: WorldState, events: list[Event]) -> Team | None:
+        """Goals, restarts and halves; returns the team that scored this step, if any."""
+        cfg = self.cfg
+        sign = self._attack_sign()
+        scorer = rules.goal_scored(state.ball[:2], cfg, attack_sign=sign)
+        if scorer is not None:
+            self._score_goal(scorer, state, events)
+            if cfg.mode is not Mode.RSOCCER:
+                self._kickoff(other_team(scorer), events)
+            return scorer
+        if cfg.mode is Mode.RSOCCER:
+            return None
+        if cfg.mode is Mode.OFFICIAL:
+            if self._step == cfg.steps_per_half and self._half == 1:
+                self._half_time(state, events)
+                return None
+            if self._official_fouls(state, events):
+                return None
+        speed = float(np.hypot(state.ball[2], state.ball[3]))
+        self._stuck_steps = self._stuck_steps + 1 if speed <= cfg.free_ball_speed_mps else 0
+        if self._stuck_steps * cfg.dt_s >= cfg.free_ball_time_s:
+            quadrant = rules.free_ball_quadrant(state.ball[:2])
+            events.append(FreeBall(quadrant=quadrant, **self._common(state)))
+            self._place(
+                rules.free_ball_placement(
+                    state.ball[:2], state.robots[:, :3], cfg, attack_sign=sign
+                )
+            )
+        return None
+
+    def _score_goal(self, scorer: Team, state: WorldState, events: list[Event]) -> None:
+        index = TEAMS.index(scorer)
+        self._score[index] += 1
+        toucher = self.detector.last_toucher
+        robot, own_goal = None, False
+        if toucher is not None:
+            team, rid = robot_label(toucher)
+            own_goal = team != scorer
+            robot = rid if not own_goal else None
+        events.append(
+            Goal(
+                team=scorer,
+                robot=robot,
+                own_goal=own_goal,
+                score_blue=self._score[0],
+                score_yellow=self._score[1],
+                **self._common(state),
+            )
+        )
+
+    def _half_time(self, state: WorldState, events: list[Event]) -> None:
+        events.append(HalfTime(**self._common(state)))
+        self._half = 2
+        self._swapped = True
+        self._kickoff(other_team(self._first_kicker), events)
+
+    def _official_fouls(self, state: WorldState, events: list[Event]) -> bool:
+        cfg, sign = self.cfg, self._attack_sign()
+        ball_xy, robots = state.ball[:2], state.robots[:, :3]
+        in_area = rules.ball_area_team(ball_xy, cfg, attack_sign=sign)
+        for team in TEAMS:
+            self._area_steps[team] = self._area_steps[team] + 1 if in_area == team else 0
+        awarded = rules.penalty_due(ball_xy, robots, self._area_steps, cfg, attack_sign=sign)
+        if awarded is not None:
+            events.append(Penalty(team=awarded, reason="defence", **self._common(state)))
+            self._place(rules.penalty_placement(awarded, cfg, attack_sign=sign))
+            return True
+        defending = rules.goal_kick_due(ball_xy, robots, cfg, attack_sign=sign)
+        if defending is not None:
+            events.append(GoalKick(team=defending, **self._common(state)))
+            gk_y = float(robots[TEAMS.index(defending) * 3, 1])
+            self._place(rules.goal_kick_placement(defending, gk_y, cfg, attack_sign=sign))
+            return True
+        return False

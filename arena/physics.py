@@ -1,0 +1,228 @@
+"""The pymunk model of the field, the ball and six differential-drive robots.
+
+Top-down 2D, so there is no gravity; grip and rolling resistance are constraints solved inside
+Chipmunk's C solver (pymunk's top-down friction pattern), which needs no Python per substep:
+
+- each robot is tied to its own kinematic *control body* by a pivot joint and a gear joint with
+  `max_bias = 0` (pure velocity constraints). The control body's velocity is set once per env
+  step from the wheel speeds; the joints' force and torque caps give torque-limited acceleration,
+  no sideways slip (up to the cap) and turning in place;
+- the ball is tied to the static body by a pivot joint whose force cap is m·a, which gives a
+  constant rolling deceleration and holds the ball once stopped.
+
+Body state moves in and out through pymunk's batch API (one C call each way per env step).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from arena.config import ArenaConfig
+
+WALL_TYPE, BALL_TYPE, ROBOT_TYPE = 1, 2, 3
+N_ROBOTS = 6
+
+_FIELDS = (
+    pb.BodyFields.POSITION
+    | pb.BodyFields.ANGLE
+    | pb.BodyFields.VELOCITY
+    | pb.BodyFields.ANGULAR_VELOCITY
+)
+_VEL_FIELDS = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
+
+
+def field_outline(cfg: ArenaConfig) -> list[tuple[float, float]]:
+    """Inner faces of the walls as a counter-clockwise polygon, goals and 45° corners included."""
+    hl, hw = cfg.half_length_m, cfg.half_width_m
+    gw, gd = cfg.goal_width_m / 2.0, hl + cfg.goal_depth_m
+    cy, cx = cfg.corner_sum_m - hl, cfg.corner_sum_m - hw  # where the corners meet the walls
+    return [
+        (hl, -gw), (gd, -gw), (gd, gw), (hl, gw), (hl, cy), (cx, hw),
+        (-cx, hw), (-hl, cy), (-hl, gw), (-gd, gw), (-gd, -gw), (-hl, -gw),
+        (-hl, -cy), (-cx, -hw), (cx, -hw), (hl, -cy),
+    ]  # fmt: skip
+
+
+class Physics:
+    """One pymunk space holding the arena. Build a new one for every episode."""
+
+    def __init__(self, cfg: ArenaConfig) -> None:
+        self.cfg = cfg
+        self.substep_s = cfg.dt_s / cfg.substeps
+        space = pymunk.Space(threaded=False)
+        space.iterations = 10
+        space.collision_slop = 0.0005  # metres: the default 0.1 is for pixel-scale worlds
+        self.space = space
+        self._add_walls()
+        self.ball = self._add_ball()
+        self.robots: list[pymunk.Body] = []
+        self.controls: list[pymunk.Body] = []
+        for i in range(N_ROBOTS):
+            self._add_robot(i)
+        self._shape_robot: dict[pymunk.Shape, int] = {
+            shape: i for i, body in enumerate(self.robots) for shape in body.shapes
+        }
+        self.touches: list[int] = []  # robot indices that started touching the ball this step
+        space.on_collision(ROBOT_TYPE, BALL_TYPE, begin=self._on_touch)
+
+        self._step_fn = _fast_stepper(space)
+        # the batch API walks the bodies in Chipmunk's own order (the static body included):
+        # find each body's row once, from the ids
+        id_buf = pb.Buffer()
+        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, id_buf)
+        order = {body_id: row for row, body_id in enumerate(memoryview(id_buf.int_buf()).cast("P"))}
+        n_rows = len(order)
+        ball_row = order[self.ball.id]
+        self._control_rows = np.array([order[c.id] for c in self.controls])
+        dyn_rows = np.array([ball_row] + [order[r.id] for r in self.robots])
+        layout = pb.get_body_layout(_FIELDS)
+        self._stride = layout.float_stride
+        self._read_buf = pb.Buffer()
+        pos, ang = layout[pb.BodyFields.POSITION][0], layout[pb.BodyFields.ANGLE][0]
+        vel, angvel = layout[pb.BodyFields.VELOCITY][0], layout[pb.BodyFields.ANGULAR_VELOCITY][0]
+        self._state_index = (dyn_rows[:, None], np.array([pos, pos + 1, ang, vel, vel + 1, angvel]))
+        vel_layout = pb.get_body_layout(_VEL_FIELDS)
+        assert vel_layout.float_stride == 3 and vel_layout[pb.BodyFields.VELOCITY][0] == 0
+        self._raw_vel_cols = np.array([vel, vel + 1, angvel])
+        # velocity writes go through numpy storage shared with the batch buffer (no allocation)
+        self._vel = np.zeros((n_rows, 3))
+        self._vel_buf = pb.Buffer()
+        self._vel_buf.set_float_buf(self._vel)
+        self.read()
+
+    # --- construction -------------------------------------------------------------------
+    def _add_walls(self) -> None:
+        r = self.cfg.wall_thickness_m / 2.0
+        pts = field_outline(self.cfg)
+        static = self.space.static_body
+        for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1], strict=True):
+            length = math.hypot(bx - ax, by - ay)
+            # outward normal of a counter-clockwise edge; move the segment out by its radius
+            nx, ny = (by - ay) / length * r, -(bx - ax) / length * r
+            seg = pymunk.Segment(static, (ax + nx, ay + ny), (bx + nx, by + ny), r)
+            seg.elasticity = 1.0
+            seg.friction = 0.7
+            seg.collision_type = WALL_TYPE
+            self.space.add(seg)
+
+    def _add_ball(self) -> pymunk.Body:
+        cfg = self.cfg
+        body = pymunk.Body(cfg.ball_mass_kg, pymunk.moment_for_circle(cfg.ball_mass_kg, 0, 1.0))
+        shape = pymunk.Circle(body, cfg.ball_radius_m)
+        shape.elasticity = cfg.ball_wall_restitution  # x wall 1.0; robots have 0 (no bounce)
+        shape.friction = cfg.ball_wall_friction / 0.7
+        shape.collision_type = BALL_TYPE
+        rolling = pymunk.PivotJoint(self.space.static_body, body, (0, 0), (0, 0))
+        rolling.max_bias = 0.0
+        rolling.max_force = cfg.ball_mass_kg * cfg.ball_decel_mps2
+        self.space.add(body, shape, rolling)
+        return body
+
+    def _add_robot(self, index: int) -> None:
+        cfg = self.cfg
+        side = cfg.robot_size_m
+        body = pymunk.Body(
+            cfg.robot_mass_kg, pymunk.moment_for_box(cfg.robot_mass_kg, (side, side))
+        )
+        body.position = (0.2 * index - 0.5, 0.0)
+        shape = pymunk.Poly.create_box(body, (side, side))
+        shape.elasticity = 0.0
+        shape.friction = 0.7
+        shape.collision_type = ROBOT_TYPE
+        control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        grip = pymunk.PivotJoint(control, body, (0, 0), (0, 0))
+        grip.max_bias = 0.0
+        grip.max_force = cfg.robot_mass_kg * cfg.robot_accel_mps2
+        yaw = pymunk.GearJoint(control, body, 0.0, 1.0)
+        yaw.max_bias = 0.0
+        yaw.max_force = body.moment * cfg.robot_spin_accel_radps2
+        self.space.add(body, shape, control, grip, yaw)
+        self.robots.append(body)
+        self.controls.append(control)
+
+    def _on_touch(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        robot_shape = arbiter.shapes[0]
+        self.touches.append(self._shape_robot[robot_shape])
+
+    # --- per step -----------------------------------------------------------------------
+    def place(
+        self, ball_xy: np.ndarray, robots: np.ndarray, ball_v: np.ndarray | None = None
+    ) -> None:
+        """Teleport the ball and robots ((6, 3) x, y, theta) and stop everything."""
+        self.ball.position = (float(ball_xy[0]), float(ball_xy[1]))
+        self.ball.velocity = (0.0, 0.0) if ball_v is None else (float(ball_v[0]), float(ball_v[1]))
+        self.ball.angular_velocity = 0.0
+        for body, control, pose in zip(self.robots, self.controls, robots, strict=True):
+            body.position = (float(pose[0]), float(pose[1]))
+            body.angle = float(pose[2])
+            body.velocity = (0.0, 0.0)
+            body.angular_velocity = 0.0
+            control.velocity = (0.0, 0.0)
+            control.angular_velocity = 0.0
+        self.space.reindex_shapes_for_body(self.ball)
+        for body in self.robots:
+            self.space.reindex_shapes_for_body(body)
+        self.read()
+
+    def read(self) -> np.ndarray:
+        """Ball and robot bodies as (7, 6) [x, y, theta, vx, vy, omega]; row 0 is the ball.
+
+        The velocities are the bodies' own; observations use finite differences instead.
+        """
+        self._read_buf.clear()
+        pb.get_space_bodies(self.space, _FIELDS, self._read_buf)
+        raw = np.frombuffer(self._read_buf.float_buf(), dtype=np.float64)
+        self._raw = raw.reshape(-1, self._stride)
+        self._state = self._raw[self._state_index]
+        return self._state
+
+    def step(self, wheel_mps: np.ndarray) -> None:
+        """Advance one env step with (6, 2) [left, right] wheel rim speeds (world robot order)."""
+        cfg = self.cfg
+        left, right = wheel_mps[:, 0], wheel_mps[:, 1]
+        speed = 0.5 * (left + right)
+        omega = (right - left) * (cfg.spin_efficiency / cfg.track_m)
+        robots = self._state[1:]
+        # aim the drive along the heading expected half-way through the step, so that a robot
+        # driving and turning follows its arc rather than the tangent at the step's start
+        heading = robots[:, 2] + (0.25 * cfg.dt_s) * (robots[:, 5] + omega)
+        vel = self._vel
+        # every body keeps the velocity just read; only the control bodies' rows change
+        vel[:] = self._raw[:, self._raw_vel_cols]
+        rows = self._control_rows
+        vel[rows, 0] = speed * np.cos(heading)
+        vel[rows, 1] = speed * np.sin(heading)
+        vel[rows, 2] = omega
+        pb.set_space_bodies(self.space, _VEL_FIELDS, self._vel_buf)
+        self.touches.clear()
+        step_fn, dt = self._step_fn, self.substep_s
+        for _ in range(cfg.substeps):
+            step_fn(dt)
+
+    def stop_ball(self) -> None:
+        """Zero the ball's velocity (rSim does this below 0.01 m/s)."""
+        self.ball.velocity = (0.0, 0.0)
+        self.ball.angular_velocity = 0.0
+        self._state[0, 3:6] = 0.0
+
+
+def _fast_stepper(space: pymunk.Space):
+    """A function stepping `space` by dt.
+
+    pymunk's `Space.step` wraps the C call with bookkeeping for bodies added or removed from
+    callbacks (about 2.5 µs a call, as much as the C step itself here); the arena never adds or
+    removes anything while stepping, so it calls Chipmunk directly when pymunk exposes it.
+    """
+    lib = getattr(getattr(pymunk, "_chipmunk", None), "lib", None)
+    handle = getattr(space, "_space", None)
+    if lib is None or handle is None or not hasattr(lib, "cpSpaceStep"):
+        return space.step
+
+    def step(dt: float) -> None:
+        lib.cpSpaceStep(handle, dt)
+
+    return step
