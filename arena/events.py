@@ -204,12 +204,18 @@ class EventDetector:
         return events
 
     def _update_possession(self, state: WorldState, events: list[Event]) -> None:
-        d = np.hypot(state.robots[:, 0] - state.ball[0], state.robots[:, 1] - state.ball[1])
-        holder = self.holder
-        if holder is not None and d[holder] < self.radius_m:
+        # plain floats: for six robots this is several times cheaper than numpy calls
+        bx, by = float(state.ball[0]), float(state.ball[1])
+        xy = state.robots[:, :2].tolist()
+        holder, radius = self.holder, self.radius_m
+        if holder is not None and math.hypot(xy[holder][0] - bx, xy[holder][1] - by) < radius:
             return
-        nearest = int(np.argmin(d))
-        if d[nearest] >= self.radius_m or nearest == holder:
+        nearest, best = -1, radius
+        for row, (x, y) in enumerate(xy):
+            d = math.hypot(x - bx, y - by)
+            if d < best:
+                nearest, best = row, d
+        if nearest < 0 or nearest == holder:
             return
         self.holder = nearest
         team, rid = robot_label(nearest)

@@ -9,6 +9,7 @@ while not result.done:
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -124,17 +125,18 @@ class Match:
         prev = self._state
         self._step += 1
         events, self._pending = self._pending, []
-        wheels = np.empty((6, 2))
-        for team, actions, rows in (("blue", blue, wheels[:3]), ("yellow", yellow, wheels[3:])):
-            rows[:], invalid = action_to_wheels(
-                actions, mirrored=prev.attack_sign(team) < 0, cfg=self.cfg
-            )
-            if invalid.any():
-                events.extend(self._invalid_events(team, invalid, prev))
+        # both teams at once, in world robot order: a mirrored team's left wheel is its robot's
+        # right wheel
+        world = np.empty((6, 2))
+        world[:3] = blue[:, ::-1] if prev.attack_sign("blue") < 0 else blue
+        world[3:] = yellow[:, ::-1] if prev.attack_sign("yellow") < 0 else yellow
+        wheels, invalid = action_to_wheels(world, mirrored=False, cfg=self.cfg)
+        if invalid.any():
+            events.extend(self._invalid_events(invalid, prev))
         physics = self._physics
         physics.step(wheels)
         raw = physics.read()
-        if 0.0 < np.hypot(raw[0, 3], raw[0, 4]) < self.cfg.ball_stop_speed_mps:
+        if 0.0 < math.hypot(raw[0, 3], raw[0, 4]) < self.cfg.ball_stop_speed_mps:
             physics.stop_ball()
         state = self._snapshot(raw, prev=prev)
         events.extend(self.detector.update(state, physics.touches))
@@ -220,13 +222,16 @@ class Match:
         self._place(rules.kickoff_placement(team, self.cfg, attack_sign=self._attack_sign()))
         events.append(Kickoff(step=self._step, sim_time_s=self._step * self.cfg.dt_s, team=team))
 
-    def _invalid_events(self, team: Team, invalid: np.ndarray, prev: WorldState) -> list[Event]:
+    def _invalid_events(self, invalid: np.ndarray, prev: WorldState) -> list[Event]:
         t = self._step * self.cfg.dt_s
         bx, by = float(prev.ball[0]), float(prev.ball[1])
-        return [
-            InvalidAction(step=self._step, sim_time_s=t, team=team, robot=int(i), x=bx, y=by)
-            for i in np.flatnonzero(invalid)
-        ]
+        events: list[Event] = []
+        for row in np.flatnonzero(invalid):
+            team, rid = robot_label(int(row))
+            events.append(
+                InvalidAction(step=self._step, sim_time_s=t, team=team, robot=rid, x=bx, y=by)
+            )
+        return events
 
     def _apply_rules(self, state: WorldState, events: list[Event]) -> Team | None:
         """Goals, restarts and halves; returns the team that scored this step, if any."""
@@ -246,7 +251,7 @@ class Match:
                 return None
             if self._official_fouls(state, events):
                 return None
-        speed = float(np.hypot(state.ball[2], state.ball[3]))
+        speed = math.hypot(state.ball[2], state.ball[3])
         self._stuck_steps = self._stuck_steps + 1 if speed <= cfg.free_ball_speed_mps else 0
         if self._stuck_steps * cfg.dt_s >= cfg.free_ball_time_s:
             quadrant = rules.free_ball_quadrant(state.ball[:2])

@@ -187,13 +187,16 @@ def action_to_wheels(
     """
     a = np.asarray(actions, dtype=np.float64)
     if mirrored:
-        a = a[:, ::-1]  # a view; np.where below makes the contiguous copy
+        a = a[:, ::-1]
     finite = np.isfinite(a)
-    invalid = ~(finite[:, 0] & finite[:, 1])
-    v = np.where(finite, a, 0.0)
-    # maximum/minimum with out= is about twice as fast as ndarray.clip on arrays this small
-    np.maximum(v, -1.0, out=v)
+    if finite.all():  # the common case: skip the NaN replacement
+        invalid = np.zeros(len(a), dtype=bool)
+    else:
+        invalid = ~finite.all(axis=1)
+        a = np.where(finite, a, 0.0)
+    # maximum/minimum with out= is about twice as fast as np.clip on arrays this small
+    v = np.maximum(a, -1.0)
     np.minimum(v, 1.0, out=v)
     v *= cfg.max_speed_mps
-    v[np.abs(v) < cfg.wheel_deadzone_mps] = 0.0
+    v *= np.abs(v) >= cfg.wheel_deadzone_mps  # the deadzone
     return v, invalid

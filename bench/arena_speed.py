@@ -1,0 +1,152 @@
+"""Arena speed on one core: env steps per second for the full match step, the PettingZoo env
+and two physics floors.
+
+    .venv/bin/python bench/arena_speed.py [--steps 20000] [--repeats 3]
+
+- match:      `Match.step` with both teams' observations, events and rules (match mode).
+- pettingzoo: `VsssParallelEnv.step`, all six robots controlled, rewards included.
+- physics:    the arena's physics layer alone: `Physics.step` (drive commands in, five
+              substeps) and `Physics.read` (state out) - no observations, events or rules.
+- raw floor:  the same pymunk space, bodies and constraints, five `Space.step` calls per env
+              step and nothing else (the robots keep the drive commands of the first step).
+
+Actions are Ornstein-Uhlenbeck noise (rSoccer's default opponent), generated before timing.
+Each figure is the best of `--repeats` runs, on CPU 0 where the OS allows pinning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from arena.config import ArenaConfig, Mode
+from arena.match import Match
+from arena.noise import OrnsteinUhlenbeck
+from arena.physics import Physics
+
+
+def ou_actions(steps: int, seed: int) -> np.ndarray:
+    """(steps, 2, 3, 2) actions for both teams."""
+    rng = np.random.default_rng(seed)
+    blue, yellow = OrnsteinUhlenbeck(rng), OrnsteinUhlenbeck(rng)
+    return np.stack([np.stack([blue.sample(), yellow.sample()]) for _ in range(steps)])
+
+
+def best_rate(fn, steps: int, repeats: int) -> float:
+    """Best steps per second of `fn(steps)` over `repeats` runs."""
+    best = float("inf")
+    for _ in range(repeats):
+        started = time.perf_counter()
+        fn(steps)
+        best = min(best, time.perf_counter() - started)
+    return steps / best
+
+
+def run_match(actions: np.ndarray, cfg: ArenaConfig):
+    def run(steps: int) -> None:
+        match = Match(cfg)
+        match.reset(seed=1)
+        for k in range(steps):
+            result = match.step(actions[k, 0], actions[k, 1])
+            if result.done:
+                match.reset(seed=k)
+
+    return run
+
+
+def run_pettingzoo(actions: np.ndarray, cfg: ArenaConfig):
+    try:
+        from arena.env import VsssParallelEnv
+    except ImportError:  # the env module not built yet
+        return None
+
+    names = [f"{team}_{i}" for team in ("blue", "yellow") for i in range(3)]
+    dicts = [
+        {name: actions[k, j // 3, j % 3].astype(np.float32) for j, name in enumerate(names)}
+        for k in range(len(actions))
+    ]
+
+    def run(steps: int) -> None:
+        env = VsssParallelEnv(cfg=cfg)
+        env.reset(seed=1)
+        for k in range(steps):
+            _, _, terms, truncs, _ = env.step(dicts[k])
+            if not env.agents:
+                env.reset(seed=k)
+
+    return run
+
+
+def wheels_of(actions: np.ndarray, cfg: ArenaConfig) -> np.ndarray:
+    """World-order wheel speeds (yellow mirrored) for the physics-only runs."""
+    world = np.concatenate([actions[:, 0], actions[:, 1, :, ::-1]], axis=1)
+    return np.clip(world, -1.0, 1.0) * cfg.max_speed_mps
+
+
+def kickoff_physics(cfg: ArenaConfig) -> Physics:
+    from arena.rules import kickoff_placement
+
+    physics = Physics(cfg)
+    placement = kickoff_placement("blue", cfg)
+    physics.place(placement.ball_xy, placement.robots)
+    return physics
+
+
+def run_physics(wheels: np.ndarray, cfg: ArenaConfig):
+    def run(steps: int) -> None:
+        physics = kickoff_physics(cfg)
+        for k in range(steps):
+            physics.step(wheels[k])
+            physics.read()
+
+    return run
+
+
+def run_raw(wheels: np.ndarray, cfg: ArenaConfig):
+    def run(steps: int) -> None:
+        physics = kickoff_physics(cfg)
+        physics.step(wheels[0])
+        space, dt = physics.space, cfg.dt_s / cfg.substeps
+        for _ in range(steps):
+            for _ in range(cfg.substeps):
+                space.step(dt)
+
+    return run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    cfg = ArenaConfig(mode=Mode.MATCH)
+    actions = ou_actions(args.steps, seed=0)
+    wheels = wheels_of(actions, cfg)
+    rows = [
+        ("match (Match.step: obs + events + rules)", run_match(actions, cfg)),
+        ("pettingzoo (VsssParallelEnv.step, 6 agents)", run_pettingzoo(actions, cfg)),
+        ("physics (Physics.step + read)", run_physics(wheels, cfg)),
+        ("raw floor (5 x Space.step)", run_raw(wheels, cfg)),
+    ]
+    print(
+        f"python {platform.python_version()}, {platform.machine()}, {args.steps} steps, "
+        f"best of {args.repeats}, one core"
+    )
+    rates = {}
+    for name, fn in rows:
+        if fn is None:
+            continue
+        rates[name] = best_rate(fn, args.steps, args.repeats)
+        print(f"{name:48s} {rates[name]:10,.0f} steps/s  {1e6 / rates[name]:6.1f} us/step")
+    match_rate, raw_rate = rates[rows[0][0]], rates[rows[3][0]]
+    print(f"raw floor / match: {raw_rate / match_rate:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
