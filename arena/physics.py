@@ -10,7 +10,8 @@ Chipmunk's C solver (pymunk's top-down friction pattern), which needs no Python 
 - the ball is tied to the static body by a pivot joint whose force cap is m·a, which gives a
   constant rolling deceleration and holds the ball once stopped.
 
-Body state moves in and out through pymunk's batch API (one C call each way per env step).
+Body state is read through pymunk's batch API (one C call per env step) and the control bodies'
+velocities are set with Chipmunk's own setters, so the Python cost per step stays small.
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ _FIELDS = (
     | pb.BodyFields.VELOCITY
     | pb.BodyFields.ANGULAR_VELOCITY
 )
-_VEL_FIELDS = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 
 
 def field_outline(cfg: ArenaConfig) -> list[tuple[float, float]]:
@@ -75,23 +75,14 @@ class Physics:
         id_buf = pb.Buffer()
         pb.get_space_bodies(space, pb.BodyFields.BODY_ID, id_buf)
         order = {body_id: row for row, body_id in enumerate(memoryview(id_buf.int_buf()).cast("P"))}
-        n_rows = len(order)
-        ball_row = order[self.ball.id]
-        self._control_rows = np.array([order[c.id] for c in self.controls])
-        dyn_rows = np.array([ball_row] + [order[r.id] for r in self.robots])
+        dyn_rows = np.array([order[b.id] for b in [self.ball, *self.robots]])
         layout = pb.get_body_layout(_FIELDS)
         self._stride = layout.float_stride
         self._read_buf = pb.Buffer()
         pos, ang = layout[pb.BodyFields.POSITION][0], layout[pb.BodyFields.ANGLE][0]
         vel, angvel = layout[pb.BodyFields.VELOCITY][0], layout[pb.BodyFields.ANGULAR_VELOCITY][0]
         self._state_index = (dyn_rows[:, None], np.array([pos, pos + 1, ang, vel, vel + 1, angvel]))
-        vel_layout = pb.get_body_layout(_VEL_FIELDS)
-        assert vel_layout.float_stride == 3 and vel_layout[pb.BodyFields.VELOCITY][0] == 0
-        self._raw_vel_cols = np.array([vel, vel + 1, angvel])
-        # velocity writes go through numpy storage shared with the batch buffer (no allocation)
-        self._vel = np.zeros((n_rows, 3))
-        self._vel_buf = pb.Buffer()
-        self._vel_buf.set_float_buf(self._vel)
+        self._set_velocity, self._set_spin, self._control_handles = _control_setters(self.controls)
         self.read()
 
     # --- construction -------------------------------------------------------------------
@@ -183,21 +174,20 @@ class Physics:
     def step(self, wheel_mps: np.ndarray) -> None:
         """Advance one env step with (6, 2) [left, right] wheel rim speeds (world robot order)."""
         cfg = self.cfg
-        left, right = wheel_mps[:, 0], wheel_mps[:, 1]
-        speed = 0.5 * (left + right)
-        omega = (right - left) * (cfg.spin_efficiency / cfg.track_m)
-        robots = self._state[1:]
-        # aim the drive along the heading expected half-way through the step, so that a robot
-        # driving and turning follows its arc rather than the tangent at the step's start
-        heading = robots[:, 2] + (0.25 * cfg.dt_s) * (robots[:, 5] + omega)
-        vel = self._vel
-        # every body keeps the velocity just read; only the control bodies' rows change
-        vel[:] = self._raw[:, self._raw_vel_cols]
-        rows = self._control_rows
-        vel[rows, 0] = speed * np.cos(heading)
-        vel[rows, 1] = speed * np.sin(heading)
-        vel[rows, 2] = omega
-        pb.set_space_bodies(self.space, _VEL_FIELDS, self._vel_buf)
+        turn = cfg.spin_efficiency / cfg.track_m
+        lead_s = 0.25 * cfg.dt_s
+        set_velocity, set_spin = self._set_velocity, self._set_spin
+        # six robots: plain floats and one C call per setter beat numpy calls on tiny arrays
+        for handle, (left, right), robot in zip(
+            self._control_handles, wheel_mps.tolist(), self._state[1:].tolist(), strict=True
+        ):
+            speed = 0.5 * (left + right)
+            omega = (right - left) * turn
+            # aim the drive along the heading expected half-way through the step, so that a
+            # robot driving and turning follows its arc rather than the tangent at the start
+            heading = robot[2] + lead_s * (robot[5] + omega)
+            set_velocity(handle, (speed * math.cos(heading), speed * math.sin(heading)))
+            set_spin(handle, omega)
         self.touches.clear()
         step_fn, dt = self._step_fn, self.substep_s
         for _ in range(cfg.substeps):
@@ -210,6 +200,31 @@ class Physics:
         self._state[0, 3:6] = 0.0
 
 
+def _chipmunk_lib():
+    """Chipmunk's cffi library inside pymunk, or None if this pymunk hides it."""
+    lib = getattr(getattr(pymunk, "_chipmunk", None), "lib", None)
+    needed = ("cpSpaceStep", "cpBodySetVelocity", "cpBodySetAngularVelocity")
+    return lib if lib is not None and all(hasattr(lib, n) for n in needed) else None
+
+
+def _control_setters(controls: list[pymunk.Body]):
+    """(set_velocity, set_spin, handles) for the control bodies: direct C calls when possible.
+
+    pymunk's property setters cost about 1 µs each in Python; the C functions take a fraction.
+    """
+    lib = _chipmunk_lib()
+    if lib is not None and all(hasattr(c, "_body") for c in controls):
+        return lib.cpBodySetVelocity, lib.cpBodySetAngularVelocity, [c._body for c in controls]
+
+    def set_velocity(body: pymunk.Body, velocity: tuple[float, float]) -> None:
+        body.velocity = velocity
+
+    def set_spin(body: pymunk.Body, omega: float) -> None:
+        body.angular_velocity = omega
+
+    return set_velocity, set_spin, list(controls)
+
+
 def _fast_stepper(space: pymunk.Space):
     """A function stepping `space` by dt.
 
@@ -217,9 +232,9 @@ def _fast_stepper(space: pymunk.Space):
     callbacks (about 2.5 µs a call, as much as the C step itself here); the arena never adds or
     removes anything while stepping, so it calls Chipmunk directly when pymunk exposes it.
     """
-    lib = getattr(getattr(pymunk, "_chipmunk", None), "lib", None)
+    lib = _chipmunk_lib()
     handle = getattr(space, "_space", None)
-    if lib is None or handle is None or not hasattr(lib, "cpSpaceStep"):
+    if lib is None or handle is None:
         return space.step
 
     def step(dt: float) -> None:
