@@ -67,9 +67,10 @@ class ArenaConfig:
     track_m: float = 0.0775
     max_wheel_radps: float = 440.0 / 60.0 * 2.0 * math.pi  # 46.077 rad/s = 1.198 m/s
     # rSim's full-forward speed curve rises at 7.6 m/s^2 (wheel grip, not the 0.0725 N·m torque
-    # cap, limits it); the drive force is calibrated to that measurement. The same force cap holds
-    # the robot against sideways pushes (rSim: lateral grip mu 1.0, i.e. 1.5 N; here 1.16 N)
+    # cap, limits it); the drive force is calibrated to that measurement
     robot_accel_mps2: float = 7.6
+    # lateral grip, rSim's wheel mu 1.0 across the wheel: a separate force cap of mu m g (1.5 N)
+    robot_lateral_grip_mu: float = 1.0
     # rSim spins at 29.7 rad/s with full opposite wheels, not the kinematic 30.9 rad/s of the
     # 0.0775 m track: the wheels slip. The yaw rate command is scaled by this measured ratio.
     spin_efficiency: float = 29.7 / (2.0 * 1.198 / 0.0775)

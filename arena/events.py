@@ -239,7 +239,7 @@ class EventDetector:
             events.append(Interception(team=team, robot=rid, from_robot=old_rid, **common))
 
     def _check_shot(self, state: WorldState, events: list[Event]) -> None:
-        bx, by, vx, vy = (float(v) for v in state.ball)
+        bx, by, vx, vy = state.ball.tolist()
         speed = math.hypot(vx, vy)
         if speed < self.cfg.free_ball_speed_mps or self.last_toucher is None:
             return

@@ -30,7 +30,7 @@ from arena.events import (
 )
 from arena.observe import action_to_wheels, observations, validate_actions
 from arena.physics import Physics
-from arena.state import TEAMS, Team, WorldState, other_team, wrap_angle
+from arena.state import TEAMS, Team, WorldState, other_team
 
 _BALL_COLUMNS = np.array([0, 1, 3, 4])  # x, y, vx, vy of the ball's row
 
@@ -110,7 +110,7 @@ class Match:
         else:
             self._first_kicker: Team = TEAMS[int(self._rng.integers(2))]
             self._kickoff(self._first_kicker, events)
-        self._state = self._snapshot(self._physics.read(), zero_velocity=True)
+        self._state = self._snapshot(self._physics.read(), moving=False)
         blue, yellow = observations(self._state)
         return StepResult(self._state, blue, yellow, tuple(events), np.zeros((6, 2)))
 
@@ -128,8 +128,10 @@ class Match:
         # both teams at once, in world robot order: a mirrored team's left wheel is its robot's
         # right wheel
         world = np.empty((6, 2))
-        world[:3] = blue[:, ::-1] if prev.attack_sign("blue") < 0 else blue
-        world[3:] = yellow[:, ::-1] if prev.attack_sign("yellow") < 0 else yellow
+        if self._swapped:  # blue attacks -x: blue sees the mirrored world
+            world[:3], world[3:] = blue[:, ::-1], yellow
+        else:
+            world[:3], world[3:] = blue, yellow[:, ::-1]
         wheels, invalid = action_to_wheels(world, mirrored=False, cfg=self.cfg)
         if invalid.any():
             events.extend(self._invalid_events(invalid, prev))
@@ -138,11 +140,13 @@ class Match:
         raw = physics.read()
         if 0.0 < math.hypot(raw[0, 3], raw[0, 4]) < self.cfg.ball_stop_speed_mps:
             physics.stop_ball()
-        state = self._snapshot(raw, prev=prev)
+        state = self._snapshot(raw, moving=True)
         events.extend(self.detector.update(state, physics.touches))
         goal = self._apply_rules(state, events)
         if self._state is None:  # a restart re-placed the bodies
-            state = self._snapshot(physics.read(), zero_velocity=True)
+            state = self._snapshot(physics.read(), moving=False)
+        elif goal is not None:  # rsoccer mode: the episode ends where the goal was scored
+            state = dataclasses.replace(state, score=(self._score[0], self._score[1]))
         self._state = state
         terminated = goal is not None and self.cfg.mode is Mode.RSOCCER
         truncated = self._step >= self.cfg.steps_per_match
@@ -170,21 +174,22 @@ class Match:
         )
 
     # --- internals ----------------------------------------------------------------------
-    def _snapshot(
-        self, raw: np.ndarray, *, prev: WorldState | None = None, zero_velocity: bool = False
-    ) -> WorldState:
-        """A WorldState from the (7, 6) physics rows, with finite-difference velocities."""
-        # one (7, 6) block: row 0 the ball, rows 1..6 the robots; the WorldState arrays are
-        # read-only views of it
-        full = np.empty((7, 6))
-        full[:, :3] = raw[:, :3]
-        full[:, 2] = wrap_angle(raw[:, 2])
-        if zero_velocity or prev is None:
-            full[:, 3:] = 0.0
+    def _snapshot(self, full: np.ndarray, *, moving: bool) -> WorldState:
+        """A WorldState from a fresh (7, 6) `Physics.read` block (ball row first).
+
+        Angles are wrapped and, when `moving`, the body velocities are replaced by finite
+        differences against the previous snapshot (as rSim reports them); otherwise (after a
+        reset or a restart) velocities are 0. The block becomes read-only and the WorldState
+        arrays are views of it.
+        """
+        _wrap_in_place(full[:, 2])
+        if moving:
+            delta = full[:, 3:]
+            np.subtract(full[:, :3], self._full[:, :3], out=delta)
+            _wrap_in_place(delta[:, 2])
+            delta *= 1.0 / self.cfg.dt_s
         else:
-            np.subtract(full[:, :3], self._full[:, :3], out=full[:, 3:])
-            full[:, 5] = wrap_angle(full[:, 5])
-            full[:, 3:] *= 1.0 / self.cfg.dt_s
+            full[:, 3:] = 0.0
         full.setflags(write=False)
         self._full = full
         ball = full[0, _BALL_COLUMNS]  # a copy: make it read-only too
@@ -237,7 +242,11 @@ class Match:
         """Goals, restarts and halves; returns the team that scored this step, if any."""
         cfg = self.cfg
         sign = self._attack_sign()
-        scorer = rules.goal_scored(state.ball[:2], cfg, attack_sign=sign)
+        bx, _, vx, vy = state.ball.tolist()
+        # the ball can only be past a goal line inside a goal: check the cheap part first
+        scorer = None
+        if abs(bx) > cfg.half_length_m:
+            scorer = rules.goal_scored(state.ball[:2], cfg, attack_sign=sign)
         if scorer is not None:
             self._score_goal(scorer, state, events)
             if cfg.mode is not Mode.RSOCCER:
@@ -251,7 +260,7 @@ class Match:
                 return None
             if self._official_fouls(state, events):
                 return None
-        speed = math.hypot(state.ball[2], state.ball[3])
+        speed = math.hypot(vx, vy)
         self._stuck_steps = self._stuck_steps + 1 if speed <= cfg.free_ball_speed_mps else 0
         if self._stuck_steps * cfg.dt_s >= cfg.free_ball_time_s:
             quadrant = rules.free_ball_quadrant(state.ball[:2])
@@ -307,3 +316,10 @@ class Match:
             self._place(rules.goal_kick_placement(defending, gk_y, cfg, attack_sign=sign))
             return True
         return False
+
+
+def _wrap_in_place(angle_rad: np.ndarray) -> None:
+    """Wrap angles into (-pi, pi] (as `state.wrap_angle`) without allocating."""
+    np.subtract(math.pi, angle_rad, out=angle_rad)
+    np.remainder(angle_rad, 2.0 * math.pi, out=angle_rad)
+    np.subtract(math.pi, angle_rad, out=angle_rad)

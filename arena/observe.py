@@ -153,6 +153,12 @@ def validate_actions(actions: object, team: Team) -> np.ndarray:
     Raises:
         ValueError: On None, a ragged or non-numeric input, or a wrong shape.
     """
+    if (
+        type(actions) is np.ndarray
+        and actions.shape == ACTION_SHAPE
+        and actions.dtype.kind in "biuf"
+    ):
+        return actions.astype(np.float64)  # the common case, checked first
     expected = f"shape {ACTION_SHAPE} (left, right wheel per robot)"
     if actions is None:
         raise ValueError(f"{team} actions must be an array of {expected}, got None")
@@ -188,10 +194,12 @@ def action_to_wheels(
     a = np.asarray(actions, dtype=np.float64)
     if mirrored:
         a = a[:, ::-1]
-    finite = np.isfinite(a)
-    if finite.all():  # the common case: skip the NaN replacement
+    # the common case first: a finite sum means every value is finite (a huge-but-finite sum
+    # that overflows only sends the call down the exact path below)
+    if math.isfinite(a.sum()):
         invalid = np.zeros(len(a), dtype=bool)
     else:
+        finite = np.isfinite(a)
         invalid = ~finite.all(axis=1)
         a = np.where(finite, a, 0.0)
     # maximum/minimum with out= is about twice as fast as np.clip on arrays this small

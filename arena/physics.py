@@ -16,6 +16,7 @@ velocities are set with Chipmunk's own setters, so the Python cost per step stay
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -25,6 +26,10 @@ import pymunk.batch as pb
 from arena.config import ArenaConfig
 
 WALL_TYPE, BALL_TYPE, ROBOT_TYPE = 1, 2, 3
+# beyond this turning radius a command is driven as a straight line (and the centre of rotation
+# would sit far outside the field)
+_MAX_ARC_RADIUS_M = 100.0
+_GROOVE_M = 0.5  # half length of the lateral-grip groove, longer than a step's travel
 N_ROBOTS = 6
 
 _FIELDS = (
@@ -56,11 +61,16 @@ class Physics:
         space = pymunk.Space(threaded=False)
         space.iterations = 10
         space.collision_slop = 0.0005  # metres: the default 0.1 is for pixel-scale worlds
+        # Chipmunk finds contacts after moving the bodies, so a head-on impact at 2.4 m/s starts
+        # up to 12 mm deep; resolve 90 % of an overlap per substep rather than the default ~3 %
+        space.collision_bias = 0.1 ** (1.0 / self.substep_s)
         self.space = space
         self._add_walls()
         self.ball = self._add_ball()
         self.robots: list[pymunk.Body] = []
         self.controls: list[pymunk.Body] = []
+        self.grips: list[pymunk.PivotJoint] = []
+        self.slides: list[pymunk.GrooveJoint] = []
         for i in range(N_ROBOTS):
             self._add_robot(i)
         self._shape_robot: dict[pymunk.Shape, int] = {
@@ -82,7 +92,7 @@ class Physics:
         pos, ang = layout[pb.BodyFields.POSITION][0], layout[pb.BodyFields.ANGLE][0]
         vel, angvel = layout[pb.BodyFields.VELOCITY][0], layout[pb.BodyFields.ANGULAR_VELOCITY][0]
         self._state_index = (dyn_rows[:, None], np.array([pos, pos + 1, ang, vel, vel + 1, angvel]))
-        self._set_velocity, self._set_spin, self._control_handles = _control_setters(self.controls)
+        self._drive = _DriveCalls(self.controls, self.grips, self.slides)
         self.read()
 
     # --- construction -------------------------------------------------------------------
@@ -128,12 +138,18 @@ class Physics:
         grip = pymunk.PivotJoint(control, body, (0, 0), (0, 0))
         grip.max_bias = 0.0
         grip.max_force = cfg.robot_mass_kg * cfg.robot_accel_mps2
+        # lateral grip on its own: the robot's centre may not slide across the drive direction
+        slide = pymunk.GrooveJoint(control, body, (-_GROOVE_M, 0.0), (_GROOVE_M, 0.0), (0, 0))
+        slide.max_bias = 0.0
+        slide.max_force = cfg.robot_mass_kg * 9.81 * cfg.robot_lateral_grip_mu
         yaw = pymunk.GearJoint(control, body, 0.0, 1.0)
         yaw.max_bias = 0.0
         yaw.max_force = body.moment * cfg.robot_spin_accel_radps2
-        self.space.add(body, shape, control, grip, yaw)
+        self.space.add(body, shape, control, grip, slide, yaw)
         self.robots.append(body)
         self.controls.append(control)
+        self.grips.append(grip)
+        self.slides.append(slide)
 
     def _on_touch(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
         robot_shape = arbiter.shapes[0]
@@ -172,22 +188,56 @@ class Physics:
         return self._state
 
     def step(self, wheel_mps: np.ndarray) -> None:
-        """Advance one env step with (6, 2) [left, right] wheel rim speeds (world robot order)."""
+        """Advance one env step with (6, 2) [left, right] wheel rim speeds (world robot order).
+
+        A differential drive turning at omega moves on an arc about a centre of rotation to
+        its side. Each robot's control body is put on that centre (at distance u / omega from
+        the robot), spinning at omega, so the points fixed to it
+        sweep arcs and their velocities turn with the robot through every substep, with no
+        Python per substep (u is the robot's mean forward speed over the step, predicted from
+        its current speed and the drive's acceleration cap):
+        - the grip (pivot) joint's anchor sits on the same radial line at v / omega, so the
+          velocity it asks of the robot is the commanded v along the turning heading; its
+          force cap gives the torque-limited acceleration;
+        - the lateral-grip groove runs along the heading through the robot itself, so it
+          holds the robot on its arc (no sideways slip) with a force cap of its own.
+        Nearly straight commands use a translating control body instead.
+        """
         cfg = self.cfg
         turn = cfg.spin_efficiency / cfg.track_m
-        lead_s = 0.25 * cfg.dt_s
-        set_velocity, set_spin = self._set_velocity, self._set_spin
-        # six robots: plain floats and one C call per setter beat numpy calls on tiny arrays
-        for handle, (left, right), robot in zip(
-            self._control_handles, wheel_mps.tolist(), self._state[1:].tolist(), strict=True
+        dv_max = cfg.robot_accel_mps2 * cfg.dt_s
+        d = self._drive
+        set_position, set_angle, set_velocity, set_spin = d.position, d.angle, d.velocity, d.spin
+        set_anchor, set_groove_a, set_groove_b = d.anchor, d.groove_a, d.groove_b
+        # six robots: plain floats and direct C calls beat numpy calls on tiny arrays
+        for (body, grip, slide), (left, right), robot in zip(
+            d.robots, wheel_mps.tolist(), self._state[1:].tolist(), strict=True
         ):
             speed = 0.5 * (left + right)
             omega = (right - left) * turn
-            # aim the drive along the heading expected half-way through the step, so that a
-            # robot driving and turning follows its arc rather than the tangent at the start
-            heading = robot[2] + lead_s * (robot[5] + omega)
-            set_velocity(handle, (speed * math.cos(heading), speed * math.sin(heading)))
-            set_spin(handle, omega)
+            x, y, theta = robot[0], robot[1], robot[2]
+            cos_t, sin_t = math.cos(theta), math.sin(theta)
+            forward = robot[3] * cos_t + robot[4] * sin_t  # current speed along the heading
+            # the groove must move with the robot: at its mean speed over the step, which the
+            # drive's force cap limits
+            forward += 0.5 * max(-dv_max, min(dv_max, speed - forward))
+            if abs(omega) * _MAX_ARC_RADIUS_M > max(abs(speed), abs(forward)):
+                # offsets from the centre of rotation are multiples of -n_left = (sin, -cos)
+                robot_r, grip_r = forward / omega, speed / omega
+                fx, fy = robot_r * sin_t, -robot_r * cos_t  # the robot, seen from the centre
+                set_position(body, (x - fx, y - fy))
+                set_anchor(grip, (grip_r * sin_t, -grip_r * cos_t))
+                set_velocity(body, (0.0, 0.0))
+            else:
+                fx = fy = 0.0
+                set_position(body, (x, y))
+                set_anchor(grip, (0.0, 0.0))
+                set_velocity(body, (speed * cos_t, speed * sin_t))
+            set_angle(body, 0.0)  # so that the local offsets above are world offsets
+            set_spin(body, omega)
+            gx, gy = _GROOVE_M * cos_t, _GROOVE_M * sin_t  # the groove runs along the heading
+            set_groove_a(slide, (fx - gx, fy - gy))
+            set_groove_b(slide, (fx + gx, fy + gy))
         self.touches.clear()
         step_fn, dt = self._step_fn, self.substep_s
         for _ in range(cfg.substeps):
@@ -203,26 +253,59 @@ class Physics:
 def _chipmunk_lib():
     """Chipmunk's cffi library inside pymunk, or None if this pymunk hides it."""
     lib = getattr(getattr(pymunk, "_chipmunk", None), "lib", None)
-    needed = ("cpSpaceStep", "cpBodySetVelocity", "cpBodySetAngularVelocity")
+    needed = (
+        "cpSpaceStep",
+        "cpBodySetPosition",
+        "cpBodySetAngle",
+        "cpBodySetVelocity",
+        "cpBodySetAngularVelocity",
+        "cpPivotJointSetAnchorA",
+        "cpGrooveJointSetGrooveA",
+        "cpGrooveJointSetGrooveB",
+    )
     return lib if lib is not None and all(hasattr(lib, n) for n in needed) else None
 
 
-def _control_setters(controls: list[pymunk.Body]):
-    """(set_velocity, set_spin, handles) for the control bodies: direct C calls when possible.
+class _DriveCalls:
+    """Setters for the control bodies and joints, as plain `f(handle, value)` functions.
 
-    pymunk's property setters cost about 1 µs each in Python; the C functions take a fraction.
+    They run 42 times per env step, so they are Chipmunk's C setters called directly when
+    pymunk exposes them (pymunk's property setters cost about 1 µs each in Python), and the
+    public properties otherwise. `robots[k]` holds robot k's (body, grip, slide) handles.
     """
-    lib = _chipmunk_lib()
-    if lib is not None and all(hasattr(c, "_body") for c in controls):
-        return lib.cpBodySetVelocity, lib.cpBodySetAngularVelocity, [c._body for c in controls]
 
-    def set_velocity(body: pymunk.Body, velocity: tuple[float, float]) -> None:
-        body.velocity = velocity
+    def __init__(
+        self,
+        controls: list[pymunk.Body],
+        grips: list[pymunk.PivotJoint],
+        slides: list[pymunk.GrooveJoint],
+    ) -> None:
+        lib = _chipmunk_lib()
+        bodies = [getattr(c, "_body", None) for c in controls]
+        joints = [getattr(j, "_constraint", None) for j in grips + slides]
+        if lib is not None and None not in bodies and None not in joints:
+            self.position = lib.cpBodySetPosition
+            self.angle = lib.cpBodySetAngle
+            self.velocity = lib.cpBodySetVelocity
+            self.spin = lib.cpBodySetAngularVelocity
+            self.anchor = lib.cpPivotJointSetAnchorA
+            self.groove_a = lib.cpGrooveJointSetGrooveA
+            self.groove_b = lib.cpGrooveJointSetGrooveB
+            n = len(grips)
+            self.robots = list(zip(bodies, joints[:n], joints[n:], strict=True))
+            return
+        self.position = functools.partial(_set, "position")
+        self.angle = functools.partial(_set, "angle")
+        self.velocity = functools.partial(_set, "velocity")
+        self.spin = functools.partial(_set, "angular_velocity")
+        self.anchor = functools.partial(_set, "anchor_a")
+        self.groove_a = functools.partial(_set, "groove_a")
+        self.groove_b = functools.partial(_set, "groove_b")
+        self.robots = list(zip(controls, grips, slides, strict=True))
 
-    def set_spin(body: pymunk.Body, omega: float) -> None:
-        body.angular_velocity = omega
 
-    return set_velocity, set_spin, list(controls)
+def _set(name: str, obj: object, value: object) -> None:
+    setattr(obj, name, value)
 
 
 def _fast_stepper(space: pymunk.Space):

@@ -1,0 +1,460 @@
+"""PettingZoo and Gymnasium interfaces to a VSSS 3v3 match (`vsss_3v3_v0`).
+
+Two envs over one `arena.match.Match`:
+
+- `VsssParallelEnv` (PettingZoo parallel API): one agent per robot, any subset of the six
+  robots controlled; `parallel_env(**kwargs)` builds it.
+- `VsssTeamEnv` (Gymnasium, registered as "vsss/VsssTeam-v0"): the three robots of one team
+  as a single (3, 2) action.
+
+Robots nobody controls are driven by an `Opponent`: any callable
+`opponent(team, obs, state) -> (3, 2)` actions in that team's frame, where `obs` is the team's
+(3, 40) float32 observation and `state` the `WorldState`; only the rows of robots nobody
+controls are used. If the opponent also has a `reset(seed: int)` method, the env calls it at
+every reset with a seed drawn from the env's RNG, so a seeded reset makes the opponent
+deterministic too. The default, `OUOpponent`, is rSoccer's: independent Ornstein–Uhlenbeck
+noise per team, restarted every episode.
+
+Rewards are rSoccer's VSSMA shaping reward (`arena.rewards`), per robot, in every mode: a goal
+gives ±10 to each robot of a team and nothing else; other steps sum the reward terms. On the
+first step after a reset, and on a step in which a restart (free ball, penalty, goal kick, half
+time) re-placed the bodies, the terms get no previous state, so the ball teleport does not
+count as ball progress. Extra terms (a trainer's subtask reward) plug in through
+`reward_terms`.
+
+Episode end: in rsoccer mode a goal terminates the episode; the match clock truncates it in
+every mode. In match and official modes a goal is followed by a kickoff and play continues.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from arena.config import ArenaConfig, Mode
+from arena.events import FreeBall, GoalKick, HalfTime, Kickoff, Penalty
+from arena.match import Match, StepResult
+from arena.noise import OrnsteinUhlenbeck
+from arena.observe import ACTION_SHAPE, NORM_BOUND, OBS_SIZE
+from arena.rewards import DEFAULT_TERMS, RewardTerm, compute_rewards
+from arena.state import ROBOTS_PER_TEAM, TEAMS, Team, WorldState
+
+ENV_NAME = "vsss_3v3_v0"
+TEAM_ENV_ID = "vsss/VsssTeam-v0"
+AGENTS: tuple[str, ...] = tuple(f"{team}_{i}" for team in TEAMS for i in range(ROBOTS_PER_TEAM))
+
+_SEED_HIGH = 2**63 - 1
+# events whose restart re-placed the bodies during the step: the reward terms then get no
+# previous state (on a goal step the ±10 replaces the terms anyway)
+_RESTARTS = (FreeBall, Penalty, GoalKick, HalfTime, Kickoff)
+
+
+@runtime_checkable
+class Opponent(Protocol):
+    """A policy for the robots nobody controls; may also define `reset(seed: int) -> None`."""
+
+    def __call__(self, team: Team, obs: np.ndarray, state: WorldState) -> np.ndarray:
+        """The (3, 2) [left, right] wheel actions of `team`'s robots, in the team's frame.
+
+        Args:
+            team: The team to act for.
+            obs: The team's (3, 40) float32 observation (row k is robot k's).
+            state: The world state (privileged; world frame).
+        """
+        ...
+
+
+class OUOpponent:
+    """rSoccer's default opponent: independent Ornstein–Uhlenbeck noise per team.
+
+    Each team has its own OU process (theta 0.17, sigma 0.5, dt 0.025 s), restarted from 0 at
+    every `reset`; the two teams' generators are spawned from the seed, so whether one team is
+    asked for actions does not change the other team's stream.
+    """
+
+    def __init__(self, seed: int | None = None) -> None:
+        self.reset(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Restart both processes from 0 with generators spawned from `seed`."""
+        children = np.random.SeedSequence(seed).spawn(len(TEAMS))
+        self._noise = {
+            team: OrnsteinUhlenbeck(np.random.default_rng(child))
+            for team, child in zip(TEAMS, children, strict=True)
+        }
+
+    def __call__(self, team: Team, obs: np.ndarray, state: WorldState) -> np.ndarray:
+        return self._noise[team].sample()
+
+
+class _Runner:
+    """What both envs share: the match, the opponent, seeding and action assembly."""
+
+    def __init__(
+        self,
+        cfg: ArenaConfig,
+        opponent: Opponent | None,
+        terms: Sequence[RewardTerm] | None,
+        free_rows: dict[Team, list[int]],
+    ) -> None:
+        self.match = Match(cfg)
+        self.opponent = OUOpponent() if opponent is None else opponent
+        self.terms = tuple(DEFAULT_TERMS if terms is None else terms)
+        for term in self.terms:
+            if not isinstance(term, RewardTerm):
+                raise TypeError(f"reward term {term!r} does not satisfy arena.rewards.RewardTerm")
+        self._opponent_reset = getattr(self.opponent, "reset", None)
+        # (team, team index, rows the opponent drives), only for teams with such rows
+        self._free = [
+            (team, t, _rows_index(free_rows[team]))
+            for t, team in enumerate(TEAMS)
+            if free_rows[team]
+        ]
+        self.actions = np.zeros((len(TEAMS), *ACTION_SHAPE))  # controlled rows filled by envs
+        self.result: StepResult | None = None
+        self._fresh = True
+
+    def reset(self, rng: np.random.Generator) -> StepResult:
+        match_seed, opponent_seed = rng.integers(_SEED_HIGH, size=2).tolist()
+        if self._opponent_reset is not None:
+            self._opponent_reset(opponent_seed)
+        self.result = self.match.reset(seed=match_seed)
+        self._fresh = True
+        return self.result
+
+    def step(self) -> tuple[StepResult, WorldState | None]:
+        """Step with `self.actions`; returns the result and the `prev` for the reward terms."""
+        result = self.result
+        if result is None:
+            raise RuntimeError("call reset() before step()")
+        acts = self.actions
+        for team, t, rows in self._free:
+            out = np.asarray(self.opponent(team, result.obs(team), result.state))
+            if out.shape != ACTION_SHAPE or out.dtype.kind not in "biuf":
+                raise ValueError(
+                    f"the opponent must return {ACTION_SHAPE} real actions for {team}, "
+                    f"got shape {out.shape} dtype {out.dtype}"
+                )
+            acts[t, rows] = out[rows]
+        new = self.match.step(acts[0], acts[1])
+        prev: WorldState | None = result.state
+        if self._fresh or (new.events and any(isinstance(e, _RESTARTS) for e in new.events)):
+            prev = None
+        self._fresh = False
+        self.result = new
+        return new, prev
+
+    def rewards(
+        self, new: StepResult, prev: WorldState | None, t: int
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Per-robot reward and its terms for team index `t`."""
+        return compute_rewards(
+            prev,
+            new.state,
+            TEAMS[t],
+            new.wheel_mps[t * ROBOTS_PER_TEAM : (t + 1) * ROBOTS_PER_TEAM],
+            terms=self.terms,
+            goal=new.goal,
+        )
+
+
+def _rows_index(rows: list[int]) -> slice | np.ndarray:
+    """An index for `rows` of a team's (3, 2) actions; a slice (cheaper) for the whole team."""
+    return slice(None) if sorted(rows) == list(range(ROBOTS_PER_TEAM)) else np.array(rows)
+
+
+def _obs_space() -> spaces.Box:
+    return spaces.Box(-NORM_BOUND, NORM_BOUND, (OBS_SIZE,), np.float32)
+
+
+def _act_space() -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+
+class VsssParallelEnv(ParallelEnv):
+    """VSSS 3v3 robot soccer, one PettingZoo agent per robot.
+
+    ## Agents
+    `possible_agents` are blue_0..blue_2, yellow_0..yellow_2; `agents` are the controlled
+    ones (all six by default) while the episode runs, and [] once it has ended.
+
+    ## Action Space
+    Box(-1, 1, (2,), float32) per agent: [left, right] wheel speed as a fraction of the top
+    speed (1.198 m/s), in the robot's own team frame. Out-of-range values are clipped and
+    |v| < 0.05 m/s is a deadzone; NaN or infinity stops the wheel (an `invalid_action` event).
+
+    ## Observation Space
+    Box(-1.2, 1.2, (40,), float32) per agent: rSoccer's VSSMA layout in the team's frame
+    (ball; the robot itself; its two teammates; the three opponents), see `arena.observe`.
+
+    ## Rewards
+    rSoccer's per-robot VSSMA reward (module docstring). `infos[agent]` holds each term as a
+    float ("reward_goal", "reward_ball_grad", "reward_move", "reward_energy", and one per
+    custom term), "score" (blue, yellow) and "events", the step's typed match events.
+
+    ## Episode End
+    All agents terminate at a goal in rsoccer mode and truncate at the end of the match clock.
+
+    ## Arguments
+    cfg: ArenaConfig, default rsoccer mode. controlled: the agents to control (default all).
+    opponent: the `Opponent` for the other robots (default `OUOpponent`). reward_terms: the
+    reward terms (default `arena.rewards.DEFAULT_TERMS`).
+
+    ## Version History
+    v0: initial version.
+    """
+
+    metadata = {"name": ENV_NAME, "render_modes": []}
+    render_mode: str | None = None
+
+    def __init__(
+        self,
+        *,
+        cfg: ArenaConfig | None = None,
+        controlled: Sequence[str] | None = None,
+        opponent: Opponent | None = None,
+        reward_terms: Sequence[RewardTerm] | None = None,
+    ) -> None:
+        self.cfg = cfg if cfg is not None else ArenaConfig(mode=Mode.RSOCCER)
+        self.possible_agents = list(AGENTS)
+        chosen = set(AGENTS if controlled is None else controlled)
+        unknown = sorted(chosen - set(AGENTS))
+        if unknown:
+            raise ValueError(f"unknown agents {unknown}: expected some of {list(AGENTS)}")
+        if not chosen:
+            raise ValueError("controlled must name at least one agent")
+        self.controlled = [a for a in AGENTS if a in chosen]
+        self.agents: list[str] = []
+        # (agent, team index, row) in agent order
+        self._slots = [
+            (a, i // ROBOTS_PER_TEAM, i % ROBOTS_PER_TEAM)
+            for i, a in enumerate(AGENTS)
+            if a in chosen
+        ]
+        free = {team: [] for team in TEAMS}
+        for i, a in enumerate(AGENTS):
+            if a not in chosen:
+                free[TEAMS[i // ROBOTS_PER_TEAM]].append(i % ROBOTS_PER_TEAM)
+        # teams with controlled robots: (team index, [(agent, row)])
+        self._teams = [
+            (t, [(a, row) for a, tt, row in self._slots if tt == t])
+            for t in range(len(TEAMS))
+            if any(tt == t for _, tt, _ in self._slots)
+        ]
+        self._runner = _Runner(self.cfg, opponent, reward_terms, free)
+        self._observation_spaces = {a: _obs_space() for a in AGENTS}
+        self._action_spaces = {a: _act_space() for a in AGENTS}
+        self.state_space = spaces.Box(-np.inf, np.inf, (4 + 6 * 2 * ROBOTS_PER_TEAM,), np.float32)
+        self._np_random: np.random.Generator | None = None
+        self._np_random_seed: int | None = None
+
+    # --- PettingZoo API -------------------------------------------------------------------
+    @property
+    def match(self) -> Match:
+        """The underlying match, for privileged access (state, possession, events)."""
+        return self._runner.match
+
+    @property
+    def opponent(self) -> Opponent:
+        """The policy driving the robots nobody controls."""
+        return self._runner.opponent
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The env's generator (seeded by `reset(seed=...)`); match and opponent seeds come
+        from it."""
+        if self._np_random is None:
+            self._np_random, self._np_random_seed = seeding.np_random()
+        return self._np_random
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_spaces[agent]
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        """Start an episode; `seed` fixes placement and opponent noise, None continues the
+        env's RNG stream."""
+        if seed is not None:
+            self._np_random, self._np_random_seed = seeding.np_random(seed)
+        result = self._runner.reset(self.np_random)
+        self.agents = self.controlled[:]
+        obs = {a: result.obs(TEAMS[t])[row] for a, t, row in self._slots}
+        infos = {a: {"score": result.score, "events": result.events} for a in self.agents}
+        return obs, infos
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        """Advance one 0.025 s step with an action for every live agent."""
+        if not self.agents:
+            raise RuntimeError("the episode is over (or never started): call reset()")
+        runner = self._runner
+        buf = runner.actions
+        for agent, t, row in self._slots:
+            try:
+                action = actions[agent]
+            except KeyError:
+                raise ValueError(f"missing action for agent {agent!r}") from None
+            buf[t, row] = _robot_action(agent, action)
+        if len(actions) != len(self._slots):
+            extra = sorted(map(str, set(actions) - set(self.controlled)))
+            raise ValueError(f"actions for agents that are not controlled: {extra}")
+        result, prev = runner.step()
+        score, events = result.score, result.events
+        obs: dict[str, np.ndarray] = {}
+        rewards: dict[str, float] = {}
+        infos: dict[str, dict[str, Any]] = {}
+        for t, members in self._teams:
+            reward, terms = runner.rewards(result, prev, t)
+            values = reward.tolist()
+            columns = [(k, v.tolist()) for k, v in terms.items()]
+            team_obs = result.obs(TEAMS[t])
+            for agent, row in members:
+                obs[agent] = team_obs[row]
+                rewards[agent] = values[row]
+                info = {k: v[row] for k, v in columns}
+                info["score"] = score
+                info["events"] = events
+                infos[agent] = info
+        terminations = dict.fromkeys(self.agents, result.terminated)
+        truncations = dict.fromkeys(self.agents, result.truncated)
+        if result.terminated or result.truncated:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """Global state, world frame SI units, float32 (40,): ball x, y, vx, vy, then per
+        robot (blue_0..yellow_2) x, y, theta, vx, vy, omega."""
+        s = self.match.state
+        return np.concatenate((s.ball, s.robots.ravel())).astype(np.float32)
+
+    def close(self) -> None:
+        pass
+
+
+def _robot_action(agent: str, action: Any) -> np.ndarray:
+    a = np.asarray(action)
+    if a.shape != (2,) or a.dtype.kind not in "biuf":
+        raise ValueError(
+            f"action for agent {agent!r} must be 2 real numbers [left, right], "
+            f"got shape {a.shape} dtype {a.dtype}"
+        )
+    return a
+
+
+def parallel_env(**kwargs: Any) -> VsssParallelEnv:
+    """PettingZoo's constructor convention: `VsssParallelEnv(**kwargs)`."""
+    return VsssParallelEnv(**kwargs)
+
+
+class VsssTeamEnv(gymnasium.Env[np.ndarray, np.ndarray]):
+    """VSSS 3v3 robot soccer for one team's three robots as a single Gymnasium agent.
+
+    ## Action Space
+    Box(-1, 1, (3, 2), float32): row k is robot k's [left, right] wheel speed fraction in the
+    team's frame (see `VsssParallelEnv`).
+
+    ## Observation Space
+    Box(-1.2, 1.2, (3, 40), float32): row k is robot k's observation (`arena.observe`).
+
+    ## Rewards
+    The mean of the three robots' rSoccer rewards. `info["rewards"]` is the (3,) per-robot
+    reward, `info["reward_<term>"]` each term's (3,) contribution, plus "score" and "events".
+
+    ## Episode End
+    terminated at a goal in rsoccer mode; truncated at the end of the match clock (the match
+    keeps its own clock, so no TimeLimit is needed).
+
+    ## Arguments
+    cfg (default rsoccer mode), team ("blue"), opponent (drives the other team, default
+    `OUOpponent`), reward_terms (default `arena.rewards.DEFAULT_TERMS`).
+
+    ## Version History
+    v0: initial version.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        *,
+        cfg: ArenaConfig | None = None,
+        team: Team = "blue",
+        opponent: Opponent | None = None,
+        reward_terms: Sequence[RewardTerm] | None = None,
+    ) -> None:
+        if team not in TEAMS:
+            raise ValueError(f"unknown team {team!r}: expected 'blue' or 'yellow'")
+        self.cfg = cfg if cfg is not None else ArenaConfig(mode=Mode.RSOCCER)
+        self.team: Team = team
+        self._t = TEAMS.index(team)
+        rows = list(range(ROBOTS_PER_TEAM))
+        free: dict[Team, list[int]] = {tm: ([] if tm == team else rows) for tm in TEAMS}
+        self._runner = _Runner(self.cfg, opponent, reward_terms, free)
+        self.action_space = spaces.Box(-1.0, 1.0, ACTION_SHAPE, np.float32)
+        self.observation_space = spaces.Box(
+            -NORM_BOUND, NORM_BOUND, (ROBOTS_PER_TEAM, OBS_SIZE), np.float32
+        )
+
+    @property
+    def match(self) -> Match:
+        """The underlying match, for privileged access."""
+        return self._runner.match
+
+    @property
+    def opponent(self) -> Opponent:
+        """The policy driving the other team."""
+        return self._runner.opponent
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        result = self._runner.reset(self.np_random)
+        return result.obs(self.team), {"score": result.score, "events": result.events}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        runner = self._runner
+        runner.actions[self._t] = _team_action(action)
+        result, prev = runner.step()
+        reward, terms = runner.rewards(result, prev, self._t)
+        info: dict[str, Any] = {"rewards": reward, **terms}
+        info["score"] = result.score
+        info["events"] = result.events
+        return (
+            result.obs(self.team),
+            sum(reward.tolist()) / ROBOTS_PER_TEAM,  # the mean, without numpy's overhead
+            result.terminated,
+            result.truncated,
+            info,
+        )
+
+
+def _team_action(action: Any) -> np.ndarray:
+    a = np.asarray(action)
+    if a.shape != ACTION_SHAPE or a.dtype.kind not in "biuf":
+        raise ValueError(
+            f"action must be {ACTION_SHAPE} real numbers ([left, right] per robot), "
+            f"got shape {a.shape} dtype {a.dtype}"
+        )
+    return a
+
+
+if TEAM_ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=TEAM_ENV_ID, entry_point="arena.env:VsssTeamEnv")
