@@ -177,21 +177,23 @@ class Match:
     def _snapshot(self, full: np.ndarray, *, moving: bool) -> WorldState:
         """A WorldState from a fresh (7, 6) `Physics.read` block (ball row first).
 
-        Angles are wrapped and, when `moving`, the body velocities are replaced by finite
-        differences against the previous snapshot (as rSim reports them); otherwise (after a
-        reset or a restart) velocities are 0. The block becomes read-only and the WorldState
+        When `moving`, the body velocities are replaced by finite differences against the
+        previous snapshot (as rSim reports them); otherwise (after a reset or a restart) they
+        are 0. Angles are wrapped into (-pi, pi]. The block becomes read-only and the WorldState
         arrays are views of it.
         """
-        _wrap_in_place(full[:, 2])
+        # pymunk's angles are continuous (never wrapped), so the finite differences are taken
+        # on them before the state's angles are wrapped
+        poses = full[:, :3].copy()
         if moving:
-            delta = full[:, 3:]
-            np.subtract(full[:, :3], self._full[:, :3], out=delta)
-            _wrap_in_place(delta[:, 2])
-            delta *= 1.0 / self.cfg.dt_s
+            velocities = full[:, 3:]
+            np.subtract(poses, self._poses, out=velocities)
+            velocities *= 1.0 / self.cfg.dt_s
         else:
             full[:, 3:] = 0.0
+        self._poses = poses
+        _wrap_in_place(full[:, 2])
         full.setflags(write=False)
-        self._full = full
         ball = full[0, _BALL_COLUMNS]  # a copy: make it read-only too
         ball.setflags(write=False)
         return WorldState(

@@ -8,7 +8,8 @@ and two physics floors.
 - physics:    the arena's physics layer alone: `Physics.step` (drive commands in, five
               substeps) and `Physics.read` (state out) - no observations, events or rules.
 - raw floor:  the same pymunk space, bodies and constraints, five `Space.step` calls per env
-              step and nothing else (the robots keep the drive commands of the first step).
+              step and nothing else: the time spent inside pymunk's `Space.step` during the
+              match run, so the contacts and restarts are the match's own.
 
 Actions are Ornstein-Uhlenbeck noise (rSoccer's default opponent), generated before timing.
 Each figure is the best of `--repeats` runs, on CPU 0 where the OS allows pinning.
@@ -106,16 +107,38 @@ def run_physics(wheels: np.ndarray, cfg: ArenaConfig):
     return run
 
 
-def run_raw(wheels: np.ndarray, cfg: ArenaConfig):
-    def run(steps: int) -> None:
-        physics = kickoff_physics(cfg)
-        physics.step(wheels[0])
-        space, dt = physics.space, cfg.dt_s / cfg.substeps
-        for _ in range(steps):
-            for _ in range(cfg.substeps):
-                space.step(dt)
+class _TimedSubsteps:
+    """Stands in for `Physics._step_fn`: pymunk's public `Space.step`, timed call by call."""
 
-    return run
+    def __init__(self) -> None:
+        self.spent_s = 0.0
+        self.space = None
+
+    def attach(self, physics: Physics) -> None:
+        self.space = physics.space
+        physics._step_fn = self
+
+    def __call__(self, dt: float) -> None:
+        started = time.perf_counter()
+        self.space.step(dt)
+        self.spent_s += time.perf_counter() - started
+
+
+def raw_floor_rate(actions: np.ndarray, cfg: ArenaConfig, repeats: int) -> float:
+    """Steps per second of the substeps alone: pymunk's `Space.step`, in the very situations
+    (contacts, restarts) of the match run, timed call by call and summed."""
+    best = float("inf")
+    for _ in range(repeats):
+        timer = _TimedSubsteps()
+        match = Match(cfg)
+        match.reset(seed=1)
+        timer.attach(match._physics)
+        for k in range(len(actions)):
+            if match.step(actions[k, 0], actions[k, 1]).done:
+                match.reset(seed=k)
+                timer.attach(match._physics)
+        best = min(best, timer.spent_s)
+    return len(actions) / best
 
 
 def main() -> None:
@@ -132,7 +155,6 @@ def main() -> None:
         ("match (Match.step: obs + events + rules)", run_match(actions, cfg)),
         ("pettingzoo (VsssParallelEnv.step, 6 agents)", run_pettingzoo(actions, cfg)),
         ("physics (Physics.step + read)", run_physics(wheels, cfg)),
-        ("raw floor (5 x Space.step)", run_raw(wheels, cfg)),
     ]
     print(
         f"python {platform.python_version()}, {platform.machine()}, {args.steps} steps, "
@@ -144,8 +166,10 @@ def main() -> None:
             continue
         rates[name] = best_rate(fn, args.steps, args.repeats)
         print(f"{name:48s} {rates[name]:10,.0f} steps/s  {1e6 / rates[name]:6.1f} us/step")
-    match_rate, raw_rate = rates[rows[0][0]], rates[rows[3][0]]
-    print(f"raw floor / match: {raw_rate / match_rate:.2f}x")
+    raw_rate = raw_floor_rate(actions, cfg, args.repeats)
+    name = "raw floor (the match's 5 x Space.step alone)"
+    print(f"{name:48s} {raw_rate:10,.0f} steps/s  {1e6 / raw_rate:6.1f} us/step")
+    print(f"match is {raw_rate / rates[rows[0][0]]:.2f}x the raw floor's time per step")
 
 
 if __name__ == "__main__":
