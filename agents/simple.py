@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from arena.noise import OrnsteinUhlenbeck
+from arena.opponent import OrnsteinUhlenbeck
 from arena.state import Team, WorldState
 
 GOAL_X_M = 0.75

@@ -29,7 +29,7 @@ every mode. In match and official modes a goal is followed by a kickoff and play
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -40,8 +40,8 @@ from pettingzoo import ParallelEnv
 from arena.config import ArenaConfig, Mode
 from arena.events import FreeBall, GoalKick, HalfTime, Kickoff, Penalty
 from arena.match import Match, StepResult
-from arena.noise import OrnsteinUhlenbeck
 from arena.observe import ACTION_SHAPE, NORM_BOUND, OBS_SIZE
+from arena.opponent import Opponent, OUOpponent
 from arena.rewards import DEFAULT_TERMS, RewardTerm, compute_rewards
 from arena.state import ROBOTS_PER_TEAM, TEAMS, Team, WorldState
 
@@ -53,44 +53,6 @@ _SEED_HIGH = 2**63 - 1
 # events whose restart re-placed the bodies during the step: the reward terms then get no
 # previous state (on a goal step the ±10 replaces the terms anyway)
 _RESTARTS = (FreeBall, Penalty, GoalKick, HalfTime, Kickoff)
-
-
-@runtime_checkable
-class Opponent(Protocol):
-    """A policy for the robots nobody controls; may also define `reset(seed: int) -> None`."""
-
-    def __call__(self, team: Team, obs: np.ndarray, state: WorldState) -> np.ndarray:
-        """The (3, 2) [left, right] wheel actions of `team`'s robots, in the team's frame.
-
-        Args:
-            team: The team to act for.
-            obs: The team's (3, 40) float32 observation (row k is robot k's).
-            state: The world state (privileged; world frame).
-        """
-        ...
-
-
-class OUOpponent:
-    """rSoccer's default opponent: independent Ornstein–Uhlenbeck noise per team.
-
-    Each team has its own OU process (theta 0.17, sigma 0.5, dt 0.025 s), restarted from 0 at
-    every `reset`; the two teams' generators are spawned from the seed, so whether one team is
-    asked for actions does not change the other team's stream.
-    """
-
-    def __init__(self, seed: int | None = None) -> None:
-        self.reset(seed)
-
-    def reset(self, seed: int | None = None) -> None:
-        """Restart both processes from 0 with generators spawned from `seed`."""
-        children = np.random.SeedSequence(seed).spawn(len(TEAMS))
-        self._noise = {
-            team: OrnsteinUhlenbeck(np.random.default_rng(child))
-            for team, child in zip(TEAMS, children, strict=True)
-        }
-
-    def __call__(self, team: Team, obs: np.ndarray, state: WorldState) -> np.ndarray:
-        return self._noise[team].sample()
 
 
 class _Runner:
@@ -164,6 +126,22 @@ class _Runner:
         )
 
 
+class _RunnerAccess:
+    """Privileged access shared by both envs."""
+
+    _runner: _Runner
+
+    @property
+    def match(self) -> Match:
+        """The underlying match, for privileged access (state, possession, events)."""
+        return self._runner.match
+
+    @property
+    def opponent(self) -> Opponent:
+        """The policy driving the robots nobody controls."""
+        return self._runner.opponent
+
+
 def _rows_index(rows: list[int]) -> slice | np.ndarray:
     """An index for `rows` of a team's (3, 2) actions; a slice (cheaper) for the whole team."""
     return slice(None) if sorted(rows) == list(range(ROBOTS_PER_TEAM)) else np.array(rows)
@@ -177,7 +155,7 @@ def _act_space() -> spaces.Box:
     return spaces.Box(-1.0, 1.0, (2,), np.float32)
 
 
-class VsssParallelEnv(ParallelEnv):
+class VsssParallelEnv(_RunnerAccess, ParallelEnv):
     """VSSS 3v3 robot soccer, one PettingZoo agent per robot.
 
     ## Agents
@@ -255,16 +233,6 @@ class VsssParallelEnv(ParallelEnv):
         self._np_random_seed: int | None = None
 
     # --- PettingZoo API -------------------------------------------------------------------
-    @property
-    def match(self) -> Match:
-        """The underlying match, for privileged access (state, possession, events)."""
-        return self._runner.match
-
-    @property
-    def opponent(self) -> Opponent:
-        """The policy driving the robots nobody controls."""
-        return self._runner.opponent
-
     @property
     def np_random(self) -> np.random.Generator:
         """The env's generator (seeded by `reset(seed=...)`); match and opponent seeds come
@@ -363,7 +331,7 @@ def parallel_env(**kwargs: Any) -> VsssParallelEnv:
     return VsssParallelEnv(**kwargs)
 
 
-class VsssTeamEnv(gymnasium.Env[np.ndarray, np.ndarray]):
+class VsssTeamEnv(_RunnerAccess, gymnasium.Env[np.ndarray, np.ndarray]):
     """VSSS 3v3 robot soccer for one team's three robots as a single Gymnasium agent.
 
     ## Action Space
@@ -411,16 +379,6 @@ class VsssTeamEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self.observation_space = spaces.Box(
             -NORM_BOUND, NORM_BOUND, (ROBOTS_PER_TEAM, OBS_SIZE), np.float32
         )
-
-    @property
-    def match(self) -> Match:
-        """The underlying match, for privileged access."""
-        return self._runner.match
-
-    @property
-    def opponent(self) -> Opponent:
-        """The policy driving the other team."""
-        return self._runner.opponent
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

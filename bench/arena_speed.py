@@ -26,7 +26,7 @@ import numpy as np
 
 from arena.config import ArenaConfig, Mode
 from arena.match import Match
-from arena.noise import OrnsteinUhlenbeck
+from arena.opponent import OrnsteinUhlenbeck
 from arena.physics import Physics
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from arena.config import ArenaConfig, Mode
-from arena.noise import OrnsteinUhlenbeck
+from arena.opponent import OrnsteinUhlenbeck
 from arena.state import WorldState
 
 

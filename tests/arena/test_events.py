@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from scenes import DT, PARKED, ZERO
 
 from arena.config import ArenaConfig, Mode
 from arena.events import (
@@ -22,21 +23,6 @@ from arena.events import (
     Touch,
 )
 from arena.match import Match
-
-DT = 0.025
-ZERO = np.zeros((3, 2))
-# world rows blue_0..2, yellow_0..2, parked clear of each other, the goal areas and the ball
-# paths used below (all along y ~ 0)
-PARKED = np.array(
-    [
-        [-0.45, -0.50, 0.0],
-        [-0.15, -0.50, 0.0],
-        [0.15, -0.50, 0.0],
-        [-0.45, 0.50, math.pi],
-        [-0.15, 0.50, math.pi],
-        [0.15, 0.50, math.pi],
-    ]
-)
 
 
 def new_match(robots: dict[int, tuple[float, float, float]], ball_xy, ball_v=None) -> Match:

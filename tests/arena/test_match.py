@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scenes import DT, PARKED, ZERO
 
 from arena import rules
 from arena.config import ArenaConfig, Mode
@@ -13,20 +14,7 @@ from arena.events import AgentError, FreeBall, Goal, HalfTime, InvalidAction, Ki
 from arena.match import Match, StepResult
 from arena.state import other_team
 
-DT = 0.025
 TOP = ArenaConfig().max_speed_mps  # 46.077 rad/s x 0.026 m = 1.19799 m/s
-ZERO = np.zeros((3, 2))
-# robots parked clear of each other, the ball's paths below and both goal areas
-PARKED = np.array(
-    [
-        [-0.45, -0.50, 0.0],
-        [-0.15, -0.50, 0.0],
-        [0.15, -0.50, 0.0],
-        [-0.45, 0.50, math.pi],
-        [-0.15, 0.50, math.pi],
-        [0.15, 0.50, math.pi],
-    ]
-)
 
 
 def teleport(match: Match, ball_xy, robots=PARKED, ball_v=None) -> None:

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from scenes import PARKED
 
 from arena.config import ArenaConfig, Mode
 from arena.match import Match
@@ -23,18 +24,6 @@ TOP = 1.198  # rSim's top wheel speed, m/s
 HALF_SIDE = CFG.robot_size_m / 2.0
 BALL_R = CFG.ball_radius_m
 
-# Six robots parked well clear of each other, the walls and the middle of the field; tests move
-# the ones they need.
-PARKED = np.array(
-    [
-        [-0.45, -0.50, 0.0],
-        [-0.15, -0.50, 0.0],
-        [0.15, -0.50, 0.0],
-        [-0.45, 0.50, 0.0],
-        [-0.15, 0.50, 0.0],
-        [0.15, 0.50, 0.0],
-    ]
-)
 FAR_BALL = (0.45, 0.50)
 
 
