@@ -305,7 +305,7 @@ class Match:
         ball_xy, robots = state.ball[:2], state.robots[:, :3]
         in_area = rules.ball_area_team(ball_xy, cfg, attack_sign=sign)
         for team in TEAMS:
-            self._area_steps[team] = self._area_steps[team] + 1 if in_area == team else 0
+            self._area_steps[team] = self._area_steps.get(team, 0) + 1 if in_area == team else 0
         awarded = rules.penalty_due(ball_xy, robots, self._area_steps, cfg, attack_sign=sign)
         if awarded is not None:
             events.append(Penalty(team=awarded, reason="defence", **self._common(state)))

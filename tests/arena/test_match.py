@@ -10,7 +10,16 @@ from scenes import DT, PARKED, ZERO
 
 from arena import rules
 from arena.config import ArenaConfig, Mode
-from arena.events import AgentError, FreeBall, Goal, HalfTime, InvalidAction, Kickoff
+from arena.events import (
+    AgentError,
+    FreeBall,
+    Goal,
+    GoalKick,
+    HalfTime,
+    InvalidAction,
+    Kickoff,
+    Penalty,
+)
 from arena.match import Match, StepResult
 from arena.state import other_team
 
@@ -388,3 +397,64 @@ def test_report_agent_error_comes_with_the_next_step() -> None:
     assert error.step == result.state.step == 2 and error.sim_time_s == 2 * DT
     assert error.to_dict()["kind"] == "agent_error"
     assert not of_kind(match.step(ZERO, ZERO), AgentError)  # reported once
+
+
+# --- official-mode fouls ----------------------------------------------------------------------
+
+
+def official_match() -> Match:
+    match = Match(ArenaConfig(mode=Mode.OFFICIAL, match_steps=2000))
+    match.reset(seed=4)
+    return match
+
+
+def test_two_defenders_in_their_area_with_the_ball_give_a_penalty() -> None:
+    match = official_match()
+    robots = PARKED.copy()
+    robots[0] = (-0.70, 0.15, 0.0)  # blue's keeper and blue_1 both in blue's goal area
+    robots[1] = (-0.66, -0.15, 0.0)
+    teleport(match, (-0.66, 0.0), robots)  # ... with the ball (the area is x < -0.60)
+    result = match.step(ZERO, ZERO)
+    (penalty,) = of_kind(result, Penalty)
+    assert penalty.team == "yellow"  # awarded to the attackers
+    expected = rules.penalty_placement("yellow", match.cfg)
+    np.testing.assert_allclose(result.state.ball[:2], expected.ball_xy, atol=1e-12)
+    assert result.state.ball[0] == pytest.approx(-0.375)  # blue's penalty mark
+    np.testing.assert_allclose(result.state.robots[:, :3], expected.robots, atol=1e-12)
+
+
+def test_ball_left_in_an_area_for_3_s_gives_a_penalty() -> None:
+    match = official_match()
+    teleport(match, (0.68, 0.25))  # in yellow's area, nobody near
+    for k in range(1, 120):
+        assert not of_kind(match.step(ZERO, ZERO), Penalty), k
+    (penalty,) = of_kind(match.step(ZERO, ZERO), Penalty)  # 120 steps x 0.025 s = 3 s
+    assert penalty.team == "blue"
+
+
+def test_two_attackers_in_the_area_with_the_ball_give_a_goal_kick() -> None:
+    match = official_match()
+    robots = PARKED.copy()
+    robots[3] = (-0.68, 0.20, math.pi)  # yellow_0 and yellow_1 in blue's area
+    robots[4] = (-0.68, -0.20, math.pi)
+    teleport(match, (-0.65, 0.0), robots)
+    result = match.step(ZERO, ZERO)
+    assert not of_kind(result, Penalty)
+    (kick,) = of_kind(result, GoalKick)
+    assert kick.team == "blue"  # the defenders restart
+    gk_y = float(PARKED[0, 1])  # blue's keeper picks the side of the ball
+    expected = rules.goal_kick_placement("blue", gk_y, match.cfg)
+    np.testing.assert_allclose(result.state.ball[:2], expected.ball_xy, atol=1e-12)
+    assert result.state.ball[0] == pytest.approx(-0.60)
+
+
+def test_match_mode_has_no_area_fouls() -> None:
+    match = Match(ArenaConfig(mode=Mode.MATCH))
+    match.reset(seed=4)
+    robots = PARKED.copy()
+    robots[0] = (-0.70, 0.15, 0.0)
+    robots[1] = (-0.66, -0.15, 0.0)
+    teleport(match, (-0.66, 0.0), robots)
+    for _ in range(150):
+        result = match.step(ZERO, ZERO)
+        assert not of_kind(result, Penalty) and not of_kind(result, GoalKick)

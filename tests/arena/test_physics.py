@@ -337,8 +337,8 @@ def chase_actions(state, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return blue, yellow
 
 
-def random_play(steps: int, seed: int) -> dict:
-    match = Match(ArenaConfig(mode=Mode.MATCH, match_steps=steps))
+def random_play(steps: int, seed: int, mode: Mode = Mode.MATCH) -> dict:
+    match = Match(ArenaConfig(mode=mode, match_steps=steps))
     result = match.reset(seed=seed)
     rng = np.random.default_rng(seed)
     noise = np.zeros((6, 2))
@@ -421,6 +421,14 @@ def check_random_play(out: dict) -> None:
 
 def test_random_play_5k_steps_stays_sane() -> None:
     check_random_play(random_play(5_000, seed=3))
+
+
+def test_random_play_in_official_mode_plays_its_rules() -> None:
+    out = random_play(6_000, seed=21, mode=Mode.OFFICIAL)
+    check_random_play(out)
+    kinds = out["kinds"]
+    assert kinds.get("half_time") == 1
+    assert kinds.get("penalty", 0) + kinds.get("goal_kick", 0) >= 1, kinds
 
 
 @pytest.mark.slow
