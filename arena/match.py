@@ -264,14 +264,10 @@ class Match:
                 return None
         speed = math.hypot(vx, vy)
         self._stuck_steps = self._stuck_steps + 1 if speed <= cfg.free_ball_speed_mps else 0
-        if self._stuck_steps * cfg.dt_s >= cfg.free_ball_time_s:
+        if self._stuck_steps >= round(cfg.free_ball_time_s / cfg.dt_s):
             quadrant = rules.free_ball_quadrant(state.ball[:2])
             events.append(FreeBall(quadrant=quadrant, **self._common(state)))
-            self._place(
-                rules.free_ball_placement(
-                    state.ball[:2], state.robots[:, :3], cfg, attack_sign=sign
-                )
-            )
+            self._place(rules.free_ball_placement(state.ball[:2], cfg, attack_sign=sign))
         return None
 
     def _score_goal(self, scorer: Team, state: WorldState, events: list[Event]) -> None:
@@ -303,13 +299,20 @@ class Match:
     def _official_fouls(self, state: WorldState, events: list[Event]) -> bool:
         cfg, sign = self.cfg, self._attack_sign()
         ball_xy, robots = state.ball[:2], state.robots[:, :3]
+        bx, by = ball_xy.tolist()
+        # the goal areas (and the goals) lie in |x| >= 0.60, |y| <= 0.35: most steps stop here
+        if abs(bx) < cfg.half_length_m - cfg.goal_area_depth_m or abs(by) > (
+            cfg.goal_area_width_m / 2
+        ):
+            self._area_steps.clear()
+            return False
         in_area = rules.ball_area_team(ball_xy, cfg, attack_sign=sign)
         for team in TEAMS:
             self._area_steps[team] = self._area_steps.get(team, 0) + 1 if in_area == team else 0
-        awarded = rules.penalty_due(ball_xy, robots, self._area_steps, cfg, attack_sign=sign)
-        if awarded is not None:
-            events.append(Penalty(team=awarded, reason="defence", **self._common(state)))
-            self._place(rules.penalty_placement(awarded, cfg, attack_sign=sign))
+        call = rules.penalty_due(ball_xy, robots, self._area_steps, cfg, attack_sign=sign)
+        if call is not None:
+            events.append(Penalty(team=call.awarded, reason=call.reason, **self._common(state)))
+            self._place(rules.penalty_placement(call.awarded, cfg, attack_sign=sign))
             return True
         defending = rules.goal_kick_due(ball_xy, robots, cfg, attack_sign=sign)
         if defending is not None:

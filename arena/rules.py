@@ -131,7 +131,7 @@ def free_ball_quadrant(ball_xy: Sequence[float]) -> int:
 
 
 def free_ball_placement(
-    ball_xy: Sequence[float], robots: np.ndarray, cfg: ArenaConfig, *, attack_sign: float = 1.0
+    ball_xy: Sequence[float], cfg: ArenaConfig, *, attack_sign: float = 1.0
 ) -> Placement:
     """Free ball: the ball on the mark of its quadrant, two robots facing it from 0.2 m.
 
@@ -140,12 +140,7 @@ def free_ball_placement(
     it faces the ball and the opponent goal); robot 2 at (0.45, -0.5 * mark y), on the far side
     of the field from the ball. The spacing was checked for all quadrants and both attack signs
     (robots >= 0.11 m apart, >= 0.08 m from the ball).
-
-    `robots` (the current poses, (6, >=2)) is part of the signature so that a formation that
-    depends on where robots stand can replace this one without changing callers; the fixed
-    formation here does not read it.
     """
-    del robots
     q = free_ball_quadrant(ball_xy)
     sx, sy = (1.0 if q in (1, 4) else -1.0), (1.0 if q in (1, 2) else -1.0)
     mark = np.array([sx * cfg.free_ball_mark_x_m, sy * cfg.free_ball_mark_y_m])
@@ -216,6 +211,14 @@ def area_time_limit_steps(cfg: ArenaConfig) -> int:
     return round(cfg.ball_in_area_max_time_s / cfg.dt_s)
 
 
+@dataclasses.dataclass(frozen=True, slots=True)
+class PenaltyCall:
+    """A penalty kick for `awarded`; `reason` is "two_defenders" or "ball_in_area"."""
+
+    awarded: Team
+    reason: str
+
+
 def penalty_due(
     ball_xy: Sequence[float],
     robots: np.ndarray,
@@ -223,8 +226,8 @@ def penalty_due(
     cfg: ArenaConfig,
     *,
     attack_sign: float = 1.0,
-) -> Team | None:
-    """The team awarded a penalty kick now, or None.
+) -> PenaltyCall | None:
+    """The penalty kick due now, or None.
 
     Rule (VSSReferee README and checker_twodefenders, §8), for a defending team D:
     (a) the ball is in D's goal area and two or more of D's robots have their centres in it
@@ -244,9 +247,10 @@ def penalty_due(
     limit = area_time_limit_steps(cfg)
     ball_team = ball_area_team(ball_xy, cfg, attack_sign=attack_sign)
     for team in TEAMS:
-        crowded = ball_team == team and _robots_in_area(robots, team, team, cfg, attack_sign) >= 2
-        if crowded or area_steps.get(team, 0) >= limit:
-            return other_team(team)
+        if ball_team == team and _robots_in_area(robots, team, team, cfg, attack_sign) >= 2:
+            return PenaltyCall(other_team(team), "two_defenders")
+        if area_steps.get(team, 0) >= limit:
+            return PenaltyCall(other_team(team), "ball_in_area")
     return None
 
 

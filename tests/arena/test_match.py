@@ -247,7 +247,7 @@ def test_free_ball_after_5_s_of_a_stopped_ball() -> None:
     assert (free.x, free.y) == (0.0, 0.0)  # where the ball was
     state = result.state
     np.testing.assert_allclose(state.ball, (0.375, 0.40, 0.0, 0.0), atol=1e-12)
-    expected = rules.free_ball_placement((0.0, 0.0), PARKED, match.cfg)
+    expected = rules.free_ball_placement((0.0, 0.0), match.cfg)
     np.testing.assert_allclose(state.robots[:, :3], expected.robots, atol=1e-12)
     # the clock restarts: no second free ball until another 5 s have passed
     for _ in range(199):
@@ -417,6 +417,7 @@ def test_two_defenders_in_their_area_with_the_ball_give_a_penalty() -> None:
     result = match.step(ZERO, ZERO)
     (penalty,) = of_kind(result, Penalty)
     assert penalty.team == "yellow"  # awarded to the attackers
+    assert penalty.reason == "two_defenders"
     expected = rules.penalty_placement("yellow", match.cfg)
     np.testing.assert_allclose(result.state.ball[:2], expected.ball_xy, atol=1e-12)
     assert result.state.ball[0] == pytest.approx(-0.375)  # blue's penalty mark
@@ -430,6 +431,7 @@ def test_ball_left_in_an_area_for_3_s_gives_a_penalty() -> None:
         assert not of_kind(match.step(ZERO, ZERO), Penalty), k
     (penalty,) = of_kind(match.step(ZERO, ZERO), Penalty)  # 120 steps x 0.025 s = 3 s
     assert penalty.team == "blue"
+    assert penalty.reason == "ball_in_area"
 
 
 def test_two_attackers_in_the_area_with_the_ball_give_a_goal_kick() -> None:

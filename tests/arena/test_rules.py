@@ -128,7 +128,7 @@ MARKS = {1: (0.375, 0.40), 2: (-0.375, 0.40), 3: (-0.375, -0.40), 4: (0.375, -0.
 def test_free_ball_placement(q: int, sign: float) -> None:
     mark = np.array(MARKS[q])
     ball = mark * 0.5  # anywhere in the quadrant
-    p = rules.free_ball_placement(ball, np.zeros((6, 6)), CFG, attack_sign=sign)
+    p = rules.free_ball_placement(ball, CFG, attack_sign=sign)
     np.testing.assert_allclose(p.ball_xy, mark)
     assert_legal(p)
     assert_facing_attack(p, sign)
@@ -188,7 +188,7 @@ def test_penalty_two_defenders_in_area() -> None:
     ball = np.array([0.65, 0.1])  # in yellow's area (yellow defends +x)
     yellow = [(0.70, 0.0), (0.65, 0.25), (0.3, -0.3)]
     robots = robots_at(FAR, yellow)
-    assert rules.penalty_due(ball, robots, {}, CFG) == "blue"
+    assert rules.penalty_due(ball, robots, {}, CFG).awarded == "blue"
     # one defender in the area is allowed
     yellow_ok = [(0.70, 0.0), (0.55, 0.25), (0.3, -0.3)]
     assert rules.penalty_due(ball, robots_at(FAR, yellow_ok), {}, CFG) is None
@@ -197,7 +197,7 @@ def test_penalty_two_defenders_in_area() -> None:
     # swapped sides: yellow defends -x, blue is awarded there
     mirrored = robots.copy()
     mirrored[:, 0] *= -1
-    assert rules.penalty_due(ball * [-1, 1], mirrored, {}, CFG, attack_sign=-1.0) == "blue"
+    assert rules.penalty_due(ball * [-1, 1], mirrored, {}, CFG, attack_sign=-1.0).awarded == "blue"
     assert rules.penalty_due(ball, mirrored, {}, CFG, attack_sign=-1.0) is None
 
 
@@ -205,8 +205,9 @@ def test_penalty_ball_in_area_too_long() -> None:
     ball = np.array([-0.70, 0.0])  # in blue's area
     robots = robots_at(FAR, YELLOW_FAR)
     assert rules.penalty_due(ball, robots, {"blue": 119, "yellow": 0}, CFG) is None
-    assert rules.penalty_due(ball, robots, {"blue": 120, "yellow": 0}, CFG) == "yellow"
-    assert rules.penalty_due(ball, robots, {"yellow": 120}, CFG) == "blue"
+    assert rules.penalty_due(ball, robots, {"blue": 120, "yellow": 0}, CFG).awarded == "yellow"
+    assert rules.penalty_due(ball, robots, {"yellow": 120}, CFG).awarded == "blue"
+    assert rules.penalty_due(ball, robots, {"yellow": 120}, CFG).reason == "ball_in_area"
 
 
 def test_ball_area_team() -> None:
