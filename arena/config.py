@@ -21,6 +21,12 @@ class Mode(enum.StrEnum):
     OFFICIAL = "official"  # two 300 s halves with a side swap, free ball, penalty, goal kick
 
 
+# physical settings that may be switched off; every other number must be positive
+_MAY_BE_ZERO = frozenset(
+    {"ball_wall_restitution", "ball_wall_friction", "robot_friction", "wheel_deadzone_mps"}
+)
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class ArenaConfig:
     """Everything that decides how a match plays out, apart from the seed and the actions.
@@ -58,7 +64,7 @@ class ArenaConfig:
     ball_decel_mps2: float = 0.14
     ball_stop_speed_mps: float = 0.01
     ball_wall_restitution: float = 0.5  # rSim ball-wall bounce
-    ball_wall_friction: float = 0.1
+    ball_wall_friction: float = 0.1  # ball-wall and ball-robot
 
     # robot (rSim: 0.075 m square chassis, 0.1528 kg with wheels and casters)
     robot_size_m: float = 0.075
@@ -75,7 +81,7 @@ class ArenaConfig:
     # 0.0775 m track: the wheels slip. The yaw rate command is scaled by this measured ratio.
     spin_efficiency: float = 29.7 / (2.0 * 1.198 / 0.0775)
     robot_spin_accel_radps2: float = 300.0
-    robot_friction: float = 0.5  # rSim default surface mu
+    robot_friction: float = 0.5  # rSim's default surface mu: robot-robot and robot-wall
     wheel_deadzone_mps: float = 0.05  # rSoccer v_wheel_deadzone
 
     # rules
@@ -92,10 +98,24 @@ class ArenaConfig:
             except ValueError:
                 modes = ", ".join(m.value for m in Mode)
                 raise ValueError(f"unknown mode {self.mode!r}: expected one of {modes}") from None
-        if self.match_steps is not None and self.match_steps <= 0:
-            raise ValueError(f"match_steps must be positive, got {self.match_steps}")
-        if self.substeps <= 0 or self.dt_s <= 0:
-            raise ValueError("dt_s and substeps must be positive")
+        if self.match_steps is not None and (
+            not isinstance(self.match_steps, int) or self.match_steps <= 0
+        ):
+            raise ValueError(f"match_steps must be a positive integer, got {self.match_steps!r}")
+        if not isinstance(self.substeps, int) or self.substeps <= 0 or not self.dt_s > 0:
+            raise ValueError("dt_s and substeps must be positive (substeps an integer)")
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if field.type != "float":
+                continue
+            if not isinstance(value, int | float) or not math.isfinite(value):
+                raise ValueError(f"{field.name} must be a finite number, got {value!r}")
+            if value < 0 or (value == 0 and field.name not in _MAY_BE_ZERO):
+                raise ValueError(f"{field.name} must be positive, got {value!r}")
+        if self.ball_wall_restitution > 1:
+            raise ValueError(
+                f"ball_wall_restitution must be in [0, 1], got {self.ball_wall_restitution}"
+            )
 
     @property
     def steps_per_match(self) -> int:

@@ -93,7 +93,14 @@ class Match:
         return blue, yellow
 
     def reset(self, seed: int | None = None) -> StepResult:
-        """Start a match: a fresh physics space, placement by the mode's rules, step 0."""
+        """Start a match: a fresh physics space, placement by the mode's rules, step 0.
+
+        `seed` is None (fresh entropy) or a non-negative integer.
+        """
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
+        ):
+            raise ValueError(f"seed must be None or a non-negative integer, got {seed!r}")
         self._rng = np.random.default_rng(seed)
         self._physics = Physics(self.cfg)
         self.detector = EventDetector(self.cfg)

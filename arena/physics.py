@@ -106,7 +106,7 @@ class Physics:
             nx, ny = (by - ay) / length * r, -(bx - ax) / length * r
             seg = pymunk.Segment(static, (ax + nx, ay + ny), (bx + nx, by + ny), r)
             seg.elasticity = 1.0
-            seg.friction = 0.7
+            seg.friction = _surface_friction(self.cfg)
             seg.collision_type = WALL_TYPE
             self.space.add(seg)
 
@@ -115,7 +115,10 @@ class Physics:
         body = pymunk.Body(cfg.ball_mass_kg, pymunk.moment_for_circle(cfg.ball_mass_kg, 0, 1.0))
         shape = pymunk.Circle(body, cfg.ball_radius_m)
         shape.elasticity = cfg.ball_wall_restitution  # x wall 1.0; robots have 0 (no bounce)
-        shape.friction = cfg.ball_wall_friction / 0.7
+        # the ball's contacts (walls and robots alike) get ball_wall_friction: a 2D disc's spin
+        # is not a real ball's roll, so it is kept low
+        surface = _surface_friction(cfg)
+        shape.friction = cfg.ball_wall_friction / surface if surface > 0 else 0.0
         shape.collision_type = BALL_TYPE
         rolling = pymunk.PivotJoint(self.space.static_body, body, (0, 0), (0, 0))
         rolling.max_bias = 0.0
@@ -132,7 +135,7 @@ class Physics:
         body.position = (0.2 * index - 0.5, 0.0)
         shape = pymunk.Poly.create_box(body, (side, side))
         shape.elasticity = 0.0
-        shape.friction = 0.7
+        shape.friction = _surface_friction(cfg)
         shape.collision_type = ROBOT_TYPE
         control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         grip = pymunk.PivotJoint(control, body, (0, 0), (0, 0))
@@ -248,6 +251,12 @@ class Physics:
         self.ball.velocity = (0.0, 0.0)
         self.ball.angular_velocity = 0.0
         self._state[0, 3:6] = 0.0
+
+
+def _surface_friction(cfg: ArenaConfig) -> float:
+    """Per-shape friction of robots and walls: Chipmunk multiplies the two shapes' values, so
+    robot-robot and robot-wall contacts get cfg.robot_friction (rSim's default surface mu)."""
+    return math.sqrt(cfg.robot_friction)
 
 
 def _chipmunk_lib():

@@ -34,7 +34,7 @@ def test_config_round_trips_through_a_dict() -> None:
     ("kwargs", "message"),
     [
         ({"mode": "basketball"}, "unknown mode 'basketball'"),
-        ({"match_steps": 0}, "match_steps must be positive"),
+        ({"match_steps": 0}, "match_steps must be a positive integer"),
         ({"substeps": 0}, "dt_s and substeps must be positive"),
     ],
 )
@@ -74,3 +74,26 @@ def test_ou_noise_follows_rsoccer_parameters() -> None:
     assert samples[5000:].std() == pytest.approx(expected, rel=0.15)
     again = OrnsteinUhlenbeck(np.random.default_rng(0))
     np.testing.assert_array_equal(again.sample(), samples[0])
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("ball_mass_kg", 0.0, "ball_mass_kg must be positive"),
+        ("robot_size_m", -0.075, "robot_size_m must be positive"),
+        ("dt_s", float("nan"), "dt_s and substeps must be positive"),
+        ("ball_decel_mps2", float("inf"), "ball_decel_mps2 must be a finite number"),
+        ("robot_mass_kg", "heavy", "robot_mass_kg must be a finite number"),
+        ("ball_wall_restitution", 1.5, r"ball_wall_restitution must be in \[0, 1\]"),
+        ("substeps", 2.5, "substeps an integer"),
+        ("match_steps", 10.5, "match_steps must be a positive integer"),
+    ],
+)
+def test_bad_physical_values_are_clear_errors(field: str, value: object, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        ArenaConfig(**{field: value})
+
+
+def test_switching_off_restitution_and_friction_is_allowed() -> None:
+    cfg = ArenaConfig(ball_wall_restitution=0.0, robot_friction=0.0, ball_wall_friction=0.0)
+    assert cfg.robot_friction == 0.0

@@ -460,3 +460,9 @@ def test_match_mode_has_no_area_fouls() -> None:
     for _ in range(150):
         result = match.step(ZERO, ZERO)
         assert not of_kind(result, Penalty) and not of_kind(result, GoalKick)
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "7", True, [1, 2]])
+def test_bad_seeds_are_clear_errors(seed: object) -> None:
+    with pytest.raises(ValueError, match="seed must be None or a non-negative integer"):
+        Match().reset(seed=seed)
