@@ -15,8 +15,9 @@ platform's definitions:
 - `shot`: after a touch, the ball first heads for the opponent's goal mouth fast enough to roll
   over the goal line (v^2 / 2a exceeds the distance); at most one shot per touch.
 - `goal`, `kickoff`, `free_ball`, `penalty`, `goal_kick`, `half_time`: rules (arena/match.py).
-- `invalid_action`: a NaN or infinite action value, replaced by 0; `agent_error`: reported by
-  whoever runs the teams (an exception, a timeout) through `Match.report_agent_error`.
+- `invalid_action`: a NaN or infinite action value, replaced by 0.
+- `agent_error`, `timeout`, `forfeit`: reported by whoever runs the teams (an exception or a bad
+  output, a step over the time budget, too many faults) through `Match.report_fault`.
 """
 
 from __future__ import annotations
@@ -156,10 +157,41 @@ class AgentError(Event):
     message: str
 
 
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class Timeout(Event):
+    """The team's agent took longer than its per-step budget; its wheels were stopped."""
+
+    kind: ClassVar[str] = "timeout"
+    message: str
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class Forfeit(Event):
+    """`team` forfeited the match (too many faults); the match ended at this step."""
+
+    kind: ClassVar[str] = "forfeit"
+    message: str
+
+
 EVENT_TYPES: dict[str, type[Event]] = {
     cls.kind: cls
-    for cls in (Touch, Possession, Pass, Interception, Shot, Goal, Kickoff, FreeBall, Penalty)
-    + (GoalKick, HalfTime, InvalidAction, AgentError)
+    for cls in (
+        Touch,
+        Possession,
+        Pass,
+        Interception,
+        Shot,
+        Goal,
+        Kickoff,
+        FreeBall,
+        Penalty,
+        GoalKick,
+        HalfTime,
+        InvalidAction,
+        AgentError,
+        Timeout,
+        Forfeit,
+    )
 }
 
 

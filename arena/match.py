@@ -19,6 +19,7 @@ from arena.events import (
     AgentError,
     Event,
     EventDetector,
+    Forfeit,
     FreeBall,
     Goal,
     GoalKick,
@@ -26,6 +27,7 @@ from arena.events import (
     InvalidAction,
     Kickoff,
     Penalty,
+    Timeout,
     robot_label,
 )
 from arena.observe import action_to_wheels, observations, validate_actions
@@ -166,10 +168,21 @@ class Match:
 
     def report_agent_error(self, team: Team, message: str, robot: int | None = None) -> None:
         """Record that `team`'s agent failed; the event is emitted with the next step."""
+        self.report_fault(AgentError, team, message, robot=robot)
+
+    def report_fault(
+        self,
+        kind: type[AgentError | Timeout | Forfeit],
+        team: Team,
+        message: str,
+        *,
+        robot: int | None = None,
+    ) -> None:
+        """Record an agent fault (AgentError, Timeout or Forfeit) for the next step's events."""
         step = self._step + 1
         ball = self._state.ball if self._state is not None else np.zeros(4)
         self._pending.append(
-            AgentError(
+            kind(
                 step=step,
                 sim_time_s=step * self.cfg.dt_s,
                 team=team,
@@ -179,6 +192,10 @@ class Match:
                 message=str(message),
             )
         )
+
+    def pending_events(self) -> tuple[Event, ...]:
+        """Reported faults not yet emitted by a step (a match that ends by forfeit has them)."""
+        return tuple(self._pending)
 
     # --- internals ----------------------------------------------------------------------
     def _snapshot(self, full: np.ndarray, *, moving: bool) -> WorldState:

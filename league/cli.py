@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import time
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -64,6 +65,115 @@ def demo(
     table = Table("event", "count")
     for kind, n in sorted(counts.items()):
         table.add_row(kind, str(n))
+    console.print(table)
+
+
+@app.command("match")
+def match_command(
+    blue: Annotated[str, typer.Argument(help="built-in team name or bundle path")],
+    yellow: Annotated[str, typer.Argument(help="built-in team name or bundle path")],
+    seed: Annotated[int, typer.Option(help="match seed")] = 7,
+    steps: Annotated[int | None, typer.Option(help="match length (default: the mode's)")] = None,
+    mode: Annotated[Mode, typer.Option(help="match or official")] = Mode.MATCH,
+    step_budget_ms: Annotated[float, typer.Option(help="per-step time budget per team")] = 25.0,
+    max_faults: Annotated[int, typer.Option(help="faults before a team forfeits")] = 20,
+) -> None:
+    """Play one match between two teams and print the score and the teams' statistics."""
+    from agents.manifest import BundleError
+    from agents.play import play_match, team_summary
+    from agents.registry import make_team
+
+    if steps is not None and steps <= 0:
+        raise typer.BadParameter("steps must be positive", param_hint="--steps")
+    if seed < 0:
+        raise typer.BadParameter("seed must be non-negative", param_hint="--seed")
+    teams = {}
+    for side, spec in (("blue", blue), ("yellow", yellow)):
+        try:
+            teams[side] = make_team(spec)
+        except (BundleError, ValueError) as err:
+            console.print(f"[red]cannot load {side} team {spec!r}:[/] {err}")
+            raise typer.Exit(2) from None
+    try:
+        report = play_match(
+            teams["blue"],
+            teams["yellow"],
+            cfg=ArenaConfig(mode=mode, match_steps=steps),
+            seed=seed,
+            step_budget_s=step_budget_ms / 1e3,
+            max_faults=max_faults,
+        )
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+    ended = "full time" if report.ended == "full_time" else f"{report.forfeited} forfeited"
+    console.print(
+        f"[blue]{blue}[/] {report.score[0]} - {report.score[1]} [yellow]{yellow}[/]  "
+        f"({mode.value}, seed {seed}, {report.steps} steps, {ended}, {report.wall_s:.1f} s)"
+    )
+    summary = team_summary(report)
+    table = Table("", f"blue ({blue})", f"yellow ({yellow})")
+    for key in ("goals", "possession", "passes", "interceptions", "shots", "touches", "faults"):
+        b, y = summary["blue"][key], summary["yellow"][key]
+        cell = (lambda v: f"{v:.0%}") if key == "possession" else (lambda v: str(int(v)))
+        table.add_row(key, cell(b), cell(y))
+    console.print(table)
+
+
+agents_app = typer.Typer(help="Agent bundles: validate, pack, list.", no_args_is_help=True)
+app.add_typer(agents_app, name="agents")
+
+
+@agents_app.command("validate")
+def agents_validate(path: Annotated[Path, typer.Argument(help="bundle directory or .zip")]) -> None:
+    """Check a bundle completely (files, manifest, weights, a 50-step smoke run)."""
+    from agents.bundle import validate_bundle
+    from agents.manifest import BundleError
+
+    try:
+        bundle = validate_bundle(path)
+    except BundleError as err:
+        console.print(f"[red]invalid ({type(err).__name__}):[/] {err}")
+        raise typer.Exit(1) from None
+    m = bundle.manifest
+    console.print(f"[green]valid[/] {m.name} {m.version} ({m.kind}) by {m.author}")
+    console.print(f"sha256 {bundle.sha256}")
+
+
+@agents_app.command("pack")
+def agents_pack(
+    directory: Annotated[Path, typer.Argument(help="bundle directory")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="the .zip to write")],
+) -> None:
+    """Validate a bundle directory and pack it into a deterministic .zip."""
+    from agents.bundle import pack_bundle
+    from agents.manifest import BundleError
+
+    try:
+        bundle = pack_bundle(directory, out)
+    except BundleError as err:
+        console.print(f"[red]not packed ({type(err).__name__}):[/] {err}")
+        raise typer.Exit(1) from None
+    console.print(f"packed {bundle.manifest.name} {bundle.manifest.version} -> {out}")
+    console.print(f"sha256 {bundle.sha256}")
+
+
+@agents_app.command("list")
+def agents_list() -> None:
+    """The built-in teams and the bundles shipped with vsss-league."""
+    from agents.bundle import load_bundle
+    from agents.manifest import BundleError
+    from agents.registry import BUILTINS, shipped_bundles
+
+    table = Table("name", "kind", "source", "description")
+    for name, (_, description) in sorted(BUILTINS.items()):
+        table.add_row(name, "built-in", "", description)
+    for path in shipped_bundles():
+        try:
+            m = load_bundle(path).manifest
+        except BundleError as err:
+            table.add_row(path.name, "?", str(path), f"[red]invalid: {err}[/]")
+            continue
+        table.add_row(m.name, m.kind, str(path), m.description)
     console.print(table)
 
 
