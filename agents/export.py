@@ -1,0 +1,260 @@
+"""Export helpers for the trainers: a torch actor to an `mlp` or an `onnx` bundle.
+
+torch is imported inside the functions, so that loading bundles never needs it. Each export
+writes the weights and agent.toml, then runs the kind's own check on what it wrote, so that a
+bundle that exports is a bundle that loads.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.manifest import MANIFEST_NAME, Manifest
+from agents.nets import mlp_tensor_shapes
+from arena.observe import ACTION_SHAPE, OBS_SIZE
+
+N_ROBOTS, N_ACTIONS = ACTION_SHAPE
+MLP_WEIGHTS = "actor.safetensors"
+ONNX_MODEL = "policy.onnx"
+
+
+def _refuse_non_empty(out_dir: str | Path, overwrite: bool) -> Path:
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out} exists and is not a directory")
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise FileExistsError(f"{out} is not empty: pass overwrite=True to write into it")
+    return out
+
+
+def _manifest(
+    kind: str,
+    architecture: dict[str, Any],
+    *,
+    name: str,
+    version: str,
+    author: str,
+    description: str,
+    training: Mapping[str, Any] | None,
+) -> Manifest:
+    """The validated manifest (pydantic's ValidationError is a ValueError)."""
+    return Manifest(
+        name=name,
+        version=version,
+        author=author,
+        description=description,
+        kind=kind,  # type: ignore[arg-type]
+        architecture=architecture,
+        training=dict(training or {}),
+    )
+
+
+def _write_bundle(out: Path, manifest: Manifest, files: dict[str, bytes]) -> Path:
+    """Write agent.toml and the files, then check them with the kind's handler."""
+    import tomli_w
+
+    from agents.kinds import get_handler
+
+    try:
+        toml = tomli_w.dumps(manifest.model_dump(mode="json")).encode("utf-8")
+    except TypeError as err:
+        raise ValueError(f"training provenance must be TOML-serialisable: {err}") from None
+    get_handler(manifest.kind).check(manifest, files)  # before writing: never a broken bundle
+    out.mkdir(parents=True, exist_ok=True)
+    for rel, data in files.items():
+        (out / rel).write_bytes(data)
+    (out / MANIFEST_NAME).write_bytes(toml)
+    return out
+
+
+# --- mlp -----------------------------------------------------------------------------------
+
+
+def _flatten(module: Any) -> list[Any]:
+    import torch
+
+    if isinstance(module, torch.nn.Sequential):
+        return [leaf for child in module for leaf in _flatten(child)]
+    return [module]
+
+
+def _parse_actor(actor: Any) -> tuple[list[int], str, list[tuple[np.ndarray, np.ndarray]]]:
+    """(hidden sizes, activation, [(weight (out, in), bias (out,)) per Linear]) of a
+    Sequential Linear, act, ..., Linear(..., 2), Tanh."""
+    import torch
+
+    expected = (
+        "a torch.nn.Sequential of Linear layers with ReLU or Tanh between them, starting at "
+        f"Linear({OBS_SIZE}, ...) and ending in Linear(..., {N_ACTIONS}) + Tanh"
+    )
+    if not isinstance(actor, torch.nn.Sequential):
+        raise ValueError(f"the actor must be {expected}, got {type(actor).__name__}")
+    mods = _flatten(actor)
+    structure = " -> ".join(type(m).__name__ for m in mods)
+    acts = {torch.nn.ReLU: "relu", torch.nn.Tanh: "tanh"}
+    linears, between = mods[0::2], mods[1::2]
+    ok = (
+        len(mods) >= 4
+        and len(mods) % 2 == 0
+        and all(type(m) is torch.nn.Linear for m in linears)
+        and all(type(m) in acts for m in between)
+        and type(mods[-1]) is torch.nn.Tanh
+        and len({type(m) for m in between[:-1]}) == 1
+    )
+    if not ok:
+        raise ValueError(
+            f"the actor must be {expected} (one activation throughout), got {structure}"
+        )
+    sizes = [linears[0].in_features] + [m.out_features for m in linears]
+    if sizes[0] != OBS_SIZE or sizes[-1] != N_ACTIONS:
+        raise ValueError(
+            f"the actor must map {OBS_SIZE} observations to {N_ACTIONS} actions, "
+            f"got {sizes[0]} -> {sizes[-1]}"
+        )
+    if any(a.out_features != b.in_features for a, b in zip(linears[:-1], linears[1:], strict=True)):
+        raise ValueError(f"the actor's Linear layer sizes do not chain: {structure}")
+    layers = []
+    with torch.no_grad():
+        for lin in linears:
+            w = lin.weight.detach().to("cpu", torch.float32).contiguous().numpy().copy()
+            b = (
+                lin.bias.detach().to("cpu", torch.float32).contiguous().numpy().copy()
+                if lin.bias is not None
+                else np.zeros(lin.out_features, dtype=np.float32)
+            )
+            layers.append((w, b))
+    return sizes[1:-1], acts[type(between[0])], layers
+
+
+def export_mlp_bundle(
+    actor: Any,
+    out_dir: str | Path,
+    *,
+    name: str,
+    version: str,
+    author: str,
+    description: str = "",
+    training: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write an `mlp` bundle (actor.safetensors + agent.toml) from a torch actor.
+
+    Args:
+        actor: A torch.nn.Sequential of Linear and ReLU/Tanh layers, Linear(40, ...) first and
+            Linear(..., 2) + Tanh last, shared by the three robots; or a sequence of three
+            such Sequentials (same sizes and activation), one per robot.
+        out_dir: The bundle directory; created if missing, refused if not empty unless
+            `overwrite` (then only the bundle's own files are replaced).
+        name, version, author, description: The manifest's fields.
+        training: Training provenance for agent.toml (a TOML-serialisable table).
+
+    Returns:
+        The bundle directory.
+
+    Raises:
+        ValueError: An unsupported module structure or invalid manifest fields.
+        FileExistsError: out_dir is not empty and overwrite is False.
+    """
+    import torch
+    from safetensors.numpy import save
+
+    if isinstance(actor, torch.nn.Sequential) or not isinstance(
+        actor, Sequence | torch.nn.ModuleList
+    ):
+        actors, shared = [actor], True
+    else:
+        actors, shared = list(actor), False
+        if len(actors) != N_ROBOTS:
+            raise ValueError(f"per-robot export needs {N_ROBOTS} actors, got {len(actors)}")
+    parsed = [_parse_actor(a) for a in actors]
+    hidden, activation, _ = parsed[0]
+    if any((h, act) != (hidden, activation) for h, act, _ in parsed):
+        found = ", ".join(f"{h} {act}" for h, act, _ in parsed)
+        raise ValueError(f"per-robot actors must share hidden sizes and activation, got {found}")
+    tensors: dict[str, np.ndarray] = {}
+    for k, (_, _, layers) in enumerate(parsed):
+        prefix = "" if shared else f"robot{k}."
+        for i, (w, b) in enumerate(layers):
+            tensors[f"{prefix}layers.{i}.weight"] = w
+            tensors[f"{prefix}layers.{i}.bias"] = b
+        expected = mlp_tensor_shapes(hidden, prefix)
+        assert all(tensors[n].shape == s for n, s in expected.items())
+    architecture = {
+        "hidden": hidden,
+        "activation": activation,
+        "shared": shared,
+        "weights": MLP_WEIGHTS,
+    }
+    manifest = _manifest(
+        "mlp",
+        architecture,
+        name=name,
+        version=version,
+        author=author,
+        description=description,
+        training=training,
+    )
+    out = _refuse_non_empty(out_dir, overwrite)
+    return _write_bundle(out, manifest, {MLP_WEIGHTS: save(tensors)})
+
+
+# --- onnx ----------------------------------------------------------------------------------
+
+
+def export_onnx_bundle(
+    actor: Any,
+    out_dir: str | Path,
+    *,
+    name: str,
+    version: str,
+    author: str,
+    description: str = "",
+    training: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write an `onnx` bundle (policy.onnx + agent.toml) from any torch module mapping
+    (n, 40) float32 observations to (n, 2) actions.
+
+    Uses the TorchScript exporter (opset 17, a dynamic batch axis, input "obs", output
+    "actions"). Raises ValueError for invalid manifest fields and FileExistsError for a
+    non-empty out_dir without `overwrite`; an actor the exporter cannot trace raises the
+    exporter's error, and one whose graph does not load an OnnxModelError.
+    """
+    import io
+
+    import torch
+
+    manifest = _manifest(
+        "onnx",
+        {"model": ONNX_MODEL},
+        name=name,
+        version=version,
+        author=author,
+        description=description,
+        training=training,
+    )
+    out = _refuse_non_empty(out_dir, overwrite)
+    buf = io.BytesIO()
+    was_training = getattr(actor, "training", False)
+    actor.eval()
+    try:
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.onnx.export(
+                actor,
+                (torch.zeros(N_ROBOTS, OBS_SIZE, dtype=torch.float32),),
+                buf,
+                dynamo=False,
+                input_names=["obs"],
+                output_names=["actions"],
+                dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}},
+                opset_version=17,
+            )
+    finally:
+        actor.train(was_training)
+    return _write_bundle(out, manifest, {ONNX_MODEL: buf.getvalue()})

@@ -1,0 +1,240 @@
+"""ScriptedTeam: the keeper blocks, the attacker pushes toward the opponent goal, both frames
+work, actions are valid, no own goals, stuck robots get free, and it beats random."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.base import RandomTeam, StillTeam, Team, observe_team
+from agents.registry import make_builtin
+from agents.scripted import ScriptedTeam
+from agents.scripted.control import StuckGuard
+from arena.config import ArenaConfig, Mode
+from arena.events import Goal
+from arena.match import Match, StepResult
+from arena.state import Team as Side
+from arena.state import other_team
+
+ZERO = np.zeros((3, 2), dtype=np.float32)
+# team-frame poses of the robots a scene does not care about: clear of the ball paths used
+KEEPER = (-0.70, 0.0, math.pi / 2)
+PARKED_OWN = [(-0.30, -0.55, 0.0), (0.05, -0.55, 0.0)]
+PARKED_OPP = [(0.70, 0.0, math.pi / 2), (0.40, -0.55, math.pi), (0.40, 0.55, math.pi)]  # ours
+
+
+def to_world(side: Side, x: float, y: float, theta: float = 0.0) -> tuple[float, float, float]:
+    """A team-frame pose in world coordinates (yellow attacks -x in match mode)."""
+    if side == "blue":
+        return x, y, theta
+    return -x, y, math.pi - theta
+
+
+def to_team(side: Side, x: float, y: float) -> tuple[float, float]:
+    return (x, y) if side == "blue" else (-x, y)
+
+
+def scene(side: Side, ball_xy, ball_v=(0.0, 0.0), own=None, opp=None) -> tuple[Match, StepResult]:
+    """A match with the ball and all robots (own, then opponents) placed in `side`'s frame;
+    the returned result has settled velocities (the bodies were placed, then two idle steps
+    were taken)."""
+    match = Match(ArenaConfig(mode=Mode.MATCH, match_steps=100_000))
+    match.reset(seed=0)
+    own = own or [KEEPER, *PARKED_OWN]
+    opp = opp or PARKED_OPP
+    rows = [to_world(side, *p) for p in own], [to_world(side, *p) for p in opp]
+    blue, yellow = rows if side == "blue" else rows[::-1]
+    bx, by = to_team(side, *ball_xy)
+    vx, vy = to_team(side, *ball_v)
+    match._physics.place(np.array([bx, by]), np.array(blue + yellow), ball_v=np.array([vx, vy]))
+    match.detector.restart()
+    # the first step's finite-difference velocities span the teleport; the second's are true
+    for _ in range(2):
+        result = match.step(ZERO, ZERO)
+    return match, result
+
+
+def play(match: Match, result: StepResult, side: Side, team: Team, steps: int, opponent=None):
+    """Step `team` as `side` against `opponent` (still by default); yields each result."""
+    opponent = opponent or StillTeam()
+    for _ in range(steps):
+        ours = team.act(observe_team(result, side, privileged=True))
+        theirs = opponent.act(observe_team(result, other_team(side), privileged=False))
+        blue, yellow = (ours, theirs) if side == "blue" else (theirs, ours)
+        result = match.step(blue, yellow)
+        yield result
+
+
+def team_state(result: StepResult, side: Side):
+    return result.state.in_frame(side)
+
+
+def goals_against(result: StepResult, side: Side) -> int:
+    return sum(isinstance(e, Goal) and e.team != side for e in result.events)
+
+
+SIDES = ["blue", "yellow"]
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_keeper_blocks_a_ball_rolling_toward_its_goal(side: Side) -> None:
+    # the ball would cross the goal line at y ~ +0.09; the keeper starts at y = -0.12
+    own = [(-0.70, -0.12, math.pi / 2), (-0.10, -0.55, 0.0), (0.20, -0.55, 0.0)]
+    match, first = scene(side, (-0.20, 0.25), (-0.9, -0.27), own=own)
+    assert team_state(first, side).ball[2] < -0.5  # the ball is really heading for goal
+    team = ScriptedTeam()
+    keeper_ys, conceded = [], 0
+    for result in play(match, first, side, team, 60):
+        state = team_state(result, side)
+        keeper_ys.append(float(state.robots[0, 1]))
+        conceded += goals_against(result, side)
+    assert conceded == 0
+    assert max(keeper_ys) > 0.0  # it moved across to block
+    assert team_state(result, side).ball[0] > -0.75
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_still_keeper_would_concede_the_same_ball(side: Side) -> None:
+    """The scene of the test above is a real threat: a keeper that stays put concedes."""
+    own = [(-0.70, -0.12, math.pi / 2), (-0.10, -0.55, 0.0), (0.20, -0.55, 0.0)]
+    match, first = scene(side, (-0.20, 0.25), (-0.9, -0.27), own=own)
+    assert sum(goals_against(r, side) for r in play(match, first, side, StillTeam(), 60)) == 1
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_attacker_goes_round_the_ball_and_pushes_it_forward(side: Side) -> None:
+    # the attacker starts on the wrong side of the ball (between it and the opponent goal)
+    own = [KEEPER, (-0.40, -0.45, 0.0), (0.30, 0.10, math.pi)]
+    match, first = scene(side, (0.0, 0.20), own=own)
+    team = ScriptedTeam()
+    xs = [float(team_state(first, side).ball[0])]
+    for result in play(match, first, side, team, 100):  # 2.5 s
+        xs.append(float(team_state(result, side).ball[0]))
+        if result.goal is not None:
+            break
+    assert min(xs) > -0.03  # never pushed back toward its own goal
+    assert max(xs) > 0.30 or result.goal == side
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_attacker_behind_the_ball_scores(side: Side) -> None:
+    own = [KEEPER, (-0.40, -0.45, 0.0), (-0.20, -0.10, 0.0)]
+    match, first = scene(side, (0.10, 0.0), own=own)
+    goals = [r.goal for r in play(match, first, side, ScriptedTeam(), 160) if r.goal]
+    assert goals[:1] == [side]
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_mirrored_scenes_play_the_same(side: Side) -> None:
+    """The team acts on its own frame only: the same scene as blue and as yellow gives the
+    same team-frame trajectory."""
+    own = [KEEPER, (-0.40, -0.45, 0.0), (0.30, 0.10, math.pi)]
+    paths = {}
+    for s in SIDES:
+        match, first = scene(s, (0.0, 0.20), own=own)
+        paths[s] = np.array(
+            [team_state(r, s).ball[:2] for r in play(match, first, s, ScriptedTeam(), 40)]
+        )
+    np.testing.assert_allclose(paths["blue"], paths["yellow"], atol=0.02)
+
+
+def test_actions_are_valid_and_deterministic() -> None:
+    runs = []
+    for _ in range(2):
+        match = Match(ArenaConfig(mode=Mode.MATCH, match_steps=300))
+        result = match.reset(seed=3)
+        team, rnd = ScriptedTeam(), RandomTeam()
+        team.reset(3)
+        rnd.reset(3)
+        actions = []
+        while not result.done:
+            a = team.act(observe_team(result, "yellow", privileged=True))
+            assert a.shape == (3, 2) and a.dtype == np.float32
+            assert np.isfinite(a).all() and np.abs(a).max() <= 1.0
+            actions.append(a)
+            result = match.step(rnd.act(observe_team(result, "blue", privileged=False)), a)
+        runs.append(np.array(actions))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_registry_builds_the_scripted_team() -> None:
+    team = make_builtin("scripted")
+    assert isinstance(team, ScriptedTeam) and team.privileged and team.name == "scripted"
+
+
+def play_vs_random(seed: int, steps: int | None = None) -> tuple[int, int, int]:
+    """(scripted goals, random goals, own goals by scripted); scripted is blue on even seeds."""
+    side: Side = "blue" if seed % 2 == 0 else "yellow"
+    match = Match(ArenaConfig(mode=Mode.MATCH, match_steps=steps))
+    result = match.reset(seed=seed)
+    team, rnd = ScriptedTeam(), RandomTeam()
+    team.reset(seed)
+    rnd.reset(seed)
+    own_goals = 0
+    while not result.done:
+        ours = team.act(observe_team(result, side, privileged=True))
+        theirs = rnd.act(observe_team(result, other_team(side), privileged=False))
+        result = match.step(*((ours, theirs) if side == "blue" else (theirs, ours)))
+        own_goals += sum(
+            isinstance(e, Goal) and e.own_goal and e.team != side for e in result.events
+        )
+    score = result.score if side == "blue" else result.score[::-1]
+    return score[0], score[1], own_goals
+
+
+def test_no_own_goals_in_short_matches_against_random() -> None:
+    results = [play_vs_random(seed, steps=800) for seed in range(6)]
+    assert sum(own for _, _, own in results) == 0
+    assert sum(ours for ours, _, _ in results) > sum(theirs for _, theirs, _ in results)
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_gets_unstuck_from_a_robot_in_its_way(side: Side) -> None:
+    # the attacker heads for the ball straight through a still opponent it cannot push away
+    own = [KEEPER, (-0.40, -0.45, 0.0), (-0.30, 0.0, 0.0)]
+    opp = [(0.70, 0.0, math.pi / 2), (-0.215, 0.0, 0.0), (0.40, 0.55, math.pi)]
+    match, first = scene(side, (0.25, 0.0), own=own, opp=opp)
+    team = ScriptedTeam()
+    escaped, best_x = False, -1.0
+    for result in play(match, first, side, team, 80):  # 2 s
+        if result.goal is not None:  # it got round and scored: the kickoff moves everyone
+            break
+        escaped |= team._guards[2].escaping
+        best_x = max(best_x, float(team_state(result, side).robots[2, 0]))
+    assert escaped
+    assert best_x > -0.10 or result.goal == side  # it got past the blocker
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_moves_out_of_a_corner(side: Side) -> None:
+    own = [KEEPER, (-0.40, -0.45, 0.0), (-0.62, 0.62, 3 * math.pi / 4)]  # facing the corner
+    match, first = scene(side, (0.0, -0.2), own=own)
+    start = team_state(first, side).robots[2, :2].copy()
+    *_, last = play(match, first, side, ScriptedTeam(), 80)
+    assert np.hypot(*(team_state(last, side).robots[2, :2] - start)) > 0.15
+
+
+def test_stuck_guard_backs_off_a_robot_that_does_not_move() -> None:
+    guard = StuckGuard(window=20, escape_steps=12)
+    robot = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    out = [guard.filter(robot, (0.8, 0.8)) for _ in range(20)]
+    assert out[:19] == [(0.8, 0.8)] * 19
+    assert sum(out[19]) < 0  # backs away from where it was pushing
+    assert all(guard.filter(robot, (0.8, 0.8)) == out[19] for _ in range(12))
+    assert guard.filter(robot, (0.8, 0.8)) == (0.8, 0.8)  # back to the plan
+    moving = StuckGuard()
+    assert all(
+        moving.filter([0.01 * i, 0.0, 0.0, 0.0, 0.0, 0.0], (0.8, 0.8)) == (0.8, 0.8)
+        for i in range(60)
+    )
+
+
+@pytest.mark.slow
+def test_beats_random_by_more_than_three_goals() -> None:
+    results = [play_vs_random(seed) for seed in range(10)]
+    diffs = [ours - theirs for ours, theirs, _ in results]
+    assert sum(d > 0 for d in diffs) >= 9
+    assert np.mean(diffs) > 3.0
+    assert sum(own for _, _, own in results) == 0
