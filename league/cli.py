@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import collections
-import time
 from pathlib import Path
 from typing import Annotated
 
@@ -32,36 +31,30 @@ def demo(
         int | None, typer.Option(help="match length in steps (default: the mode's)")
     ] = None,
 ) -> None:
-    """Play one match, a chaser team (blue) against Ornstein-Uhlenbeck noise (yellow)."""
-    from agents.simple import ChaserTeam, RandomTeam
-    from arena.match import Match
+    """Play one match, the scripted team (blue) against Ornstein-Uhlenbeck noise (yellow)."""
+    from agents.play import play_match
+    from agents.registry import make_builtin
 
     if steps is not None and steps <= 0:
         raise typer.BadParameter("steps must be positive", param_hint="--steps")
+    if seed < 0:
+        raise typer.BadParameter("seed must be non-negative", param_hint="--seed")
     cfg = ArenaConfig(mode=mode, match_steps=steps)
-    match = Match(cfg)
-    blue, yellow = ChaserTeam(), RandomTeam(seed)
-    result = match.reset(seed=seed)
-    counts: collections.Counter[str] = collections.Counter(e.kind for e in result.events)
-    started = time.perf_counter()
-    while not result.done:
-        result = match.step(blue.act(result.state, "blue"), yellow.act(result.state, "yellow"))
-        counts.update(e.kind for e in result.events)
-    wall_s = time.perf_counter() - started
-    state = result.state
-    blue_steps, yellow_steps = match.possession_steps
+    report = play_match(make_builtin("scripted"), make_builtin("random"), cfg=cfg, seed=seed)
     console.print(
-        f"[bold]{mode.value}[/] seed {seed}: {state.step} steps "
-        f"({state.sim_time_s:.1f} s simulated, {wall_s:.2f} s wall)"
+        f"[bold]{mode.value}[/] seed {seed}: {report.steps} steps "
+        f"({report.steps * cfg.dt_s:.1f} s simulated, {report.wall_s:.2f} s wall)"
     )
     console.print(
-        f"score  [blue]blue (chaser)[/] {state.score[0]} - {state.score[1]} "
-        f"[yellow]yellow (random)[/]"
+        f"score  [blue]blue (scripted)[/] {report.score[0]} - {report.score[1]} "
+        "[yellow]yellow (random)[/]"
     )
+    blue_steps, yellow_steps = report.possession_steps
     console.print(
-        f"possession (clock time)  blue {blue_steps / state.step:.0%}  "
-        f"yellow {yellow_steps / state.step:.0%}"
+        f"possession (clock time)  blue {blue_steps / report.steps:.0%}  "
+        f"yellow {yellow_steps / report.steps:.0%}"
     )
+    counts = collections.Counter(e.kind for e in report.events)
     table = Table("event", "count")
     for kind, n in sorted(counts.items()):
         table.add_row(kind, str(n))
