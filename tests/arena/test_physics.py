@@ -390,18 +390,23 @@ def check_random_play(out: dict) -> None:
     assert in_field_or_goal(out["balls"]).all()
     assert in_field_or_goal(out["robots"], tol=0.005).all()
     # no tunnelling: the ball stays a radius clear of every wall face and a robot's centre half
-    # a side clear (a square's faces are at least that far from its centre), less 5 mm: a robot
-    # driving at full force squeezes the ball (or another robot) into a wall, and Chipmunk's
-    # soft contacts let it sink a few mm. A tunnel would show as a clearance below zero.
+    # a side clear (a square's faces are at least that far from its centre). As between robots
+    # (below), Chipmunk finds a contact after moving the bodies, so a ball struck at up to
+    # ~2.4 m/s sinks up to 12 mm into a wall at the end of that substep; the next substeps push
+    # it out. So: at most 12 mm at an impact, and never over 5 mm for two steps running (a ball
+    # squeezed into a wall by a robot at full drive). A tunnel shows as a clearance below zero.
     ball_clear = wall_clearance_m(out["balls"])
     robot_clear = wall_clearance_m(out["robots"])
+    ball_lasting = np.maximum(ball_clear[1:], ball_clear[:-1])  # the larger of two steps
     print(
-        f"random play: ball clearance {ball_clear.min():.5f} (radius {BALL_R}), robot "
-        f"clearance {robot_clear.min():.5f} (half side {HALF_SIDE}), max robot overlap "
-        f"{out['overlap'] * 1e3:.3f} mm (over two steps {out['lasting_overlap'] * 1e3:.3f} mm), "
-        f"score {out['score']}, events {out['kinds']}"
+        f"random play: ball clearance {ball_clear.min():.5f} (over two steps "
+        f"{ball_lasting.min():.5f}; radius {BALL_R}), robot clearance {robot_clear.min():.5f} "
+        f"(half side {HALF_SIDE}), max robot overlap {out['overlap'] * 1e3:.3f} mm (over two "
+        f"steps {out['lasting_overlap'] * 1e3:.3f} mm), score {out['score']}, "
+        f"events {out['kinds']}"
     )
-    assert ball_clear.min() > BALL_R - 0.005, ball_clear.min()
+    assert ball_clear.min() > BALL_R - 0.012, ball_clear.min()
+    assert ball_lasting.min() > BALL_R - 0.005, ball_lasting.min()
     assert robot_clear.min() > HALF_SIDE - 0.005, robot_clear.min()
     # the run exercised the rules: goals with kickoffs, and free balls
     kinds = out["kinds"]
