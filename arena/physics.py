@@ -92,6 +92,8 @@ class Physics:
         pos, ang = layout[pb.BodyFields.POSITION][0], layout[pb.BodyFields.ANGLE][0]
         vel, angvel = layout[pb.BodyFields.VELOCITY][0], layout[pb.BodyFields.ANGULAR_VELOCITY][0]
         self._state_index = (dyn_rows[:, None], np.array([pos, pos + 1, ang, vel, vel + 1, angvel]))
+        # the drive reads the robots' poses and body velocities straight from the last read
+        self._drive_index = (dyn_rows[1:, None], np.array([pos, pos + 1, ang, vel, vel + 1]))
         self._drive = _DriveCalls(self.controls, self.grips, self.slides)
         self.read()
 
@@ -187,8 +189,7 @@ class Physics:
         pb.get_space_bodies(self.space, _FIELDS, self._read_buf)
         raw = np.frombuffer(self._read_buf.float_buf(), dtype=np.float64)
         self._raw = raw.reshape(-1, self._stride)
-        self._state = self._raw[self._state_index]
-        return self._state
+        return self._raw[self._state_index]  # a new array: the caller may keep or change it
 
     def step(self, wheel_mps: np.ndarray) -> None:
         """Advance one env step with (6, 2) [left, right] wheel rim speeds (world robot order).
@@ -214,7 +215,7 @@ class Physics:
         set_anchor, set_groove_a, set_groove_b = d.anchor, d.groove_a, d.groove_b
         # six robots: plain floats and direct C calls beat numpy calls on tiny arrays
         for (body, grip, slide), (left, right), robot in zip(
-            d.robots, wheel_mps.tolist(), self._state[1:].tolist(), strict=True
+            d.robots, wheel_mps.tolist(), self._raw[self._drive_index].tolist(), strict=True
         ):
             speed = 0.5 * (left + right)
             omega = (right - left) * turn
@@ -250,7 +251,6 @@ class Physics:
         """Zero the ball's velocity (rSim does this below 0.01 m/s)."""
         self.ball.velocity = (0.0, 0.0)
         self.ball.angular_velocity = 0.0
-        self._state[0, 3:6] = 0.0
 
 
 def _surface_friction(cfg: ArenaConfig) -> float:
