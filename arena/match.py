@@ -75,6 +75,7 @@ class Match:
 
     def __init__(self, cfg: ArenaConfig | None = None) -> None:
         self.cfg = cfg or ArenaConfig()
+        self._length = self.cfg.steps_per_match  # a property: read once, not every step
         self._physics: Physics | None = None
         self._state: WorldState | None = None
         self._pending: list[Event] = []
@@ -127,7 +128,7 @@ class Match:
         """Advance 0.025 s with each team's (3, 2) wheel actions in its own frame."""
         if self._physics is None or self._state is None:
             raise RuntimeError("call reset() before step()")
-        if self._step >= self.cfg.steps_per_match:
+        if self._step >= self._length:
             raise RuntimeError("the match is over: call reset() to start a new one")
         blue = validate_actions(blue_actions, "blue")
         yellow = validate_actions(yellow_actions, "yellow")
@@ -158,9 +159,9 @@ class Match:
             state = dataclasses.replace(state, score=(self._score[0], self._score[1]))
         self._state = state
         terminated = goal is not None and self.cfg.mode is Mode.RSOCCER
-        truncated = self._step >= self.cfg.steps_per_match
+        truncated = self._step >= self._length
         if terminated:
-            self._step = self.cfg.steps_per_match  # the episode is over
+            self._step = self._length  # the episode is over
         obs_blue, obs_yellow = observations(state)
         return StepResult(
             state, obs_blue, obs_yellow, tuple(events), wheels, goal, terminated, truncated
