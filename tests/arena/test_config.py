@@ -97,3 +97,20 @@ def test_bad_physical_values_are_clear_errors(field: str, value: object, message
 def test_switching_off_restitution_and_friction_is_allowed() -> None:
     cfg = ArenaConfig(ball_wall_restitution=0.0, robot_friction=0.0, ball_wall_friction=0.0)
     assert cfg.robot_friction == 0.0
+
+
+def test_record_views_of_the_state() -> None:
+    robots = np.arange(36, dtype=float).reshape(6, 6) / 40.0
+    state = WorldState(
+        step=1, sim_time_s=0.025, ball=np.array([0.3, -0.4, 0.0, 0.5]), robots=robots
+    )
+    ball = state.ball_state
+    assert (ball.x, ball.y, ball.vy) == (0.3, -0.4, 0.5) and ball.speed_mps == 0.5
+    robot = state.robot("yellow", 1)
+    assert (robot.team, robot.robot_id) == ("yellow", 1)
+    assert (robot.x, robot.omega_radps) == (robots[4, 0], robots[4, 5])
+    np.testing.assert_array_equal(state.team_robots("yellow"), robots[3:])
+    with pytest.raises(ValueError, match="robot_id must be 0..2"):
+        state.robot("blue", 3)
+    with pytest.raises(ValueError, match="unknown team 'red'"):
+        state.robot("red", 0)  # type: ignore[arg-type]
