@@ -272,7 +272,7 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
     return Bundle(manifest, view, content_hash(files), Path(path).absolute())
 
 
-def _build(bundle: Bundle) -> Team:
+def build_team(bundle: Bundle) -> Team:
     """The bundle's Team, named after its manifest."""
     manifest = bundle.manifest
     team = _handler(manifest.kind).build(manifest, bundle.files)
@@ -312,7 +312,7 @@ class _NamedTeam:
 
 def load_team(path: str | os.PathLike[str]) -> Team:
     """Load a bundle and build its Team (not smoke tested: see `validate_bundle`)."""
-    return _build(load_bundle(path))
+    return build_team(load_bundle(path))
 
 
 def _problem(out: object, shape: tuple[int, ...]) -> str | None:
@@ -388,7 +388,7 @@ def smoke_test(team: Team, *, steps: int = SMOKE_STEPS, seed: int = 0) -> None:
 def validate_bundle(path: str | os.PathLike[str]) -> Bundle:
     """Load a bundle, build its Team and smoke test it; returns the Bundle."""
     bundle = load_bundle(path)
-    smoke_test(_build(bundle))
+    smoke_test(build_team(bundle))
     return bundle
 
 

@@ -14,17 +14,19 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
 
-from agents.base import Team, observe_team
+from agents.base import Team, TeamObservation, observe_team
 from arena.config import ArenaConfig
 from arena.events import AgentError, Event, Forfeit, Timeout
 from arena.match import Match, StepResult
 from arena.observe import ACTION_SHAPE
 from arena.state import TEAMS
 from arena.state import Team as Side
+from arena.trajectory import Trajectory, TrajectoryRecorder
 
 DEFAULT_STEP_BUDGET_S = 0.025
 DEFAULT_MAX_FAULTS = 20
@@ -45,7 +47,8 @@ class MatchReport:
     events: tuple[Event, ...]
     faults: dict[str, int]
     possession_steps: tuple[int, int]
-    wall_s: float
+    wall_s: float  # of the whole lockstep batch the match was played in
+    trajectory: Trajectory | None = None
 
     @property
     def winner(self) -> Side | None:
@@ -58,6 +61,15 @@ class MatchReport:
         return "blue" if blue > yellow else "yellow"
 
 
+@dataclasses.dataclass(frozen=True, slots=True)
+class Fixture:
+    """One match of a lockstep batch: indices into the batch's team list, and the seed."""
+
+    blue: int
+    yellow: int
+    seed: int
+
+
 def play_match(
     blue: Team,
     yellow: Team,
@@ -66,79 +78,187 @@ def play_match(
     seed: int = 0,
     step_budget_s: float = DEFAULT_STEP_BUDGET_S,
     max_faults: int = DEFAULT_MAX_FAULTS,
+    record: bool = False,
 ) -> MatchReport:
     """Play a whole match (the mode's length) and return its report."""
+    (report,) = play_matches(
+        [blue, yellow],
+        [Fixture(0, 1, seed)],
+        cfg=cfg,
+        step_budget_s=step_budget_s,
+        max_faults=max_faults,
+        record=record,
+    )
+    return report
+
+
+class _Seat:
+    """A team's place in one match of the batch."""
+
+    __slots__ = ("match", "side")
+
+    def __init__(self, match: int, side: Side) -> None:
+        self.match, self.side = match, side
+
+
+def play_matches(
+    teams: Sequence[Team],
+    fixtures: Sequence[Fixture],
+    *,
+    cfg: ArenaConfig | None = None,
+    step_budget_s: float = DEFAULT_STEP_BUDGET_S,
+    max_faults: int = DEFAULT_MAX_FAULTS,
+    record: bool = False,
+) -> list[MatchReport]:
+    """Play several matches in lockstep: each step, every team acts for all the matches it
+    plays in with one `act_batch` call (one forward pass for a network team).
+
+    A team may play in any number of the fixtures, on either side (even both sides of one
+    match: stateful teams keep one copy per seat). Matches that end early (a forfeit, an
+    rSoccer goal) stop stepping while the others go on. `record` keeps each match's
+    trajectory (positions and actions) in its report.
+    """
     if step_budget_s <= 0 or max_faults < 1:
         raise ValueError("step_budget_s must be positive and max_faults at least 1")
+    for f in fixtures:
+        if not (0 <= f.blue < len(teams) and 0 <= f.yellow < len(teams)):
+            raise ValueError(f"fixture {f} names a team outside the {len(teams)} given")
     cfg = cfg or ArenaConfig()
-    match = Match(cfg)
-    teams = {"blue": blue, "yellow": yellow}
-    faults = {"blue": 0, "yellow": 0}
-    events: list[Event] = []
     started = time.perf_counter()
-    result = match.reset(seed=seed)
-    events.extend(result.events)
-    for i, side in enumerate(TEAMS):
-        try:
-            teams[side].reset(seed + i)
-        except Exception as err:  # a team's own code must not end the match
-            faults[side] += 1
-            match.report_fault(AgentError, side, f"reset raised {_describe(err)}")
-    forfeited: Side | None = None
-    while not result.done:
-        actions = {}
-        for side in TEAMS:
-            actions[side], fault = _guarded_act(teams[side], result, side, step_budget_s)
-            if fault is not None:
-                faults[side] += 1
-                match.report_fault(*fault)
-        for side in TEAMS:
-            if faults[side] >= max_faults and forfeited is None:
-                forfeited = side
-        if forfeited is not None:
-            match.report_fault(Forfeit, forfeited, f"{faults[forfeited]} faults")
-            events.extend(match.pending_events())
-            break
-        result = match.step(actions["blue"], actions["yellow"])
-        events.extend(result.events)
-    return MatchReport(
-        seed=seed,
-        cfg=cfg,
-        steps=result.state.step,
-        score=result.state.score,
-        ended="forfeit" if forfeited is not None else "full_time",
-        forfeited=forfeited,
-        events=tuple(events),
-        faults=faults,
-        possession_steps=match.possession_steps,
-        wall_s=time.perf_counter() - started,
-    )
+    matches = [Match(cfg) for _ in fixtures]
+    recorders = [TrajectoryRecorder(cfg.steps_per_match) if record else None for _ in fixtures]
+    events: list[list[Event]] = [[] for _ in fixtures]
+    faults = [{"blue": 0, "yellow": 0} for _ in fixtures]
+    forfeited: list[Side | None] = [None] * len(fixtures)
+    results = []
+    for i, (match, f) in enumerate(zip(matches, fixtures, strict=True)):
+        results.append(match.reset(seed=f.seed))
+        events[i].extend(results[i].events)
+        if recorders[i] is not None:
+            recorders[i].record_state(results[i].state)
+    seats: list[list[_Seat]] = [[] for _ in teams]
+    for i, f in enumerate(fixtures):
+        seats[f.blue].append(_Seat(i, "blue"))
+        seats[f.yellow].append(_Seat(i, "yellow"))
+    for team, team_seats in zip(teams, seats, strict=True):
+        if team_seats:
+            _guarded_reset(team, team_seats, fixtures, matches, faults)
+    live = [not r.done for r in results]
+    actions = np.zeros((len(fixtures), 2, *ACTION_SHAPE), dtype=np.float32)
+    while any(live):
+        for team, team_seats in zip(teams, seats, strict=True):
+            if team_seats:
+                _act(team, team_seats, results, actions, step_budget_s, live, matches, faults)
+        for i, match in enumerate(matches):
+            if not live[i]:
+                continue
+            for side in TEAMS:
+                if faults[i][side] >= max_faults and forfeited[i] is None:
+                    forfeited[i] = side
+            if forfeited[i] is not None:
+                match.report_fault(Forfeit, forfeited[i], f"{faults[i][forfeited[i]]} faults")
+                events[i].extend(match.pending_events())
+                live[i] = False
+                continue
+            if recorders[i] is not None:
+                recorders[i].record_actions(actions[i, 0], actions[i, 1])
+            results[i] = match.step(actions[i, 0], actions[i, 1])
+            events[i].extend(results[i].events)
+            if recorders[i] is not None:
+                recorders[i].record_state(results[i].state)
+            live[i] = not results[i].done
+    wall_s = time.perf_counter() - started
+    return [
+        MatchReport(
+            seed=f.seed,
+            cfg=cfg,
+            steps=results[i].state.step,
+            score=results[i].state.score,
+            ended="forfeit" if forfeited[i] is not None else "full_time",
+            forfeited=forfeited[i],
+            events=tuple(events[i]),
+            faults=faults[i],
+            possession_steps=matches[i].possession_steps,
+            wall_s=wall_s,
+            trajectory=recorders[i].finish() if recorders[i] is not None else None,
+        )
+        for i, f in enumerate(fixtures)
+    ]
 
 
-def _guarded_act(
-    team: Team, result: StepResult, side: Side, budget_s: float
-) -> tuple[np.ndarray, tuple | None]:
-    """The team's actions, or zeros and the fault to report (event type, side, message)."""
-    stopped = np.zeros(ACTION_SHAPE)
-    observation = observe_team(result, side, privileged=bool(getattr(team, "privileged", False)))
-    started = time.perf_counter()
+def _guarded_reset(
+    team: Team,
+    seats: list[_Seat],
+    fixtures: Sequence[Fixture],
+    matches: list[Match],
+    faults: list[dict[str, int]],
+) -> None:
+    # blue plays on the match seed, yellow on seed + 1, so two copies of a random team differ
+    seeds = [fixtures[s.match].seed + (0 if s.side == "blue" else 1) for s in seats]
     try:
-        raw = team.act(observation)
+        team.reset_batch(seeds)
     except Exception as err:  # a team's own code must not end the match
-        return stopped, (AgentError, side, f"act raised {_describe(err)}")
-    elapsed_s = time.perf_counter() - started
-    if elapsed_s > budget_s:
-        message = f"act took {elapsed_s * 1e3:.1f} ms, over the {budget_s * 1e3:.0f} ms budget"
-        return stopped, (Timeout, side, message)
+        for s in seats:
+            faults[s.match][s.side] += 1
+            matches[s.match].report_fault(AgentError, s.side, f"reset raised {_describe(err)}")
+
+
+def _act(
+    team: Team,
+    seats: list[_Seat],
+    results: list[StepResult],
+    actions: np.ndarray,
+    budget_s: float,
+    live: list[bool],
+    matches: list[Match],
+    faults: list[dict[str, int]],
+) -> None:
+    """One guarded `act_batch` for all of a team's seats; writes `actions`, reports faults."""
+    privileged = bool(getattr(team, "privileged", False))
+    observations = [observe_team(results[s.match], s.side, privileged=privileged) for s in seats]
+    raw, fault = _guarded_act_batch(team, observations, budget_s)
+    for k, s in enumerate(seats):
+        if not live[s.match]:
+            continue
+        row = 0 if s.side == "blue" else 1
+        seat_fault = fault
+        if seat_fault is None and not np.isfinite(raw[k]).all():
+            seat_fault = (AgentError, "act returned NaN or infinite values")
+        if seat_fault is None:
+            actions[s.match, row] = raw[k]
+        else:
+            actions[s.match, row] = 0.0
+            faults[s.match][s.side] += 1
+            matches[s.match].report_fault(seat_fault[0], s.side, seat_fault[1])
+
+
+def _guarded_act_batch(
+    team: Team, observations: list[TeamObservation], budget_s: float
+) -> tuple[np.ndarray, tuple | None]:
+    """The team's (n, 3, 2) actions, or the fault (event type, message) for all n seats.
+
+    The budget is per match: a batch of n observations may take n times the step budget.
+    """
+    n = len(observations)
+    started = time.perf_counter()
     try:
-        actions = np.asarray(raw, dtype=np.float64)
+        raw = team.act_batch(observations)
+    except Exception as err:  # a team's own code must not end the match
+        return np.zeros(0), (AgentError, f"act raised {_describe(err)}")
+    elapsed_s = time.perf_counter() - started
+    if elapsed_s > budget_s * n:
+        per_match = elapsed_s / n * 1e3
+        message = f"act took {per_match:.1f} ms, over the {budget_s * 1e3:.0f} ms budget"
+        return np.zeros(0), (Timeout, message)
+    try:
+        # float32 is the action contract; the trajectory stores exactly what was stepped
+        out = np.asarray(raw, dtype=np.float32)
     except (TypeError, ValueError) as err:
-        return stopped, (AgentError, side, f"act returned a non-numeric value: {err}")
-    if actions.shape != ACTION_SHAPE:
-        return stopped, (AgentError, side, f"act returned shape {actions.shape}, not (3, 2)")
-    if not np.isfinite(actions).all():
-        return stopped, (AgentError, side, "act returned NaN or infinite values")
-    return actions, None
+        return np.zeros(0), (AgentError, f"act returned a non-numeric value: {err}")
+    if out.shape != (n, *ACTION_SHAPE):
+        shape = out.shape[1:] if out.ndim >= 1 and out.shape[0] == n else out.shape
+        return np.zeros(0), (AgentError, f"act returned shape {shape}, not (3, 2)")
+    return out, None
 
 
 def _describe(err: BaseException) -> str:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import collections
 from pathlib import Path
 from typing import Annotated
 
@@ -11,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from arena.config import ArenaConfig, Mode
+from league.cli_league import leaderboard_command, report_app, tournament_app
 
 app = typer.Typer(
     help="vsss-league: VSSS 3v3 simulation, agents and tournaments.", no_args_is_help=True
@@ -23,42 +23,43 @@ def main() -> None:
     """vsss-league: VSSS 3v3 simulation, agents and tournaments."""
 
 
+app.add_typer(tournament_app, name="tournament")
+app.add_typer(report_app, name="report")
+app.command("leaderboard")(leaderboard_command)
+
+
 @app.command()
 def demo(
-    seed: Annotated[int, typer.Option(help="match seed")] = 0,
-    mode: Annotated[Mode, typer.Option(help="rsoccer, match or official")] = Mode.MATCH,
+    matches_per_pair: Annotated[int, typer.Option(help="matches per pairing")] = 10,
     steps: Annotated[
         int | None, typer.Option(help="match length in steps (default: the mode's)")
     ] = None,
+    workers: Annotated[int | None, typer.Option(help="worker processes (default: cores)")] = None,
+    seed: Annotated[int, typer.Option(help="tournament seed")] = 1,
 ) -> None:
-    """Play one match, the scripted team (blue) against Ornstein-Uhlenbeck noise (yellow)."""
-    from agents.play import play_match
-    from agents.registry import make_builtin
+    """A demo league on the embedded database: a round robin between the built-in teams and
+    every shipped bundle, then its leaderboard."""
+    from agents.registry import BUILTINS, shipped_bundles
+    from league.cli_league import create_tournament_from_refs, print_leaderboard, run_tournament
 
     if steps is not None and steps <= 0:
         raise typer.BadParameter("steps must be positive", param_hint="--steps")
-    if seed < 0:
-        raise typer.BadParameter("seed must be non-negative", param_hint="--seed")
-    cfg = ArenaConfig(mode=mode, match_steps=steps)
-    report = play_match(make_builtin("scripted"), make_builtin("random"), cfg=cfg, seed=seed)
-    console.print(
-        f"[bold]{mode.value}[/] seed {seed}: {report.steps} steps "
-        f"({report.steps * cfg.dt_s:.1f} s simulated, {report.wall_s:.2f} s wall)"
+    if workers is not None and workers < 1:
+        raise typer.BadParameter("workers must be at least 1", param_hint="--workers")
+    refs = sorted(BUILTINS) + [p.name for p in shipped_bundles()]
+    tid, planned = create_tournament_from_refs(
+        refs,
+        name="demo league",
+        format="round-robin",
+        matches_per_pair=matches_per_pair,
+        seed=seed,
+        mode=Mode.MATCH,
+        match_steps=steps,
     )
-    console.print(
-        f"score  [blue]blue (scripted)[/] {report.score[0]} - {report.score[1]} "
-        "[yellow]yellow (random)[/]"
-    )
-    blue_steps, yellow_steps = report.possession_steps
-    console.print(
-        f"possession (clock time)  blue {blue_steps / report.steps:.0%}  "
-        f"yellow {yellow_steps / report.steps:.0%}"
-    )
-    counts = collections.Counter(e.kind for e in report.events)
-    table = Table("event", "count")
-    for kind, n in sorted(counts.items()):
-        table.add_row(kind, str(n))
-    console.print(table)
+    console.print(f"demo league: tournament {tid}, {len(refs)} agents, {planned} matches")
+    run_tournament(tid, workers=workers)
+    print_leaderboard(tid)
+    console.print(f"more: vsss report tournament {tid}   vsss report match ID   vsss leaderboard")
 
 
 @app.command("match")

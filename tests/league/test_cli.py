@@ -3,21 +3,25 @@ from typer.testing import CliRunner
 from league.cli import app
 
 
-def test_demo_plays_a_match_and_prints_score_and_events() -> None:
-    result = CliRunner().invoke(app, ["demo", "--steps", "300", "--seed", "2"])
+def test_demo_runs_a_round_robin_league_and_prints_its_leaderboard(league_env) -> None:
+    args = ["demo", "--matches-per-pair", "2", "--steps", "100", "--workers", "1"]
+    result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
-    assert "300 steps" in result.output
-    assert "score" in result.output
-    assert "kickoff" in result.output  # the match starts with one
+    assert "4 agents, 12 matches" in result.output
+    assert "finished, 12/12 matches (0 failed)" in result.output
+    for agent in ("scripted", "random", "still", "scripted-v1"):
+        assert agent in result.output
+    assert (league_env / "league.db").is_file()
+    assert len(list((league_env / "trajectories").rglob("*.npz"))) == 12
 
 
-def test_demo_rejects_bad_options_clearly() -> None:
+def test_demo_rejects_bad_options_clearly(league_env) -> None:
     result = CliRunner().invoke(app, ["demo", "--steps", "-5"])
     assert result.exit_code != 0
     assert "steps must be positive" in result.output
-    result = CliRunner().invoke(app, ["demo", "--mode", "basketball"])
+    result = CliRunner().invoke(app, ["demo", "--workers", "0"])
     assert result.exit_code != 0
-    assert "basketball" in result.output
+    assert "workers must be at least 1" in result.output
 
 
 def test_match_plays_two_teams_and_prints_their_statistics() -> None:

@@ -1,0 +1,431 @@
+"""The league's commands: `vsss tournament ...`, `vsss leaderboard`, `vsss report ...`.
+
+They work on the database the settings name (`VSSS_DATABASE_URL`, default
+./data/league.db under `VSSS_DATA_DIR`), migrating it on open.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+from typing import Annotated, Any
+
+import pandas as pd
+import typer
+from rich import box
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+from arena.config import Mode
+
+console = Console()
+tournament_app = typer.Typer(help="Create, run and follow tournaments.", no_args_is_help=True)
+report_app = typer.Typer(help="KPIs of a match or a tournament.", no_args_is_help=True)
+
+
+class Format(enum.StrEnum):
+    ROUND_ROBIN = "round-robin"
+    GAUNTLET = "gauntlet"
+    SPRT = "sprt"
+
+
+class ExecutorKind(enum.StrEnum):
+    LOCAL = "local"
+    RAY = "ray"
+
+
+class Output(enum.StrEnum):
+    TABLE = "table"
+    CSV = "csv"
+    JSON = "json"
+
+
+def _open():
+    from league.db import DatabaseError, open_database
+
+    try:
+        return open_database()
+    except DatabaseError as err:
+        console.print(f"[red]{err}[/]")
+        raise typer.Exit(2) from None
+
+
+def _fail(message: str, code: int = 2) -> typer.Exit:
+    console.print(f"[red]{message}[/]")
+    return typer.Exit(code)
+
+
+def create_tournament_from_refs(
+    refs: list[str], *, name: str | None = None, created_by: str | None = None, **settings: Any
+) -> tuple[int, int]:
+    """Register the agents, create the tournament; returns (id, matches planned)."""
+    from league.registry import AgentRefError, resolve_participants
+    from league.schedule import ScheduleError, TournamentConfig
+    from league.store import create_tournament
+
+    db = _open()
+    try:
+        with db.session() as session:
+            agents = resolve_participants(session, refs)
+            config = TournamentConfig(agents=tuple(a.id for a in agents), **settings)
+            tournament = create_tournament(session, config, name=name, created_by=created_by)
+            return tournament.id, tournament.planned
+    except (AgentRefError, ScheduleError, ValueError) as err:
+        raise _fail(str(err)) from None
+    finally:
+        db.dispose()
+
+
+@tournament_app.command("create")
+def tournament_create(
+    agents: Annotated[str, typer.Option(help="comma-separated agents: names, built-ins, paths")],
+    matches_per_pair: Annotated[int, typer.Option(help="matches per pairing")] = 10,
+    format: Annotated[Format, typer.Option(help="round-robin, gauntlet or sprt")] = (
+        Format.ROUND_ROBIN
+    ),
+    seed: Annotated[int, typer.Option(help="tournament seed (all match seeds derive)")] = 1,
+    mode: Annotated[Mode, typer.Option(help="rsoccer, match or official")] = Mode.MATCH,
+    steps: Annotated[int | None, typer.Option(help="match length (default: the mode's)")] = None,
+    name: Annotated[str | None, typer.Option(help="a name to show")] = None,
+    elo0: Annotated[float, typer.Option(help="sprt: Elo of H0")] = 0.0,
+    elo1: Annotated[float, typer.Option(help="sprt: Elo of H1")] = 5.0,
+    alpha: Annotated[float, typer.Option(help="sprt: false positive rate")] = 0.05,
+    beta: Annotated[float, typer.Option(help="sprt: false negative rate")] = 0.05,
+    max_pairs: Annotated[int, typer.Option(help="sprt: cap on colour-swapped pairs")] = 500,
+) -> None:
+    """Plan a tournament (matches are played by `vsss tournament run`)."""
+    tid, planned = create_tournament_from_refs(
+        agents.split(","),
+        name=name,
+        format=format.value,
+        matches_per_pair=matches_per_pair,
+        seed=seed,
+        mode=mode,
+        match_steps=steps,
+        elo0=elo0,
+        elo1=elo1,
+        alpha=alpha,
+        beta=beta,
+        max_pairs=max_pairs,
+    )
+    what = f"{planned} matches planned" if format != Format.SPRT else "pairs until decided"
+    console.print(f"tournament [bold]{tid}[/] created: {what}")
+    console.print(f"run it with: vsss tournament run {tid}")
+
+
+def run_tournament(
+    tid: int,
+    *,
+    workers: int | None = None,
+    executor: str = "local",
+    address: str | None = None,
+    batch_size: int = 10,
+    show_progress: bool = True,
+) -> None:
+    from league.executors import make_executor
+    from league.runner import TournamentError, TournamentRunner
+    from league.settings import get_settings
+
+    db = _open()
+    columns = (
+        TextColumn("[bold]tournament {task.fields[tid]}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TextColumn("failed {task.fields[failed]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    try:
+        ex = make_executor(executor, workers=workers, address=address)
+    except (ValueError, ImportError) as err:
+        raise _fail(str(err)) from None
+    with ex, Progress(*columns, console=console, disable=not show_progress) as bar:
+        task = bar.add_task("run", total=None, tid=tid, rate="", failed=0)
+
+        def update(p) -> None:
+            rate = f"{p.rate_mps * 60:.0f} matches/min" if p.rate_mps else ""
+            bar.update(task, total=p.planned, completed=p.finished, rate=rate, failed=p.failed)
+
+        runner = TournamentRunner(
+            db, ex, data_dir=get_settings().data_dir, batch_size=batch_size, progress=update
+        )
+        try:
+            tournament = runner.run(tid)
+        except TournamentError as err:
+            raise _fail(str(err)) from None
+    console.print(
+        f"tournament {tid}: {tournament.status}, {tournament.finished}/{tournament.planned} "
+        f"matches ({tournament.failed} failed)"
+    )
+    if tournament.result:
+        _print_sprt(tournament.result)
+    db.dispose()
+
+
+@tournament_app.command("run")
+def tournament_run(
+    tid: Annotated[int, typer.Argument(help="tournament id")],
+    workers: Annotated[int | None, typer.Option(help="worker processes (default: cores)")] = None,
+    executor: Annotated[ExecutorKind, typer.Option(help="local or ray")] = ExecutorKind.LOCAL,
+    address: Annotated[str | None, typer.Option(help="ray: auto or ray://host:port")] = None,
+    batch_size: Annotated[int, typer.Option(help="matches per lockstep batch")] = 10,
+) -> None:
+    """Play a tournament's pending matches; safe to kill and run again."""
+    if workers is not None and workers < 1:
+        raise typer.BadParameter("workers must be at least 1", param_hint="--workers")
+    if batch_size < 1:
+        raise typer.BadParameter("batch size must be at least 1", param_hint="--batch-size")
+    run_tournament(
+        tid, workers=workers, executor=executor.value, address=address, batch_size=batch_size
+    )
+    print_leaderboard(tid)
+
+
+@tournament_app.command("status")
+def tournament_status(tid: Annotated[int, typer.Argument(help="tournament id")]) -> None:
+    """Status, progress and ETA of a tournament."""
+    from league.models import Tournament
+    from league.store import count_matches
+
+    db = _open()
+    with db.session() as session:
+        t = session.get(Tournament, tid)
+        if t is None:
+            raise _fail(f"no tournament with id {tid}")
+        counts = count_matches(session, tid)
+        labels = [e.agent.label for e in t.entries]
+    console.print(f"[bold]{t.id}[/] {t.name} ({t.format}, seed {t.seed}): [bold]{t.status}[/]")
+    console.print(f"agents: {', '.join(labels)}")
+    console.print(
+        f"matches: {counts['finished']} finished, {counts['failed']} failed, "
+        f"{counts['running']} running, {counts['pending']} pending (of {t.planned} planned)"
+    )
+    if t.rate_mps and t.status == "running":
+        remaining = counts["pending"] + counts["running"]
+        console.print(f"rate {t.rate_mps * 60:.0f} matches/min, ETA {remaining / t.rate_mps:.0f} s")
+    if t.result:
+        _print_sprt(t.result)
+    db.dispose()
+
+
+@tournament_app.command("list")
+def tournament_list() -> None:
+    """All tournaments, newest first."""
+    from sqlalchemy import select
+
+    from league.models import Tournament
+
+    db = _open()
+    table = Table(box=box.SIMPLE_HEAD)
+    for name in ("id", "name", "format", "status", "done", "failed", "planned", "created"):
+        table.add_column(name, no_wrap=name != "name")
+    with db.session() as session:
+        for t in session.scalars(select(Tournament).order_by(Tournament.id.desc())):
+            table.add_row(
+                str(t.id),
+                t.name,
+                t.format,
+                t.status,
+                str(t.finished),
+                str(t.failed),
+                str(t.planned),
+                f"{t.created_at:%Y-%m-%d %H:%M}",
+            )
+    console.print(table)
+    db.dispose()
+
+
+def _print_sprt(result: dict[str, Any]) -> None:
+    decision = {"H1": "H1 accepted", "H0": "H0 accepted", None: "undecided"}[result["decision"]]
+    console.print(
+        f"SPRT {result['agent']} vs {result['opponent']}: {decision}, LLR {result['llr']:.2f} "
+        f"in [{result['lower']:.2f}, {result['upper']:.2f}], {result['pairs']} pairs "
+        f"{result['pentanomial']}, Elo {result['elo']:+.1f} "
+        f"[{result['elo_low']:+.1f}, {result['elo_high']:+.1f}]"
+    )
+
+
+def _emit(frame: pd.DataFrame, output: Output, *, title: str) -> None:
+    if output is Output.CSV:
+        typer.echo(frame.to_csv(index=False), nl=False)
+    elif output is Output.JSON:
+        typer.echo(frame.to_json(orient="records", indent=2))
+    else:
+        console.print(_table(frame, title=title))
+
+
+def _cell(value: Any) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if isinstance(value, float):
+        return f"{value:.3g}" if abs(value) < 10 else f"{value:.0f}"
+    return str(value)
+
+
+def _table(frame: pd.DataFrame, *, title: str) -> Table:
+    table = Table(*map(str, frame.columns), title=title)
+    for row in frame.itertuples(index=False):
+        table.add_row(*(_cell(v) for v in row))
+    return table
+
+
+def print_leaderboard(tournament: int | None, output: Output = Output.TABLE) -> None:
+    from league.leaderboard import leaderboard
+
+    db = _open()
+    with db.session() as session:
+        board = leaderboard(session, tournament_id=tournament)
+    db.dispose()
+    if output is not Output.TABLE:
+        _emit(board, output, title="")
+        return
+    title = f"tournament {tournament}" if tournament is not None else "all recorded matches"
+    if board.empty:
+        console.print(f"no finished matches ({title})")
+        return
+    table = Table(title=f"leaderboard, {title}", box=box.SIMPLE_HEAD)
+    table.add_column("agent", no_wrap=True)
+    for name in ("Elo", "95 % CI", "W/D/L", "score", "GF:GA", "poss.", "passes", "int."):
+        table.add_column(name, justify="right", no_wrap=True)
+    for r in board.itertuples(index=False):
+        table.add_row(
+            r.agent,
+            f"{r.elo:+.0f}",
+            f"{r.elo_low:+.0f}..{r.elo_high:+.0f}",
+            f"{r.wins}/{r.draws}/{r.losses}",
+            f"{r.score:.0%}",
+            f"{r.goals_for}:{r.goals_against}",
+            _mean(r.possession, pct=True),
+            _mean(r.passes),
+            _mean(r.interceptions),
+        )
+    console.print(table)
+    console.print(
+        "Elo: Bradley-Terry-Davidson fit on all results, 95 % bootstrap CI; "
+        "poss.: clock-time possession; KPI means per match (CIs: --format csv|json)"
+    )
+
+
+def _mean(value: float | None, *, pct: bool = False) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    return f"{value:.0%}" if pct else f"{value:.1f}"
+
+
+def leaderboard_command(
+    tournament: Annotated[int | None, typer.Option(help="one tournament (default: all)")] = None,
+    format: Annotated[Output, typer.Option(help="table, csv or json")] = Output.TABLE,
+) -> None:
+    """Ratings with 95 % intervals, W/D/L, goals and KPIs of every agent that played."""
+    print_leaderboard(tournament, format)
+
+
+@report_app.command("match")
+def report_match(
+    match_id: Annotated[int, typer.Argument(help="match id")],
+    format: Annotated[Output, typer.Option(help="table, csv or json")] = Output.TABLE,
+) -> None:
+    """A match's result and KPIs, per team and per robot."""
+    from league.models import Match
+    from league.queries import events_frame, robot_kpi_frame, team_kpi_frame
+
+    db = _open()
+    with db.session() as session:
+        m = session.get(Match, match_id)
+        if m is None:
+            raise _fail(f"no match with id {match_id}")
+        info = {
+            "match_id": m.id,
+            "tournament_id": m.tournament_id,
+            "blue": m.blue.label,
+            "yellow": m.yellow.label,
+            "status": m.status,
+            "score": [m.score_blue, m.score_yellow],
+            "ended": m.ended,
+            "winner": m.winner,
+            "seed": m.seed,
+            "steps": m.steps,
+            "error": m.error,
+        }
+        teams = team_kpi_frame(session).query("match_id == @match_id")
+        robots = robot_kpi_frame(session, match_id)
+        events = events_frame(session, match_id)
+    db.dispose()
+    teams = teams.drop(columns=["id", "match_id", "agent_id"], errors="ignore")
+    if format is Output.JSON:
+        out = {
+            **info,
+            "teams": json.loads(teams.to_json(orient="records")),
+            "robots": json.loads(robots.to_json(orient="records")),
+            "events": json.loads(events.to_json(orient="records")),
+        }
+        typer.echo(json.dumps(out, indent=2))
+        return
+    if format is Output.CSV:
+        _emit(teams, format, title="")
+        return
+    score = f"{m.score_blue} - {m.score_yellow}" if m.status == "finished" else m.status
+    console.print(f"match {m.id}: [blue]{info['blue']}[/] {score} [yellow]{info['yellow']}[/]")
+    if m.error:
+        console.print(f"[red]failed:[/] {m.error}")
+        return
+    console.print(f"seed {m.seed}, {m.steps} steps, {m.ended}")
+    by_kpi = teams.drop(columns=["zones"], errors="ignore").set_index("side").T
+    console.print(_table(by_kpi.reset_index(names="kpi"), title="teams"))
+    console.print(_table(robots, title="robots"))
+    kinds = events["kind"].value_counts().rename_axis("event").reset_index(name="count")
+    console.print(_table(kinds, title="events"))
+
+
+@report_app.command("tournament")
+def report_tournament(
+    tid: Annotated[int, typer.Argument(help="tournament id")],
+    format: Annotated[Output, typer.Option(help="table, csv or json")] = Output.TABLE,
+) -> None:
+    """A tournament's leaderboard with KPI intervals and its head-to-head table."""
+    from analytics.ratings import head_to_head
+    from league.leaderboard import leaderboard
+    from league.models import Tournament
+    from league.queries import games_frame
+
+    db = _open()
+    with db.session() as session:
+        t = session.get(Tournament, tid)
+        if t is None:
+            raise _fail(f"no tournament with id {tid}")
+        board = leaderboard(session, tournament_id=tid)
+        games = games_frame(session, tournament_id=tid)
+        header = {"tournament_id": t.id, "name": t.name, "format": t.format, "status": t.status}
+        result = t.result
+    db.dispose()
+    points, goals = head_to_head(games) if not games.empty else (pd.DataFrame(), pd.DataFrame())
+    if format is Output.JSON:
+        out = {
+            **header,
+            "result": result,
+            "leaderboard": json.loads(board.to_json(orient="records")),
+            "head_to_head_points": json.loads(points.to_json()),
+            "head_to_head_goal_diff": json.loads(goals.to_json()),
+        }
+        typer.echo(json.dumps(out, indent=2))
+        return
+    if format is Output.CSV:
+        _emit(board, format, title="")
+        return
+    console.print(f"[bold]{t.id}[/] {header['name']} ({t.format}): {t.status}")
+    print_leaderboard(tid)
+    if not points.empty:
+        console.print(_table(points.reset_index(names=""), title="mean points, row vs column"))
+        console.print(_table(goals.reset_index(names=""), title="goal difference, row vs column"))
+    if result:
+        _print_sprt(result)

@@ -1,0 +1,555 @@
+"""Play batches of matches in parallel: a pool of local worker processes, or a Ray cluster.
+
+An executor pulls a batch from the caller's iterator only when a worker is free (the caller
+may look at the database between pulls) and yields each batch's outcomes when it completes.
+A batch that cannot be played (hung past its wall-clock limit, its worker died, the work
+function raised or answered wrongly) comes back as failed outcomes with the reason, never as
+an exception: one broken team must not stop a tournament. The work function, named by
+"module:function", is imported only in the workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import importlib.util
+import logging
+import math
+import multiprocessing
+import os
+import signal
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
+from multiprocessing.process import BaseProcess
+from typing import Any, Protocol, Self
+
+from arena.config import ArenaConfig, Mode
+from league.jobs import MatchJob, MatchOutcome, failed_outcome
+
+log = logging.getLogger(__name__)
+
+DEFAULT_WORK = "league.worker:play_batch"
+WorkFunction = Callable[[list[MatchJob]], list[MatchOutcome]]
+TimeLimit = Callable[[list[MatchJob]], float]
+
+# native thread pools read these once, at import: capped at one thread, N workers share N cores
+_THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+_BASE_LIMIT_S = 60.0  # start-up, team loading and the match bookkeeping, on top of thinking
+_START_LIMIT_S = 120.0  # a worker that has not imported the work function by then is stuck
+_STOP_WAIT_S = 5.0  # how long close() lets idle workers exit on their own
+_KILL_WAIT_S = 1.0
+_MESSAGE_CHARS = 300
+
+
+class Executor(Protocol):
+    """Runs batches of match jobs (see the module docstring); a context manager that closes."""
+
+    workers: int
+
+    def run(self, batches: Iterable[list[MatchJob]]) -> Iterator[list[MatchOutcome]]: ...
+
+    def close(self) -> None: ...
+
+    def __enter__(self) -> Self: ...
+
+    def __exit__(self, *exc_info: object) -> None: ...
+
+
+class _Closing:
+    """Context-manager support for anything with a close()."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def batch_time_limit(jobs: list[MatchJob]) -> float:
+    """The default wall-clock limit for a batch, in seconds.
+
+    60 s plus, for each job, twice what its two teams may spend thinking within their per-step
+    budgets (steps x 2 teams x step_budget_s x 2). The jobs of a batch play in one process,
+    so their budgets add up.
+    """
+    return _BASE_LIMIT_S + sum(_match_steps(job) * 2 * job.step_budget_s * 2 for job in jobs)
+
+
+def _match_steps(job: MatchJob) -> int:
+    try:
+        return ArenaConfig.from_dict(job.arena).steps_per_match
+    except (TypeError, ValueError):
+        # the worker reports the bad config as the match's failure; the limit only needs to
+        # be generous, so take the longest mode
+        return ArenaConfig(mode=Mode.OFFICIAL).steps_per_match
+
+
+def load_work(path: str) -> WorkFunction:
+    """Import the work function named by "module:function"."""
+    module_name, name = _split_work(path)
+    work = getattr(importlib.import_module(module_name), name)
+    if not callable(work):
+        raise TypeError(f"{path!r} is not callable")
+    return work
+
+
+def _split_work(path: str) -> tuple[str, str]:
+    module_name, _, name = path.partition(":")
+    if not module_name or not name:
+        raise ValueError(f"work must read 'module:function', got {path!r}")
+    return module_name, name
+
+
+def _describe(exc: BaseException) -> str:
+    text = f"{type(exc).__name__}: {exc}"
+    return text if len(text) <= _MESSAGE_CHARS else text[: _MESSAGE_CHARS - 3] + "..."
+
+
+def _fail_all(jobs: list[MatchJob], error: str, *, wall_s: float) -> list[MatchOutcome]:
+    log.warning("batch of %d matches failed: %s", len(jobs), error)
+    return [failed_outcome(job, error, wall_s=wall_s) for job in jobs]
+
+
+def _settle(jobs: list[MatchJob], outcomes: Any, *, wall_s: float) -> list[MatchOutcome]:
+    """The work function's outcomes if they answer the jobs one for one, else failures."""
+    if not isinstance(outcomes, list):
+        error = f"work function returned {type(outcomes).__name__}, not a list of outcomes"
+    elif len(outcomes) != len(jobs):
+        error = f"work function returned {len(outcomes)} outcomes for {len(jobs)} jobs"
+    elif any(
+        not isinstance(got, MatchOutcome) or got.match_id != job.match_id
+        for job, got in zip(jobs, outcomes, strict=True)
+    ):
+        error = "work function's outcomes are not MatchOutcomes for the jobs, in order"
+    else:
+        return outcomes
+    return _fail_all(jobs, error, wall_s=wall_s)
+
+
+def _exit_text(code: int | None) -> str:
+    if code is None:
+        return "exit code unknown"
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f"killed by {signal.Signals(-code).name}, exit code {code}"
+    return f"exit code {code}"
+
+
+# ----------------------------------------------------------------------------- local processes
+
+
+def _worker_main(conn: Connection, work_path: str) -> None:
+    """A worker process: import the work function once, then play batches until told to stop."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the coordinator's to handle
+    try:
+        work = load_work(work_path)
+    except Exception as exc:
+        conn.send(("broken", f"cannot load work function {work_path!r}: {_describe(exc)}"))
+        return
+    conn.send(("ready", None))
+    while True:
+        try:
+            jobs = conn.recv()
+        except EOFError:
+            return  # the coordinator is gone
+        if jobs is None:
+            return
+        try:
+            reply: tuple[str, Any] = ("done", work(jobs))
+        except Exception as exc:
+            reply = ("raised", f"work function raised {_describe(exc)}")
+        try:
+            conn.send(reply)
+        except OSError:
+            return
+        except Exception as exc:  # outcomes that do not pickle; nothing was written yet
+            conn.send(("raised", f"outcomes could not be sent back: {_describe(exc)}"))
+
+
+@contextlib.contextmanager
+def _capped_threads() -> Iterator[None]:
+    """Set the thread variables while a worker is spawned, so that it inherits them.
+
+    Setting them inside the worker would come too late where the caller's main module, which
+    a spawned worker imports first, imports torch or numpy.
+    """
+    saved = {name: os.environ.get(name) for name in _THREAD_VARS}
+    os.environ.update(dict.fromkeys(_THREAD_VARS, "1"))
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+@dataclass
+class _Worker:
+    process: BaseProcess
+    conn: Connection
+    since_s: float  # when start-up, or the current batch, began
+    limit_s: float = _START_LIMIT_S
+    ready: bool = False
+    jobs: list[MatchJob] | None = None  # the batch it is playing
+
+
+def _stop(worker: _Worker, *, grace_s: float = 0.0) -> None:
+    """End a worker: give it grace_s to exit on its own, then terminate, then kill."""
+    process = worker.process
+    process.join(grace_s)
+    if process.is_alive():
+        process.terminate()
+        process.join(_KILL_WAIT_S)
+    if process.is_alive():
+        process.kill()
+        process.join(_KILL_WAIT_S)
+    worker.conn.close()
+    if process.is_alive():
+        log.error("worker process %s survived SIGKILL", process.pid)
+    else:
+        process.close()
+
+
+class LocalExecutor(_Closing):
+    """A pool of long-lived worker processes on this machine, one batch at a time each.
+
+    Each worker imports the work function once (with OMP/MKL/OpenBLAS threads capped at one)
+    and plays the batches sent to it. A batch over its wall-clock limit (`time_limit(jobs)`
+    seconds, default `batch_time_limit`) has its worker terminated; a worker that dies is
+    replaced; either way the batch's jobs come back failed, with the reason. Workers start on
+    the first `run`; a worker that cannot import the work function, or dies before it is
+    ready, makes `run` raise RuntimeError, since every batch would fail the same way.
+    """
+
+    def __init__(
+        self,
+        workers: int | None = None,
+        *,
+        work: str = DEFAULT_WORK,
+        time_limit: TimeLimit | None = None,
+        start_method: str = "spawn",
+    ) -> None:
+        count = (os.cpu_count() or 1) if workers is None else workers
+        if count < 1:
+            raise ValueError(f"workers must be at least 1, got {count}")
+        module_name, _ = _split_work(work)
+        try:
+            found = importlib.util.find_spec(module_name) is not None
+        except ImportError:
+            found = False
+        if not found:
+            raise ValueError(f"work module {module_name!r} cannot be found")
+        self.workers = count
+        self._work = work
+        self._time_limit = time_limit or batch_time_limit
+        self._context = multiprocessing.get_context(start_method)
+        self._pool: list[_Worker] = []
+        self._running = False
+
+    @property
+    def pids(self) -> list[int]:
+        """The worker processes' ids (none before the first run or after close)."""
+        return [w.process.pid for w in self._pool if w.process.pid is not None]
+
+    def run(self, batches: Iterable[list[MatchJob]]) -> Iterator[list[MatchOutcome]]:
+        """Play the batches; yield each one's outcomes (in job order) as it completes.
+
+        A run abandoned early (the generator closed, or the consumer raising) closes the
+        executor; a later run starts fresh workers.
+        """
+        if self._running:
+            raise RuntimeError("this executor is already running")
+        self._running = True
+        finished = False
+        source = iter(batches)
+        try:
+            self._pool += [self._start() for _ in range(self.workers - len(self._pool))]
+            exhausted = False
+            while True:
+                exhausted = exhausted or self._dispatch(source)
+                if exhausted and all(w.jobs is None for w in self._pool):
+                    finished = True
+                    return
+                yield from self._collect()
+        finally:
+            self._running = False
+            if not finished:
+                self.close()
+
+    def close(self) -> None:
+        """Stop every worker (idle ones are asked first, busy ones terminated); idempotent."""
+        pool, self._pool = self._pool, []
+        for worker in pool:
+            if worker.jobs is None:
+                with contextlib.suppress(OSError):
+                    worker.conn.send(None)
+        deadline = time.monotonic() + _STOP_WAIT_S
+        for worker in pool:
+            grace_s = 0.0 if worker.jobs is not None else deadline - time.monotonic()
+            _stop(worker, grace_s=max(0.0, grace_s))
+
+    def _start(self) -> _Worker:
+        conn, child_conn = self._context.Pipe(duplex=True)
+        process = self._context.Process(
+            target=_worker_main, args=(child_conn, self._work), name="vsss-worker", daemon=True
+        )
+        with _capped_threads():
+            process.start()
+        # only the worker holds its end now, so its death reads as end-of-file here
+        child_conn.close()
+        return _Worker(process, conn, since_s=time.monotonic())
+
+    def _replace(self, worker: _Worker) -> None:
+        self._pool[self._pool.index(worker)] = self._start()
+        _stop(worker)
+
+    def _dispatch(self, source: Iterator[list[MatchJob]]) -> bool:
+        """Hand a batch to each idle worker; True once the caller's batches run out."""
+        for worker in self._pool:
+            if not worker.ready or worker.jobs is not None:
+                continue
+            try:
+                jobs = list(next(source))
+            except StopIteration:
+                return True
+            worker.jobs, worker.since_s = jobs, time.monotonic()
+            worker.limit_s = self._time_limit(jobs)
+            with contextlib.suppress(OSError):  # a dead worker is noticed by _collect
+                worker.conn.send(jobs)
+        return False
+
+    def _collect(self) -> list[list[MatchOutcome]]:
+        """Wait for workers to answer, die or run out of time; the batches that finished."""
+        active = [w for w in self._pool if w.jobs is not None or not w.ready]
+        if not active:
+            raise RuntimeError("the executor was closed while running")
+        timeout = min(w.since_s + w.limit_s for w in active) - time.monotonic()
+        handles = [h for w in active for h in (w.conn, w.process.sentinel)]
+        ready = set(wait(handles, max(0.0, timeout)))
+        finished = []
+        for worker in active:
+            if worker.conn in ready or worker.process.sentinel in ready:
+                outcomes = self._receive(worker)
+            elif time.monotonic() >= worker.since_s + worker.limit_s:
+                outcomes = self._expire(worker)
+            else:
+                continue
+            if outcomes is not None:
+                finished.append(outcomes)
+        return finished
+
+    def _receive(self, worker: _Worker) -> list[MatchOutcome] | None:
+        # read before looking at the exit: a reply sent just before dying still counts
+        try:
+            kind, payload = worker.conn.recv() if worker.conn.poll() else ("lost", None)
+        except (EOFError, OSError):
+            kind, payload = "lost", None
+        if kind == "lost":
+            return self._lost(worker)
+        if kind == "broken":
+            raise RuntimeError(payload)
+        if kind == "ready":
+            worker.ready = True
+            return None
+        jobs, worker.jobs = worker.jobs or [], None
+        wall_s = time.monotonic() - worker.since_s
+        if kind == "raised":
+            return _fail_all(jobs, payload, wall_s=wall_s)
+        return _settle(jobs, payload, wall_s=wall_s)
+
+    def _lost(self, worker: _Worker) -> list[MatchOutcome] | None:
+        worker.process.join(_KILL_WAIT_S)
+        code = _exit_text(worker.process.exitcode)
+        if not worker.ready:  # the next one would most likely die the same way
+            raise RuntimeError(f"a worker process died during start-up ({code})")
+        self._replace(worker)
+        if worker.jobs is None:
+            log.warning("an idle worker process died (%s); replaced", code)
+            return None
+        error = f"worker process died while playing the batch ({code})"
+        return _fail_all(worker.jobs, error, wall_s=time.monotonic() - worker.since_s)
+
+    def _expire(self, worker: _Worker) -> list[MatchOutcome]:
+        if not worker.ready:
+            raise RuntimeError(f"a worker process did not start within {worker.limit_s:.0f} s")
+        wall_s = time.monotonic() - worker.since_s
+        self._replace(worker)
+        jobs = worker.jobs or []
+        error = (
+            f"wall-clock limit of {worker.limit_s:.1f} s exceeded by the batch of {len(jobs)} "
+            "matches; its worker process was terminated"
+        )
+        return _fail_all(jobs, error, wall_s=wall_s)
+
+
+# ----------------------------------------------------------------------------- Ray
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError("RayExecutor needs Ray: pip install 'vsss-league[ray]'") from exc
+    return ray
+
+
+def _play_remote(work_path: str, jobs: list[MatchJob]) -> tuple[str, Any]:
+    """The body of a Ray task: play one batch in whichever Ray worker runs it."""
+    try:
+        work = load_work(work_path)  # imported once per Ray worker: sys.modules keeps it
+    except Exception as exc:
+        return "raised", f"cannot load work function {work_path!r}: {_describe(exc)}"
+    try:
+        return "done", work(jobs)
+    except Exception as exc:
+        return "raised", f"work function raised {_describe(exc)}"
+
+
+@dataclass(frozen=True)
+class _Submitted:
+    jobs: list[MatchJob]
+    since_s: float
+    limit_s: float
+
+
+class RayExecutor(_Closing):
+    """One Ray task per batch (num_cpus=1), at most `max_in_flight` in flight.
+
+    `address` None starts a local Ray instance (or joins the one Ray finds, see `ray.init`),
+    "auto" joins the running cluster, "ray://host:port" connects as a client; nothing is
+    initialised if Ray already is. `num_cpus` and `runtime_env` go to `ray.init` (num_cpus
+    only for a local instance). A task lost with its worker or node is retried `max_retries`
+    times; one that fails for good comes back as failed outcomes with Ray's reason. A batch
+    is cancelled (failed outcomes) when unfinished `time_limit(jobs)` x ceil(max_in_flight /
+    cluster CPUs) seconds after submission (default limit `batch_time_limit`), the factor
+    allowing for the wait behind other tasks. Outcomes come back to this process.
+    """
+
+    def __init__(
+        self,
+        *,
+        address: str | None = None,
+        work: str = DEFAULT_WORK,
+        max_in_flight: int | None = None,
+        max_retries: int = 3,
+        time_limit: TimeLimit | None = None,
+        num_cpus: int | None = None,
+        runtime_env: dict[str, Any] | None = None,
+    ) -> None:
+        _split_work(work)
+        if max_in_flight is not None and max_in_flight < 1:
+            raise ValueError(f"max_in_flight must be at least 1, got {max_in_flight}")
+        ray = _import_ray()
+        self._ray = ray
+        self._owns_connection = not ray.is_initialized()
+        if self._owns_connection:
+            options: dict[str, Any] = {"runtime_env": runtime_env}
+            if num_cpus is not None:
+                options["num_cpus"] = num_cpus
+            ray.init(
+                address=address,
+                ignore_reinit_error=True,
+                include_dashboard=False,
+                log_to_driver=False,
+                **options,
+            )
+        elif runtime_env is not None or num_cpus is not None:
+            log.warning("Ray is already initialised: runtime_env and num_cpus are ignored")
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self.workers = 2 * cpus if max_in_flight is None else max_in_flight
+        # tasks beyond the cluster's CPUs queue, and their clock runs from submission
+        self._queue_factor = math.ceil(self.workers / cpus)
+        self._work = work
+        self._time_limit = time_limit or batch_time_limit
+        self._task = ray.remote(num_cpus=1, max_retries=max_retries)(_play_remote)
+
+    def run(self, batches: Iterable[list[MatchJob]]) -> Iterator[list[MatchOutcome]]:
+        """Play the batches; yield each one's outcomes (in job order) as it completes.
+
+        A run abandoned early cancels the tasks still in flight.
+        """
+        source = iter(batches)
+        pending: dict[Any, _Submitted] = {}
+        exhausted = False
+        try:
+            while True:
+                while not exhausted and len(pending) < self.workers:
+                    try:
+                        jobs = list(next(source))
+                    except StopIteration:
+                        exhausted = True
+                        break
+                    limit_s = self._queue_factor * self._time_limit(jobs)
+                    ref = self._task.remote(self._work, jobs)
+                    pending[ref] = _Submitted(jobs, time.monotonic(), limit_s)
+                if not pending:
+                    return
+                earliest = min(s.since_s + s.limit_s for s in pending.values())
+                timeout = max(0.0, earliest - time.monotonic())
+                ready, _ = self._ray.wait(list(pending), num_returns=1, timeout=timeout)
+                if ready:
+                    yield self._result(ready[0], pending.pop(ready[0]))
+                else:
+                    yield from self._expire(pending)
+        finally:
+            for ref in pending:
+                with contextlib.suppress(Exception):
+                    self._ray.cancel(ref, force=True)
+
+    def close(self) -> None:
+        """Disconnect from Ray if this executor connected (which ends a local instance it
+        started, not a cluster it joined); idempotent."""
+        if self._owns_connection and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._owns_connection = False
+
+    def _result(self, ref: Any, submitted: _Submitted) -> list[MatchOutcome]:
+        wall_s = time.monotonic() - submitted.since_s
+        try:
+            kind, payload = self._ray.get(ref)
+        except self._ray.exceptions.RayError as exc:
+            return _fail_all(submitted.jobs, f"Ray task failed: {_describe(exc)}", wall_s=wall_s)
+        if kind == "raised":
+            return _fail_all(submitted.jobs, payload, wall_s=wall_s)
+        return _settle(submitted.jobs, payload, wall_s=wall_s)
+
+    def _expire(self, pending: dict[Any, _Submitted]) -> Iterator[list[MatchOutcome]]:
+        now = time.monotonic()
+        for ref, submitted in list(pending.items()):
+            if now < submitted.since_s + submitted.limit_s:
+                continue
+            del pending[ref]
+            with contextlib.suppress(Exception):
+                self._ray.cancel(ref, force=True)
+            error = (
+                f"wall-clock limit of {submitted.limit_s:.1f} s exceeded by the batch of "
+                f"{len(submitted.jobs)} matches; its Ray task was cancelled"
+            )
+            yield _fail_all(submitted.jobs, error, wall_s=now - submitted.since_s)
+
+
+def make_executor(
+    kind: str = "local",
+    *,
+    workers: int | None = None,
+    address: str | None = None,
+    **kw: Any,
+) -> Executor:
+    """An executor by name: "local" (`workers` processes) or "ray" (`workers` batches in
+    flight, default twice the cluster's CPUs); other keywords go to its constructor."""
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    if kind == "local":
+        if address is not None:
+            raise ValueError("address applies to the 'ray' executor only")
+        return LocalExecutor(workers, **kw)
+    if kind == "ray":
+        return RayExecutor(address=address, max_in_flight=workers, **kw)
+    raise ValueError(f"unknown executor kind {kind!r}: expected 'local' or 'ray'")

@@ -1,0 +1,100 @@
+"""The leaderboard: results, ratings and KPIs of every agent, from the stored matches.
+
+Bradley–Terry–Davidson Elo with bootstrap intervals is the primary ranking (fitted on all
+results at once); OpenSkill's ordinal is shown beside it as a second view; W/D/L carry a
+Wilson interval and the soccer KPIs a bootstrap interval of their per-match means.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from analytics.kpis import agent_kpi_summary
+from analytics.ratings import davidson_ratings, openskill_ratings, wdl_table
+from league.models import Agent, RatingSnapshot
+from league.queries import games_frame, team_kpi_frame
+
+BOARD_KPIS = ("possession", "passes", "interceptions", "shots")
+COLUMNS = [
+    "agent",
+    "elo",
+    "elo_low",
+    "elo_high",
+    "openskill",
+    "games",
+    "wins",
+    "draws",
+    "losses",
+    "score",
+    "win_low",
+    "win_high",
+    "goals_for",
+    "goals_against",
+    *(c for k in BOARD_KPIS for c in (k, f"{k}_low", f"{k}_high")),
+]
+
+
+def leaderboard(
+    session: Session, *, tournament_id: int | None = None, n_boot: int = 200, seed: int = 0
+) -> pd.DataFrame:
+    """One row per agent that played, best Elo first (columns: `COLUMNS`)."""
+    games = games_frame(session, tournament_id=tournament_id)
+    if games.empty:
+        return pd.DataFrame(columns=COLUMNS)
+    board = wdl_table(games)
+    ratings = davidson_ratings(games, n_boot=n_boot, seed=seed)
+    board = board.join(ratings[["elo", "elo_low", "elo_high"]])
+    board = board.join(openskill_ratings(games)["ordinal"].rename("openskill"))
+    kpis = team_kpi_frame(session, tournament_id=tournament_id)
+    if not kpis.empty:
+        summary = agent_kpi_summary(kpis, kpis=list(BOARD_KPIS), n_boot=n_boot, seed=seed)
+        board = board.join(summary.drop(columns=["matches"], errors="ignore"))
+    board = board.sort_values("elo", ascending=False)
+    board.index.name = "agent"
+    return board.reset_index().reindex(columns=COLUMNS)
+
+
+def snapshot_ratings(session: Session, *, tournament_id: int | None = None) -> int:
+    """Store the current Davidson and OpenSkill ratings; returns the rows written."""
+    games = games_frame(session, tournament_id=tournament_id)
+    if games.empty:
+        return 0
+    ids = {a.label: a.id for a in session.scalars(select(Agent))}
+    davidson = davidson_ratings(games, n_boot=200, seed=0)
+    skill = openskill_ratings(games)
+    rows = [
+        RatingSnapshot(
+            tournament_id=tournament_id,
+            method="davidson",
+            agent_id=ids[agent],
+            rating=float(r.elo),
+            low=_finite(r.elo_low),
+            high=_finite(r.elo_high),
+            games=int(r.games),
+            matches_seen=len(games),
+        )
+        for agent, r in davidson.iterrows()
+    ] + [
+        RatingSnapshot(
+            tournament_id=tournament_id,
+            method="openskill",
+            agent_id=ids[agent],
+            rating=float(r.mu),
+            low=float(r.mu - 3 * r.sigma),
+            high=float(r.mu + 3 * r.sigma),
+            games=int(r.games),
+            matches_seen=len(games),
+        )
+        for agent, r in skill.iterrows()
+    ]
+    session.add_all(rows)
+    return len(rows)
+
+
+def _finite(value: float) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None

@@ -1,0 +1,206 @@
+"""The tournament runner: claim pending matches, have an executor play them, record results.
+
+`TournamentRunner.run(id)` can be killed at any moment (SIGKILL included) and started again:
+it releases the claims its dead predecessor left, plays what is still pending, and finishes
+with exactly the planned matches (see league/store.py for the invariants). An sprt match-up is
+played in rounds of pairs; after each round the sequential test decides whether to go on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from sqlalchemy import update
+from sqlalchemy.orm import Session
+
+from league import store
+from league.db import Database
+from league.executors import Executor
+from league.jobs import MatchJob
+from league.models import Match, Tournament
+from league.schedule import TournamentConfig, plan_sprt_pairs
+
+log = logging.getLogger(__name__)
+
+DEFAULT_LEASE_S = 3600.0  # a claim older than this is taken to be dead, wherever its runner
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Progress:
+    tournament_id: int
+    planned: int
+    finished: int
+    failed: int
+    rate_mps: float | None  # matches per second in this run
+
+    @property
+    def eta_s(self) -> float | None:
+        if not self.rate_mps:
+            return None
+        return max(self.planned - self.finished, 0) / self.rate_mps
+
+
+ProgressCallback = Callable[[Progress], None]
+
+
+class TournamentError(RuntimeError):
+    """A tournament that cannot be run (unknown id, bad stored config)."""
+
+
+class TournamentRunner:
+    def __init__(
+        self,
+        db: Database,
+        executor: Executor,
+        *,
+        data_dir: Path,
+        batch_size: int = 10,
+        lease_s: float = DEFAULT_LEASE_S,
+        progress: ProgressCallback | None = None,
+    ) -> None:
+        if batch_size < 1:
+            raise ValueError("batch_size must be at least 1")
+        self.db = db
+        self.executor = executor
+        self.data_dir = Path(data_dir)
+        self.batch_size = batch_size
+        self.lease_s = lease_s
+        self.progress = progress
+        self.runner_id = store.new_runner_id()
+
+    def run(self, tournament_id: int) -> Tournament:
+        """Play the tournament to its end (or until it is cancelled); returns its final row."""
+        with self.db.session() as session:
+            tournament = session.get(Tournament, tournament_id)
+            if tournament is None:
+                raise TournamentError(f"no tournament with id {tournament_id}")
+            try:
+                config = TournamentConfig.from_dict(tournament.config)
+            except ValueError as err:
+                raise TournamentError(f"tournament {tournament_id}: {err}") from None
+            if tournament.status in ("finished", "cancelled"):
+                return tournament
+            released = store.release_dead_claims(session, tournament_id, lease_s=self.lease_s)
+            if released:
+                log.info("released %d matches claimed by a runner that is gone", released)
+            tournament.status = "running"
+            tournament.started_at = tournament.started_at or store.utcnow()
+        self._started = time.perf_counter()
+        self._recorded = 0
+        while True:
+            self._play_pending(tournament_id)
+            if self._cancelled(tournament_id):
+                break
+            if config.format != "sprt" or not self._extend_sprt(tournament_id, config):
+                break
+        return self._finish(tournament_id, config)
+
+    # --- one round: everything pending -------------------------------------------------------
+    def _play_pending(self, tournament_id: int) -> None:
+        for outcomes in self.executor.run(self._batches(tournament_id)):
+            for outcome in outcomes:
+                recorded = store.record_outcome(
+                    self.db, outcome, runner_id=self.runner_id, data_dir=self.data_dir
+                )
+                if not recorded:
+                    log.warning("match %d: claim lost, result dropped", outcome.match_id)
+                self._recorded += int(recorded)
+            self._report(tournament_id)
+
+    def _batches(self, tournament_id: int) -> Iterator[list[MatchJob]]:
+        while not self._cancelled(tournament_id):
+            with self.db.session() as session:
+                claimed = store.claim_batch(
+                    session, tournament_id, self.runner_id, size=self.batch_size
+                )
+                jobs = [store.job_for(m) for m in claimed]
+            if not jobs:
+                return
+            yield jobs
+
+    def _cancelled(self, tournament_id: int) -> bool:
+        with self.db.session() as session:
+            return session.get(Tournament, tournament_id).status == "cancelled"
+
+    def _report(self, tournament_id: int) -> None:
+        elapsed = time.perf_counter() - self._started
+        rate = self._recorded / elapsed if elapsed > 0 and self._recorded else None
+        with self.db.session() as session:
+            session.execute(
+                update(Tournament).where(Tournament.id == tournament_id).values(rate_mps=rate)
+            )
+            t = session.get(Tournament, tournament_id)
+            progress = Progress(tournament_id, t.planned, t.finished, t.failed, rate)
+        if self.progress is not None:
+            self.progress(progress)
+
+    # --- sprt --------------------------------------------------------------------------------
+    def _extend_sprt(self, tournament_id: int, config: TournamentConfig) -> bool:
+        """Plan the next round of pairs unless the test has decided or the cap is reached."""
+        with self.db.session() as session:
+            decision = sprt_state(session, tournament_id, config)
+            if decision["decision"] is not None:
+                return False
+            tournament = session.get(Tournament, tournament_id)
+            next_pair = tournament.planned // 2
+            if next_pair >= config.max_pairs:
+                return False
+            # a round keeps every worker busy with a couple of lockstep batches
+            pairs = max(self.executor.workers * self.batch_size, 2)
+            store.add_matches(
+                session, tournament, plan_sprt_pairs(config, next_pair, pairs), config
+            )
+        return True
+
+    def _finish(self, tournament_id: int, config: TournamentConfig) -> Tournament:
+        with self.db.session() as session:
+            counts = store.count_matches(session, tournament_id)
+            tournament = session.get(Tournament, tournament_id)
+            if tournament.status == "cancelled":
+                session.execute(
+                    update(Match)
+                    .where(Match.tournament_id == tournament_id, Match.status == "running")
+                    .where(Match.claimed_by == self.runner_id)
+                    .values(status="pending", claimed_by=None, claimed_at=None)
+                )
+                return tournament
+            if counts["pending"] or counts["running"]:
+                return tournament  # another runner holds some: it finishes the tournament
+            tournament.status = "finished"
+            tournament.finished_at = store.utcnow()
+            if config.format == "sprt":
+                tournament.result = sprt_state(session, tournament_id, config)
+            from league.leaderboard import snapshot_ratings
+
+            snapshot_ratings(session, tournament_id=tournament_id)
+        return tournament
+
+
+def sprt_state(session: Session, tournament_id: int, config: TournamentConfig) -> dict:
+    """The sequential test over the recorded pairs of an sprt match-up, as a JSON record."""
+    from analytics.stats import SprtParams, pentanomial, sprt
+    from league.models import Agent
+    from league.queries import games_frame
+
+    a, b = (session.get(Agent, agent_id).label for agent_id in config.agents)
+    games = games_frame(session, tournament_id=tournament_id)
+    params = SprtParams(config.elo0, config.elo1, config.alpha, config.beta)
+    counts = pentanomial(games, a, b)
+    result = sprt(counts, params)
+    numbers = {
+        k: getattr(result, k) for k in ("llr", "lower", "upper", "elo", "elo_low", "elo_high")
+    }
+    return {
+        "agent": a,
+        "opponent": b,
+        "pentanomial": [int(c) for c in counts],
+        "decision": result.decision,
+        "pairs": int(result.pairs),
+        # JSON has no infinity: an interval without data is stored open (None)
+        **{k: float(v) if math.isfinite(v) else None for k, v in numbers.items()},
+    }

@@ -1,0 +1,307 @@
+"""Writing the league's records: tournaments and their planned matches, claims, outcomes.
+
+The invariants that make a tournament survive a killed runner:
+
+- A tournament's matches are rows planned up front (`pending`), unique by (tournament,
+  ordinal), so a restarted runner plays what is left and can never plan a match twice.
+- A runner claims matches (`running`, with its id) in one UPDATE guarded by the status, so
+  two runners never claim the same match. Claims of a runner that died are released.
+- A finished match is recorded in one transaction: the match row, its events, its KPI rows
+  and the tournament's counters, guarded by the claim, so it is recorded completely or not
+  at all, and never twice. Its trajectory file is written (atomically) just before.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import socket
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+
+from sqlalchemy import func, insert, select, update
+from sqlalchemy.orm import Session
+
+from arena.trajectory import Trajectory
+from league.db import Database
+from league.jobs import AgentSpec, MatchJob, MatchOutcome
+from league.models import Agent, Event, Match, RobotKpi, TeamKpi, Tournament, TournamentEntry
+from league.schedule import PlannedMatch, TournamentConfig, plan
+
+_COMMON_EVENT_FIELDS = ("kind", "step", "sim_time_s", "team", "robot", "x", "y")
+
+
+def utcnow() -> dt.datetime:
+    return dt.datetime.now(dt.UTC)
+
+
+def new_runner_id() -> str:
+    """host:pid:random — the host and pid let a restarted runner see that a claim is dead."""
+    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+
+
+def create_tournament(
+    session: Session,
+    config: TournamentConfig,
+    *,
+    name: str | None = None,
+    created_by: str | None = None,
+) -> Tournament:
+    """A tournament with its entries and (except for sprt) every planned match."""
+    agents = {a.id: a for a in session.scalars(select(Agent).where(Agent.id.in_(config.agents)))}
+    missing = [a for a in config.agents if a not in agents]
+    if missing:
+        raise ValueError(f"no agents with ids {missing}")
+    retired = [agents[a].label for a in config.agents if agents[a].retired_at is not None]
+    if retired:
+        raise ValueError(f"retired agents cannot enter a tournament: {', '.join(retired)}")
+    labels = " vs ".join(agents[a].label for a in config.agents)
+    tournament = Tournament(
+        name=name or f"{config.format} {labels}"[:200],
+        format=config.format,
+        config=config.to_dict(),
+        seed=config.seed,
+        status="pending",
+        planned=0,
+        finished=0,
+        failed=0,
+        created_by=created_by,
+    )
+    tournament.entries = [
+        TournamentEntry(agent_id=agent_id, seat=seat) for seat, agent_id in enumerate(config.agents)
+    ]
+    session.add(tournament)
+    session.flush()
+    add_matches(session, tournament, plan(config), config)
+    return tournament
+
+
+def add_matches(
+    session: Session,
+    tournament: Tournament,
+    planned: Sequence[PlannedMatch],
+    config: TournamentConfig,
+) -> None:
+    """Insert planned matches (pending) and count them in the tournament."""
+    if not planned:
+        return
+    query = select(Agent.id, Agent.sha256).where(Agent.id.in_(config.agents))
+    hashes = {row.id: row.sha256 for row in session.execute(query)}
+    arena = config.arena_config().to_dict()
+    rows = [
+        {
+            "tournament_id": tournament.id,
+            "ordinal": m.ordinal,
+            "pair": m.pair,
+            "blue_id": m.blue,
+            "yellow_id": m.yellow,
+            "blue_sha256": hashes[m.blue],
+            "yellow_sha256": hashes[m.yellow],
+            "seed": m.seed,
+            "arena": arena,
+            "step_budget_s": config.step_budget_s,
+            "max_faults": config.max_faults,
+            "status": "pending",
+            "created_at": utcnow(),
+        }
+        for m in planned
+    ]
+    session.execute(insert(Match), rows)
+    session.execute(
+        update(Tournament)
+        .where(Tournament.id == tournament.id)
+        .values(planned=Tournament.planned + len(rows))
+    )
+
+
+def release_dead_claims(session: Session, tournament_id: int, *, lease_s: float) -> int:
+    """Put back to pending the running matches whose runner is gone: on this host, a pid that
+    no longer exists; anywhere, a claim older than `lease_s`. Returns how many."""
+    host = socket.gethostname()
+    stale_before = utcnow() - dt.timedelta(seconds=lease_s)
+    released = 0
+    running = session.execute(
+        select(Match.id, Match.claimed_by, Match.claimed_at).where(
+            Match.tournament_id == tournament_id, Match.status == "running"
+        )
+    ).all()
+    for match_id, claimed_by, claimed_at in running:
+        claim_host, _, rest = (claimed_by or "").partition(":")
+        pid = rest.partition(":")[0]
+        dead = claim_host == host and pid.isdigit() and not _pid_alive(int(pid))
+        if claimed_at is not None and claimed_at.tzinfo is None:
+            claimed_at = claimed_at.replace(tzinfo=dt.UTC)  # SQLite drops the zone
+        if dead or claimed_at is None or claimed_at < stale_before:
+            session.execute(
+                update(Match)
+                .where(Match.id == match_id, Match.status == "running")
+                .values(status="pending", claimed_by=None, claimed_at=None)
+            )
+            released += 1
+    return released
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def claim_batch(session: Session, tournament_id: int, runner_id: str, *, size: int) -> list[Match]:
+    """Claim up to `size` pending matches between the same two agents (lowest ordinals first),
+    so that a worker plays them in lockstep. Empty when nothing is pending."""
+    first = session.scalars(
+        select(Match)
+        .where(Match.tournament_id == tournament_id, Match.status == "pending")
+        .order_by(Match.ordinal)
+        .limit(1)
+    ).first()
+    if first is None:
+        return []
+    a, b = first.blue_id, first.yellow_id
+    ids = list(
+        session.scalars(
+            select(Match.id)
+            .where(
+                Match.tournament_id == tournament_id,
+                Match.status == "pending",
+                ((Match.blue_id == a) & (Match.yellow_id == b))
+                | ((Match.blue_id == b) & (Match.yellow_id == a)),
+            )
+            .order_by(Match.ordinal)
+            .limit(size)
+        )
+    )
+    session.execute(
+        update(Match)
+        .where(Match.id.in_(ids), Match.status == "pending")
+        .values(status="running", claimed_by=runner_id, claimed_at=utcnow())
+    )
+    return list(
+        session.scalars(
+            select(Match)
+            .where(Match.id.in_(ids), Match.claimed_by == runner_id, Match.status == "running")
+            .order_by(Match.ordinal)
+        )
+    )
+
+
+def job_for(match: Match) -> MatchJob:
+    """The worker's job for a claimed match."""
+    return MatchJob(
+        match_id=match.id,
+        blue=_spec(match.blue),
+        yellow=_spec(match.yellow),
+        seed=match.seed,
+        arena=dict(match.arena),
+        step_budget_s=match.step_budget_s,
+        max_faults=match.max_faults,
+    )
+
+
+def _spec(agent: Agent) -> AgentSpec:
+    return AgentSpec(agent.id, agent.label, agent.source, agent.sha256)
+
+
+def trajectory_relpath(match: Match) -> str:
+    return f"trajectories/t{match.tournament_id or 0}/m{match.id}.npz"
+
+
+def record_outcome(db: Database, outcome: MatchOutcome, *, runner_id: str, data_dir: Path) -> bool:
+    """Record one outcome in one transaction; False if the claim was lost (not recorded)."""
+    with db.session() as session:
+        match = session.get(Match, outcome.match_id)
+        if match is None or match.status != "running" or match.claimed_by != runner_id:
+            return False
+        values: dict = {
+            "status": "failed" if outcome.failed else "finished",
+            "ended": outcome.ended,
+            "error": outcome.error,
+            "wall_s": outcome.wall_s,
+            "cpu_s": outcome.cpu_s,
+            "finished_at": utcnow(),
+        }
+        if not outcome.failed:
+            values.update(_result_values(outcome, match, data_dir))
+        done = session.execute(
+            update(Match)
+            .where(Match.id == match.id, Match.status == "running", Match.claimed_by == runner_id)
+            .values(**values)
+        )
+        if done.rowcount != 1:
+            session.rollback()
+            return False
+        if not outcome.failed:
+            _insert_details(session, outcome, match)
+        if match.tournament_id is not None:
+            session.execute(
+                update(Tournament)
+                .where(Tournament.id == match.tournament_id)
+                .values(
+                    finished=Tournament.finished + 1,
+                    failed=Tournament.failed + int(outcome.failed),
+                    updated_at=utcnow(),
+                )
+            )
+    return True
+
+
+def _result_values(outcome: MatchOutcome, match: Match, data_dir: Path) -> dict:
+    values: dict = {
+        "score_blue": outcome.score[0],
+        "score_yellow": outcome.score[1],
+        "forfeited": outcome.forfeited,
+        "winner": outcome.winner,
+        "steps": outcome.steps,
+        "faults_blue": outcome.faults.get("blue", 0),
+        "faults_yellow": outcome.faults.get("yellow", 0),
+    }
+    if outcome.trajectory is not None:
+        rel = trajectory_relpath(match)
+        trajectory = Trajectory.from_bytes(outcome.trajectory)  # refuse a damaged payload
+        values["trajectory_sha256"] = trajectory.save(data_dir / rel)
+        values["trajectory_path"] = rel
+    return values
+
+
+def _insert_details(session: Session, outcome: MatchOutcome, match: Match) -> None:
+    agent_of = {"blue": match.blue_id, "yellow": match.yellow_id}
+    if outcome.events:
+        rows = []
+        for seq, event in enumerate(outcome.events):
+            row = {k: event.get(k) for k in _COMMON_EVENT_FIELDS}
+            row["details"] = {k: v for k, v in event.items() if k not in _COMMON_EVENT_FIELDS}
+            rows.append({"match_id": match.id, "seq": seq, **row})
+        session.execute(insert(Event), rows)
+    for model, records in ((TeamKpi, outcome.team_kpis), (RobotKpi, outcome.robot_kpis)):
+        if not records:
+            continue
+        columns = set(model.__table__.columns.keys()) - {"id", "match_id", "agent_id"}
+        rows = [
+            {
+                "match_id": match.id,
+                "agent_id": agent_of[r["side"]],
+                **{k: v for k, v in r.items() if k in columns},
+            }
+            for r in records
+        ]
+        session.execute(insert(model), rows)
+
+
+def count_matches(session: Session, tournament_id: int) -> dict[str, int]:
+    """Matches of a tournament by status."""
+    rows = session.execute(
+        select(Match.status, func.count())
+        .where(Match.tournament_id == tournament_id)
+        .group_by(Match.status)
+    ).all()
+    counts = dict.fromkeys(("pending", "running", "finished", "failed"), 0)
+    counts.update({status: int(n) for status, n in rows})
+    return counts

@@ -1,0 +1,166 @@
+"""The worker side: turn a batch of match jobs into outcomes.
+
+`play_batch` runs in an executor's worker process (or a Ray task). It builds each agent's team
+once per process (bundles are checked against the sha256 the league stored, so a bundle
+changed on disk is refused), plays the batch's matches in lockstep, and packs each match's
+events, KPI rows and trajectory into an outcome. It never raises: a match that cannot be
+played becomes a failed outcome with the reason, and the others still play.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+import traceback
+from collections import defaultdict
+from typing import Any
+
+from agents.base import Team
+from agents.play import Fixture, MatchReport, play_matches
+from analytics.kpis import events_frame, match_kpis
+from arena.config import ArenaConfig
+from league.jobs import AgentSpec, MatchJob, MatchOutcome, failed_outcome
+
+log = logging.getLogger(__name__)
+
+_TEAMS: dict[tuple[str, str | None], Team] = {}  # per process: built once, reused
+
+
+class AgentLoadError(RuntimeError):
+    """An agent's team cannot be built (missing or changed bundle, bad built-in)."""
+
+
+def build_agent(spec: AgentSpec) -> Team:
+    """The team of `spec`, cached per process."""
+    key = (spec.source, spec.sha256)
+    team = _TEAMS.get(key)
+    if team is None:
+        team = _build(spec)
+        _TEAMS[key] = team
+    return team
+
+
+def _build(spec: AgentSpec) -> Team:
+    from agents.registry import BUILTINS, make_builtin
+
+    if spec.sha256 is None:
+        if spec.source not in BUILTINS:
+            raise AgentLoadError(f"agent {spec.name!r}: unknown built-in team {spec.source!r}")
+        return make_builtin(spec.source)
+    from agents.bundle import build_team, load_bundle
+
+    try:
+        bundle = load_bundle(spec.source)
+    except (OSError, ValueError) as err:  # BundleError is a ValueError
+        raise AgentLoadError(f"agent {spec.name!r}: cannot load {spec.source}: {err}") from None
+    if bundle.sha256 != spec.sha256:
+        raise AgentLoadError(
+            f"agent {spec.name!r}: the bundle at {spec.source} changed since it was registered "
+            f"(sha256 {bundle.sha256[:12]}, registered {spec.sha256[:12]})"
+        )
+    try:
+        return build_team(bundle)
+    except ValueError as err:
+        raise AgentLoadError(f"agent {spec.name!r}: {err}") from None
+
+
+def play_batch(jobs: list[MatchJob]) -> list[MatchOutcome]:
+    """Play `jobs` (lockstep where they share settings) and return one outcome per job."""
+    outcomes: dict[int, MatchOutcome] = {}
+    groups: dict[str, list[MatchJob]] = defaultdict(list)
+    for job in jobs:
+        key = json.dumps([job.arena, job.step_budget_s, job.max_faults], sort_keys=True)
+        groups[key].append(job)
+    for group in groups.values():
+        for outcome in _play_group(group):
+            outcomes[outcome.match_id] = outcome
+    return [outcomes[job.match_id] for job in jobs]
+
+
+def _play_group(jobs: list[MatchJob]) -> list[MatchOutcome]:
+    teams: list[Team] = []
+    index: dict[int, int] = {}  # agent id -> position in `teams`
+    playable: list[MatchJob] = []
+    failed: list[MatchOutcome] = []
+    for job in jobs:
+        try:
+            for spec in (job.blue, job.yellow):
+                if spec.agent_id not in index:
+                    team = build_agent(spec)
+                    index[spec.agent_id] = len(teams)
+                    teams.append(team)
+        except AgentLoadError as err:
+            failed.append(failed_outcome(job, str(err)))
+            continue
+        except Exception as err:  # a broken built-in or handler: that match fails, others play
+            failed.append(failed_outcome(job, f"cannot build a team: {_describe(err)}"))
+            continue
+        playable.append(job)
+    if not playable:
+        return failed
+    try:
+        cfg = ArenaConfig.from_dict(playable[0].arena)
+    except (TypeError, ValueError) as err:
+        return failed + [failed_outcome(j, f"bad arena config: {err}") for j in playable]
+    fixtures = [Fixture(index[j.blue.agent_id], index[j.yellow.agent_id], j.seed) for j in playable]
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    try:
+        reports = play_matches(
+            teams,
+            fixtures,
+            cfg=cfg,
+            step_budget_s=playable[0].step_budget_s,
+            max_faults=playable[0].max_faults,
+            record=True,
+        )
+        wall_s = (time.perf_counter() - wall0) / len(playable)
+        cpu_s = (time.process_time() - cpu0) / len(playable)
+        return failed + [
+            _outcome(j, r, cfg, wall_s=wall_s, cpu_s=cpu_s)
+            for j, r in zip(playable, reports, strict=True)
+        ]
+    except Exception as err:  # an internal error: recorded with its reason, the league goes on
+        log.exception("batch of %d matches failed", len(playable))
+        where = traceback.extract_tb(err.__traceback__)[-1]
+        reason = f"internal error: {_describe(err)} at {where.filename}:{where.lineno}"
+        return failed + [failed_outcome(j, reason) for j in playable]
+
+
+def _outcome(
+    job: MatchJob, report: MatchReport, cfg: ArenaConfig, *, wall_s: float, cpu_s: float
+) -> MatchOutcome:
+    assert report.trajectory is not None
+    frame = events_frame(report.events)
+    team_rows, robot_rows = match_kpis(frame, report.trajectory, cfg)
+    return MatchOutcome(
+        match_id=job.match_id,
+        ended=report.ended,
+        score=report.score,
+        forfeited=report.forfeited,
+        steps=report.steps,
+        faults=dict(report.faults),
+        events=[_plain(e.to_dict()) for e in report.events],
+        team_kpis=[_plain(r) for r in team_rows.to_dict("records")],
+        robot_kpis=[_plain(r) for r in robot_rows.to_dict("records")],
+        trajectory=report.trajectory.to_bytes(),
+        wall_s=wall_s,
+        cpu_s=cpu_s,
+    )
+
+
+def _plain(record: dict[str, Any]) -> dict[str, Any]:
+    """numpy scalars and arrays to builtins, so outcomes pickle small and store as JSON."""
+    out = {}
+    for k, v in record.items():
+        if hasattr(v, "tolist"):
+            v = v.tolist()
+        elif isinstance(v, list):
+            v = [x.item() if hasattr(x, "item") else x for x in v]
+        out[k] = v
+    return out
+
+
+def _describe(err: BaseException) -> str:
+    text = str(err)
+    return f"{type(err).__name__}: {text[:300]}" if text else type(err).__name__
