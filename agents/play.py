@@ -6,6 +6,10 @@ stops that team's wheels for the step and records an `agent_error` or `timeout` 
 reason. A team that reaches `max_faults` faults forfeits: the match ends there, with a
 `forfeit` event, and the report says so. The match always finishes and says how it ended.
 
+`play_matches` plays several matches in lockstep: each step, every team answers for all the
+matches it is in with one `act_batch` call, so a network team runs one forward pass for the
+whole batch. A match in a batch is the same match as alone (same seed, same events).
+
 A call that never returns cannot be interrupted inside one process; the league's executors
 run matches in worker processes with a wall-clock limit for that case.
 """

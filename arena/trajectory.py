@@ -90,6 +90,7 @@ class Trajectory:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.name, suffix=".tmp")
         try:
+            os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide replays from a web server's user
             with os.fdopen(fd, "wb") as f:
                 f.write(data)
                 f.flush()

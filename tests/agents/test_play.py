@@ -132,3 +132,49 @@ def test_same_seed_same_match():
     b = play_match(RandomTeam(), RandomTeam(), cfg=ArenaConfig(match_steps=300), seed=9)
     assert a.score == b.score
     assert [e.to_dict() for e in a.events] == [e.to_dict() for e in b.events]
+
+
+def _stream(report: MatchReport) -> list[dict]:
+    return [e.to_dict() for e in report.events]
+
+
+def test_a_match_in_a_lockstep_batch_is_the_same_match_as_alone():
+    from agents.play import Fixture, play_matches
+    from agents.scripted import ScriptedTeam
+
+    cfg = ArenaConfig(match_steps=200)
+    scripted, noise = ScriptedTeam(), RandomTeam()
+    fixtures = [Fixture(0, 1, 11), Fixture(1, 0, 11), Fixture(0, 1, 12), Fixture(0, 0, 13)]
+    batch = play_matches([scripted, noise], fixtures, cfg=cfg)
+    for f, report in zip(fixtures, batch, strict=True):
+        teams = [ScriptedTeam(), RandomTeam()]
+        (alone,) = play_matches(teams, [f], cfg=cfg)
+        assert _stream(alone) == _stream(report) and alone.score == report.score
+
+
+def test_in_a_batch_a_fault_is_charged_to_each_seat_it_touches():
+    from agents.play import Fixture, play_matches
+
+    class NaNInSecond(BaseTeam):
+        name = "nan-in-second"
+
+        def act_batch(self, observations):
+            out = np.zeros((len(observations), 3, 2), dtype=np.float32)
+            out[1] = np.nan
+            return out
+
+    reports = play_matches(
+        [NaNInSecond(), StillTeam()], [Fixture(0, 1, 1), Fixture(0, 1, 2)], cfg=SHORT
+    )
+    assert reports[0].faults == {"blue": 0, "yellow": 0}
+    assert reports[1].faults["blue"] == 20 and reports[1].ended == "forfeit"
+    fixtures = [Fixture(0, 1, 1), Fixture(1, 0, 2)]
+    raising = play_matches([Raising(), StillTeam()], fixtures, cfg=SHORT)
+    assert [r.forfeited for r in raising] == ["blue", "yellow"]  # both seats of the team
+
+
+def test_a_fixture_naming_a_missing_team_is_refused():
+    from agents.play import Fixture, play_matches
+
+    with pytest.raises(ValueError, match="outside the 1 given"):
+        play_matches([StillTeam()], [Fixture(0, 1, 0)], cfg=SHORT)

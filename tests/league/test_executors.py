@@ -6,8 +6,9 @@ import executor_work  # imported by its bare name, as the workers do: see its do
 import pytest
 
 from arena.config import ArenaConfig
-from league.executors import LocalExecutor, RayExecutor, batch_time_limit, make_executor
+from league.executors import LocalExecutor, batch_time_limit, make_executor
 from league.jobs import AgentSpec, MatchJob, MatchOutcome
+from league.ray_executor import RayExecutor
 
 ARENA = ArenaConfig(match_steps=10).to_dict()
 HERE = Path(__file__).parent

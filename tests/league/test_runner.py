@@ -158,3 +158,17 @@ def test_a_runner_killed_with_sigkill_resumes_to_exactly_the_planned_matches(tmp
         assert len(per_match) == 30
         assert all(n == top + 1 for _, n, top in per_match)  # no event recorded twice
     db.dispose()
+
+
+@pytest.mark.slow
+def test_a_tournament_runs_on_a_local_ray_instance(db, tmp_path):
+    pytest.importorskip("ray")
+    from league.ray_executor import RayExecutor
+
+    tid = create(db, ["random", "still", "scripted"], matches_per_pair=2)
+    with RayExecutor(num_cpus=2) as executor:
+        tournament = TournamentRunner(db, executor, data_dir=tmp_path, batch_size=2).run(tid)
+    assert tournament.status == "finished" and tournament.finished == 6 and tournament.failed == 0
+    with db.session() as session:
+        assert count_matches(session, tid)["finished"] == 6
+        assert session.scalar(select(func.count()).select_from(Event)) > 0
