@@ -126,3 +126,20 @@ class RandomTeam(BaseTeam):
 
     def act(self, observation: TeamObservation) -> np.ndarray:
         return np.clip(self._noise.sample(), -1.0, 1.0).astype(np.float32)
+
+
+class TeamOpponent:
+    """A Team as the arena env's `Opponent` (for the robots a trainer does not control)."""
+
+    def __init__(self, team: Team) -> None:
+        self.team = team
+
+    def reset(self, seed: int | None = None) -> None:
+        self.team.reset(seed)
+
+    def __call__(self, side: Side, obs: np.ndarray, state: WorldState) -> np.ndarray:
+        privileged = bool(getattr(self.team, "privileged", False))
+        observation = TeamObservation(
+            side=side, step=state.step, obs=obs, state=state.in_frame(side) if privileged else None
+        )
+        return self.team.act(observation)

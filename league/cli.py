@@ -11,6 +11,7 @@ from rich.table import Table
 
 from arena.config import ArenaConfig, Mode
 from league.cli_league import leaderboard_command, report_app, tournament_app
+from league.cli_train import evaluate_command, train_app
 
 app = typer.Typer(
     help="vsss-league: VSSS 3v3 simulation, agents and tournaments.", no_args_is_help=True
@@ -26,6 +27,8 @@ def main() -> None:
 app.add_typer(tournament_app, name="tournament")
 app.add_typer(report_app, name="report")
 app.command("leaderboard")(leaderboard_command)
+app.add_typer(train_app, name="train")
+app.command("evaluate")(evaluate_command)
 
 
 @app.command()

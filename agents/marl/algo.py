@@ -1,0 +1,265 @@
+"""MADDPG and MATD3 for the three robots of one team, batched across the robots.
+
+- MADDPG (Lowe et al. 2017): each robot has a deterministic actor on its own observation and a
+  centralised critic Q_k(o_1..o_3, a_1..a_3). Critic k regresses on r_k + gamma (1 - done)
+  Q'_k(o', mu'(o')); actor k ascends Q_k with its own action replaced by mu_k(o_k).
+- MATD3 (Ackermann et al. 2019): twin critics per robot and the minimum of the two targets,
+  target-policy smoothing (clipped Gaussian noise on the target actions), and actor and target
+  updates delayed to every `policy_delay` critic updates.
+
+All robots' actors are one `BatchedMLP` of 3 nets and all critics one of 3 (or 6) nets, so an
+update is a single batched pass. The pure functions below are the update's arithmetic, tested
+on tiny tensors with exact values.
+
+An optional conditioning vector per robot (`cond_dim`, P-HRL's subtask) is appended to that
+robot's observation for its actor and to the joint input of every critic.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import nn
+
+from agents.marl.buffer import N_ACTIONS, N_ROBOTS, OBS_SIZE
+from agents.marl.networks import BatchedMLP
+
+Algo = Literal["maddpg", "matd3"]
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class AlgoConfig:
+    """Learner hyper-parameters; the defaults are the paper's (section III) where it gives
+    them, and the MATD3 authors' (TD3's) for smoothing and delay."""
+
+    algo: Algo = "maddpg"
+    hidden: int = 64  # actor and critic hidden size (two hidden layers)
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-4
+    gamma: float = 0.95
+    tau: float = 0.01  # soft target update
+    batch_size: int = 1024
+    noise_start: float = 0.2  # Gaussian exploration noise std, decaying linearly per env step
+    noise_decay: float = 5e-7
+    noise_min: float = 0.05
+    grad_clip: float = 0.5  # max gradient norm per update (as in the MADDPG authors' code)
+    policy_delay: int = 2  # MATD3: critic updates per actor (and target) update
+    target_noise: float = 0.2  # MATD3: std of the target-policy smoothing noise
+    target_noise_clip: float = 0.5
+    cond_dim: int = 0  # per-robot conditioning inputs (P-HRL's subtask); 0 for none
+
+    def __post_init__(self) -> None:
+        if self.algo not in ("maddpg", "matd3"):
+            raise ValueError(f"unknown algorithm {self.algo!r}: expected maddpg or matd3")
+        positive = {
+            "hidden": self.hidden,
+            "actor_lr": self.actor_lr,
+            "critic_lr": self.critic_lr,
+            "batch_size": self.batch_size,
+            "policy_delay": self.policy_delay,
+        }
+        bad = [k for k, v in positive.items() if not v > 0]
+        if bad:
+            raise ValueError(f"{', '.join(bad)} must be positive")
+        if not (0 < self.gamma <= 1 and 0 < self.tau <= 1):
+            raise ValueError("gamma and tau must be in (0, 1]")
+        if self.noise_min < 0 or self.noise_start < self.noise_min or self.noise_decay < 0:
+            raise ValueError("exploration noise must satisfy 0 <= noise_min <= noise_start")
+
+    @property
+    def twin(self) -> bool:
+        return self.algo == "matd3"
+
+    @property
+    def delay(self) -> int:
+        return self.policy_delay if self.twin else 1
+
+
+# --- the update's arithmetic ----------------------------------------------------------------
+
+
+def noise_std(step: int, *, start: float, decay: float, minimum: float) -> float:
+    """Exploration noise after `step` env steps: linear decay from `start`, floored."""
+    return max(minimum, start - decay * step)
+
+
+def td_target(
+    rewards: torch.Tensor, q_next: torch.Tensor, done: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """r + gamma (1 - done) Q'(s', a'): no bootstrapping from a terminal state."""
+    return rewards + gamma * (1.0 - done) * q_next
+
+
+def smooth_target_actions(
+    actions: torch.Tensor, noise: torch.Tensor, *, clip: float
+) -> torch.Tensor:
+    """Target-policy smoothing: a' + clip(noise, -c, c), clipped to the action range."""
+    return torch.clamp(actions + torch.clamp(noise, -clip, clip), -1.0, 1.0)
+
+
+@torch.no_grad()
+def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """target <- tau * source + (1 - tau) * target, parameter by parameter."""
+    for t, s in zip(target.parameters(), source.parameters(), strict=True):
+        t.mul_(1.0 - tau).add_(s, alpha=tau)
+
+
+# --- the learner ------------------------------------------------------------------------------
+
+
+class Learner:
+    """Actors, critics, their targets and optimizers for the three robots of a team."""
+
+    def __init__(self, cfg: AlgoConfig, *, seed: int) -> None:
+        self.cfg = cfg
+        self.generator = torch.Generator().manual_seed(seed)
+        h, obs_in = cfg.hidden, OBS_SIZE + cfg.cond_dim
+        critic_in = N_ROBOTS * (obs_in + N_ACTIONS)
+        self.n_critics = N_ROBOTS * (2 if cfg.twin else 1)
+        self.actor = BatchedMLP(N_ROBOTS, [obs_in, h, h, N_ACTIONS], tanh_out=True,
+                                generator=self.generator)  # fmt: skip
+        self.critic = BatchedMLP(self.n_critics, [critic_in, h, h, 1], tanh_out=False,
+                                 generator=self.generator)  # fmt: skip
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.updates = 0
+
+    @torch.no_grad()
+    def act(
+        self,
+        obs: np.ndarray,
+        *,
+        noise: float,
+        rng: np.random.Generator,
+        cond: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(3, 2) actions for (3, 40) observations, plus N(0, noise) exploration, clipped."""
+        x = torch.from_numpy(self._inputs(obs[:, None, :], cond))
+        out = self.actor(x)[:, 0, :].numpy()
+        if noise > 0:
+            out = out + rng.normal(0.0, noise, size=out.shape).astype(np.float32)
+        return np.clip(out, -1.0, 1.0).astype(np.float32)
+
+    def _inputs(self, obs: np.ndarray, cond: np.ndarray | None) -> np.ndarray:
+        if self.cfg.cond_dim == 0:
+            return np.ascontiguousarray(obs, dtype=np.float32)
+        return np.concatenate([obs, cond], axis=-1).astype(np.float32)
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One critic step (and, every `delay` updates, an actor step and the target update)."""
+        cfg = self.cfg
+        obs = self._robot_major(batch["obs"], batch.get("cond"))  # (3, B, obs_in)
+        next_obs = self._robot_major(batch["next_obs"], batch.get("next_cond"))
+        actions = batch["actions"].permute(1, 0, 2)  # (3, B, 2)
+        rewards = batch["rewards"].T.unsqueeze(-1)  # (3, B, 1)
+        done = batch["done"].view(1, -1, 1)
+        with torch.no_grad():
+            next_actions = self.actor_target(next_obs)
+            if cfg.twin:
+                noise = torch.randn(next_actions.shape, generator=self.generator)
+                next_actions = smooth_target_actions(
+                    next_actions, noise * cfg.target_noise, clip=cfg.target_noise_clip
+                )
+            q_next = self.critic_target(self._joint(next_obs, next_actions, self.n_critics))
+            if cfg.twin:
+                q_next = torch.minimum(q_next[:N_ROBOTS], q_next[N_ROBOTS:])
+            target = td_target(rewards, q_next, done, cfg.gamma)
+            if cfg.twin:
+                target = target.repeat(2, 1, 1)
+        q = self.critic(self._joint(obs, actions, self.n_critics))
+        critic_loss = ((q - target) ** 2).mean(dim=(1, 2)).sum()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+        self.critic_opt.step()
+        out = {"critic_loss": critic_loss.item() / self.n_critics}
+        if self.updates % cfg.delay == 0:
+            out["actor_loss"] = self._actor_step(obs, actions)
+            soft_update(self.actor_target, self.actor, cfg.tau)
+            soft_update(self.critic_target, self.critic, cfg.tau)
+        self.updates += 1
+        return out
+
+    def _actor_step(self, obs: torch.Tensor, actions: torch.Tensor) -> float:
+        mine = self.actor(obs)  # (3, B, 2)
+        batch = obs.shape[1]
+        # critic k sees robot k's action from its actor and the others' from the buffer
+        joint = actions.unsqueeze(0).repeat(N_ROBOTS, 1, 1, 1)  # (critic k, robot j, B, 2)
+        eye = torch.eye(N_ROBOTS, dtype=torch.bool).view(N_ROBOTS, N_ROBOTS, 1, 1)
+        joint = torch.where(eye, mine.unsqueeze(0).expand_as(joint), joint)
+        flat_obs = obs.permute(1, 0, 2).reshape(1, batch, -1).expand(N_ROBOTS, -1, -1)
+        flat_act = joint.permute(0, 2, 1, 3).reshape(N_ROBOTS, batch, -1)
+        q = self._critic_q1(torch.cat([flat_obs, flat_act], dim=-1))
+        actor_loss = -q.mean(dim=(1, 2)).sum()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
+        self.actor_opt.step()
+        return actor_loss.item() / N_ROBOTS
+
+    def _critic_q1(self, joint: torch.Tensor) -> torch.Tensor:
+        """The first critic of each robot on (3, B, in): with twins, only Q1 drives actors."""
+        if not self.cfg.twin:
+            return self.critic(joint)
+        return self.critic(joint.repeat(2, 1, 1))[:N_ROBOTS]
+
+    def _robot_major(self, obs: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
+        """(B, 3, 40) [+ (B, 3, c)] -> (3, B, 40 + c)."""
+        if self.cfg.cond_dim:
+            obs = torch.cat([obs, cond], dim=-1)
+        return obs.permute(1, 0, 2)
+
+    @staticmethod
+    def _joint(obs: torch.Tensor, actions: torch.Tensor, copies: int) -> torch.Tensor:
+        """(3, B, o) and (3, B, 2) -> (copies, B, 3 o + 6): every robot's critic input."""
+        batch = obs.shape[1]
+        flat = torch.cat(
+            [obs.permute(1, 0, 2).reshape(batch, -1), actions.permute(1, 0, 2).reshape(batch, -1)],
+            dim=-1,
+        )
+        return flat.unsqueeze(0).expand(copies, -1, -1)
+
+    # --- state for checkpoints ---------------------------------------------------------------
+    def state(self) -> tuple[dict[str, torch.Tensor], dict]:
+        """Every tensor (nets, targets, Adam moments) and the JSON-able rest."""
+        tensors: dict[str, torch.Tensor] = {}
+        meta: dict = {"updates": self.updates, "generator": self.generator.get_state().tolist()}
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            for key, value in getattr(self, name).state_dict().items():
+                tensors[f"{name}.{key}"] = value.detach().clone().contiguous()
+        for name in ("actor_opt", "critic_opt"):
+            sd = getattr(self, name).state_dict()
+            meta[name] = {"param_groups": sd["param_groups"], "steps": {}}
+            for idx, slot in sd["state"].items():
+                meta[name]["steps"][str(idx)] = float(slot["step"])
+                for key in ("exp_avg", "exp_avg_sq"):
+                    tensors[f"{name}.{idx}.{key}"] = slot[key].contiguous()
+        return tensors, meta
+
+    def load_state(self, tensors: dict[str, torch.Tensor], meta: dict) -> None:
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            module = getattr(self, name)
+            prefix = f"{name}."
+            sd = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+            module.load_state_dict(sd)
+        for name in ("actor_opt", "critic_opt"):
+            saved = meta[name]
+            state = {
+                int(idx): {
+                    "step": torch.tensor(step),
+                    "exp_avg": tensors[f"{name}.{idx}.exp_avg"],
+                    "exp_avg_sq": tensors[f"{name}.{idx}.exp_avg_sq"],
+                }
+                for idx, step in saved["steps"].items()
+            }
+            getattr(self, name).load_state_dict(
+                {"state": state, "param_groups": saved["param_groups"]}
+            )
+        self.updates = int(meta["updates"])
+        self.generator.set_state(torch.tensor(meta["generator"], dtype=torch.uint8))

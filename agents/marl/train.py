@@ -1,0 +1,334 @@
+"""Training MADDPG / MATD3 teams on the arena's PettingZoo env.
+
+The three blue robots learn in `rsoccer` mode (the paper's setting: an episode ends at a goal
+or after 1200 steps) against a built-in opponent driving yellow (scripted by default; random
+is the easier start). Each env step: actors plus Gaussian noise act, the transition goes to
+the replay buffer, and every `update_every` steps the learner does one batched update.
+
+`--out PATH` is always a valid `mlp` bundle (written at every checkpoint and at the end), with
+the run's records beside the weights in PATH/training/: metrics.csv (training), eval.csv
+(periodic evaluation: `eval_matches` matches of 2000 steps in `match` mode against the
+scripted team), and state.safetensors + state.json, from which `resume` continues the run
+(learner, optimizers, step, noise and RNG states; the replay buffer is refilled, not stored).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from agents.base import TeamOpponent
+from agents.export import export_mlp_bundle
+from agents.kinds import MlpTeam
+from agents.marl.algo import AlgoConfig, Learner, noise_std
+from agents.marl.buffer import ReplayBuffer
+from agents.play import Fixture, play_matches
+from agents.registry import make_builtin
+from arena.config import ArenaConfig, Mode
+from arena.env import VsssParallelEnv
+
+BLUE = ("blue_0", "blue_1", "blue_2")
+OPPONENTS = ("scripted", "random", "still", "mixed")
+METRICS = ("step", "episodes", "return", "goals_for", "goals_against", "noise", "critic_loss",
+           "actor_loss", "updates", "steps_per_s")  # fmt: skip
+EVAL_FIELDS = ("step", "matches", "wins", "draws", "losses", "goals_for", "goals_against")
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class TrainConfig:
+    """A training run; every field is a `vsss train` option."""
+
+    algo: AlgoConfig = AlgoConfig()
+    steps: int = 1_000_000  # env steps (the paper trains about 1e6)
+    seed: int = 0
+    opponent: str = "scripted"
+    warmup_steps: int = 10_000  # uniform random actions, no updates, before learning starts
+    update_every: int = 4  # env steps per gradient update
+    buffer_size: int = 1_000_000
+    log_every: int = 5_000
+    eval_every: int = 100_000
+    eval_matches: int = 20
+    checkpoint_every: int = 50_000
+    threads: int = 1  # torch threads for the updates
+
+    def __post_init__(self) -> None:
+        if self.opponent not in OPPONENTS:
+            raise ValueError(f"unknown opponent {self.opponent!r}: expected one of {OPPONENTS}")
+        for name in ("steps", "update_every", "buffer_size", "log_every", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1")
+        for name in ("warmup_steps", "eval_every", "eval_matches", "checkpoint_every", "seed"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must not be negative")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        return cls(**{**data, "algo": AlgoConfig(**data["algo"])})
+
+
+ProgressCallback = Callable[[dict[str, float]], None]
+
+
+class MixedOpponent:
+    """Each episode, the scripted team or the random team (even odds, from the reset seed):
+    the random episodes give a learning team early successes, the scripted ones a real test."""
+
+    def __init__(self) -> None:
+        self.choices = [
+            TeamOpponent(make_builtin("scripted")),
+            TeamOpponent(make_builtin("random")),
+        ]
+        self.current = self.choices[0]
+
+    def reset(self, seed: int | None = None) -> None:
+        rng = np.random.default_rng(seed)
+        self.current = self.choices[int(rng.integers(len(self.choices)))]
+        self.current.reset(int(rng.integers(2**31)))
+
+    def __call__(self, side: str, obs: np.ndarray, state: Any) -> np.ndarray:
+        return self.current(side, obs, state)
+
+
+def make_opponent(name: str) -> TeamOpponent | MixedOpponent:
+    """The training opponent by name: a built-in team, or "mixed" (scripted or random)."""
+    if name == "mixed":
+        return MixedOpponent()
+    return TeamOpponent(make_builtin(name))
+
+
+def evaluate(learner: Learner, *, matches: int, name: str = "learner") -> dict[str, int]:
+    """`matches` 2000-step `match`-mode games against the scripted team, colours alternating,
+    on fixed seeds (so evaluations along a run are comparable)."""
+    team = MlpTeam(name, learner.actor.numpy_layers(), "relu", shared=False)
+    fixtures = [Fixture(i % 2, 1 - i % 2, 10_000 + i // 2) for i in range(matches)]
+    reports = play_matches([team, make_builtin("scripted")], fixtures, cfg=ArenaConfig())
+    out = dict.fromkeys(EVAL_FIELDS[1:], 0)
+    for f, r in zip(fixtures, reports, strict=True):
+        ours = 0 if f.blue == 0 else 1
+        gf, ga = r.score[ours], r.score[1 - ours]
+        out["matches"] += 1
+        out["goals_for"] += gf
+        out["goals_against"] += ga
+        winner = r.winner
+        key = (
+            "draws"
+            if winner is None
+            else ("wins" if winner == ("blue", "yellow")[ours] else "losses")
+        )
+        out[key] += 1
+    return out
+
+
+class Trainer:
+    def __init__(
+        self, cfg: TrainConfig, out: Path, *, name: str, progress: ProgressCallback | None = None
+    ) -> None:
+        self.cfg = cfg
+        self.out = Path(out)
+        self.name = name
+        self.progress = progress
+        self.rng = np.random.default_rng(cfg.seed)
+        self.learner = Learner(cfg.algo, seed=cfg.seed)
+        self.buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps))
+        self.env = VsssParallelEnv(
+            cfg=ArenaConfig(mode=Mode.RSOCCER),
+            controlled=BLUE,
+            opponent=make_opponent(cfg.opponent),
+        )
+        self.step = 0
+        self.episodes = 0
+        self.wall_s = 0.0
+        self._returns: deque[float] = deque(maxlen=100)
+        self._goals: deque[tuple[int, int]] = deque(maxlen=100)
+        self._losses: dict[str, float] = {}
+
+    # --- records ---------------------------------------------------------------------------
+    @property
+    def records(self) -> Path:
+        return self.out / "training"
+
+    def _append(self, name: str, fields: tuple[str, ...], row: dict[str, Any]) -> None:
+        path = self.records / name
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+
+    def checkpoint(self) -> Path:
+        """Write the bundle (valid at every checkpoint) and the resumable state."""
+        self.records.mkdir(parents=True, exist_ok=True)
+        actors = [self.learner.actor.sequential(k) for k in range(3)]
+        training = {
+            "method": self.cfg.algo.algo,
+            "env_steps": self.step,
+            "episodes": self.episodes,
+            "wall_s": round(self.wall_s, 1),
+            "command": self.command(),
+            **dataclasses.asdict(self.cfg.algo),
+            "opponent": self.cfg.opponent,
+            "update_every": self.cfg.update_every,
+            "warmup_steps": self.cfg.warmup_steps,
+            "seed": self.cfg.seed,
+        }
+        export_mlp_bundle(
+            actors,
+            self.out,
+            name=self.name,
+            version="1.0.0",
+            author="vsss-league",
+            description=f"{self.cfg.algo.algo.upper()} team trained with `{self.command()}`",
+            training=training,
+            overwrite=True,
+        )
+        tensors, meta = self.learner.state()
+        meta |= {
+            "config": self.cfg.to_dict(),
+            "step": self.step,
+            "episodes": self.episodes,
+            "wall_s": self.wall_s,
+            "rng": self.rng.bit_generator.state,
+            "name": self.name,
+        }
+        save_file(tensors, self.records / "state.safetensors")
+        (self.records / "state.json").write_text(json.dumps(meta))
+        return self.out
+
+    def command(self) -> str:
+        c = self.cfg
+        return (
+            f"vsss train {c.algo.algo} --steps {c.steps} --seed {c.seed} --opponent {c.opponent} "
+            f"--out {self.out.name}"
+        )
+
+    @classmethod
+    def resume(
+        cls, out: Path, *, steps: int | None = None, progress: ProgressCallback | None = None
+    ) -> Trainer:
+        """Continue the run saved in `out` (to `steps` env steps in all, if given)."""
+        records = Path(out) / "training"
+        try:
+            meta = json.loads((records / "state.json").read_text())
+            tensors = load_file(records / "state.safetensors")
+        except (OSError, ValueError) as err:
+            raise ValueError(f"{out} holds no resumable training state: {err}") from None
+        cfg = TrainConfig.from_dict(meta["config"])
+        if steps is not None:
+            cfg = dataclasses.replace(cfg, steps=steps)
+        trainer = cls(cfg, Path(out), name=meta["name"], progress=progress)
+        trainer.learner.load_state(tensors, meta)
+        trainer.step, trainer.episodes = int(meta["step"]), int(meta["episodes"])
+        trainer.wall_s = float(meta["wall_s"])
+        trainer.rng.bit_generator.state = meta["rng"]
+        return trainer
+
+    # --- the loop ----------------------------------------------------------------------------
+    def run(self) -> Path:
+        cfg = self.cfg
+        torch.set_num_threads(cfg.threads)
+        self.records.mkdir(parents=True, exist_ok=True)
+        refill_until = self.step + cfg.warmup_steps if self.step else cfg.warmup_steps
+        obs = self._reset()
+        ep_return, started, last_log = 0.0, time.perf_counter(), self.step
+        log_clock = started
+        while self.step < cfg.steps:
+            noise = noise_std(self.step, start=cfg.algo.noise_start, decay=cfg.algo.noise_decay,
+                              minimum=cfg.algo.noise_min)  # fmt: skip
+            if self.step < cfg.warmup_steps:
+                actions = self.rng.uniform(-1.0, 1.0, size=(3, 2)).astype(np.float32)
+            else:
+                actions = self.learner.act(obs, noise=noise, rng=self.rng)
+            next_obs, rewards, done, terminal, goal = self._env_step(actions)
+            self.buffer.add(obs, actions, rewards, next_obs, terminal)
+            ep_return += float(rewards.mean())
+            self.step += 1
+            if done:
+                self.episodes += 1
+                self._returns.append(ep_return)
+                self._goals.append((int(goal == "blue"), int(goal == "yellow")))
+                ep_return = 0.0
+                obs = self._reset()
+            else:
+                obs = next_obs
+            learning = self.step >= refill_until and len(self.buffer) >= cfg.algo.batch_size
+            if learning and self.step % cfg.update_every == 0:
+                self._losses = self.learner.update(
+                    self.buffer.sample(cfg.algo.batch_size, self.rng)
+                )
+            if self.step % cfg.log_every == 0 or self.step == cfg.steps:
+                now = time.perf_counter()
+                self.wall_s += now - log_clock
+                rate = (self.step - last_log) / max(now - log_clock, 1e-9)
+                log_clock, last_log = now, self.step
+                self._log(noise, rate)
+            if cfg.eval_every and self.step % cfg.eval_every == 0:
+                self._evaluate()
+            if cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0:
+                self.checkpoint()
+        if cfg.eval_every and self.step % cfg.eval_every != 0:
+            self._evaluate()
+        return self.checkpoint()
+
+    def _reset(self) -> np.ndarray:
+        observations, _ = self.env.reset(seed=int(self.rng.integers(2**31)))
+        return np.stack([observations[a] for a in BLUE])
+
+    def _env_step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, bool, bool, str | None]:
+        observations, rewards, terminations, truncations, infos = self.env.step(
+            {a: actions[i] for i, a in enumerate(BLUE)}
+        )
+        next_obs = np.stack([observations[a] for a in BLUE])
+        reward = np.array([rewards[a] for a in BLUE], dtype=np.float32)
+        terminal = bool(terminations[BLUE[0]])
+        done = terminal or bool(truncations[BLUE[0]])
+        goal = _goal_of(infos[BLUE[0]])
+        return next_obs, reward, done, terminal, goal
+
+    def _log(self, noise: float, rate: float) -> None:
+        goals = np.array(self._goals) if self._goals else np.zeros((1, 2))
+        row = {
+            "step": self.step,
+            "episodes": self.episodes,
+            "return": float(np.mean(self._returns)) if self._returns else 0.0,
+            "goals_for": float(goals[:, 0].mean()),
+            "goals_against": float(goals[:, 1].mean()),
+            "noise": noise,
+            "critic_loss": self._losses.get("critic_loss", float("nan")),
+            "actor_loss": self._losses.get("actor_loss", float("nan")),
+            "updates": self.learner.updates,
+            "steps_per_s": rate,
+        }
+        self._append("metrics.csv", METRICS, row)
+        if self.progress is not None:
+            self.progress(row)
+
+    def _evaluate(self) -> None:
+        if not self.cfg.eval_matches:
+            return
+        result = evaluate(self.learner, matches=self.cfg.eval_matches)
+        self._append("eval.csv", EVAL_FIELDS, {"step": self.step, **result})
+        if self.progress is not None:
+            self.progress({"step": self.step, **{f"eval_{k}": v for k, v in result.items()}})
+
+
+def _goal_of(info: dict[str, Any]) -> str | None:
+    for event in info.get("events", ()):
+        if event.kind == "goal":
+            return event.team
+    return None

@@ -1,0 +1,175 @@
+"""`vsss train maddpg|matd3`: train a learning team and write it as a bundle."""
+
+from __future__ import annotations
+
+import enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+console = Console()
+train_app = typer.Typer(help="Train learning teams (MADDPG, MATD3).", no_args_is_help=True)
+
+
+class Opponent(enum.StrEnum):
+    SCRIPTED = "scripted"
+    RANDOM = "random"
+    STILL = "still"
+    MIXED = "mixed"
+
+
+def _train(
+    algo: str,
+    *,
+    steps: int,
+    seed: int,
+    out: Path,
+    opponent: Opponent,
+    resume: bool,
+    update_every: int,
+    warmup: int,
+    eval_every: int,
+    eval_matches: int,
+    threads: int,
+    name: str | None,
+) -> None:
+    from agents.marl.algo import AlgoConfig
+    from agents.marl.train import TrainConfig, Trainer
+
+    try:
+        if resume:
+            trainer = Trainer.resume(out, steps=steps)
+        else:
+            if out.exists() and any(out.iterdir()):
+                raise ValueError(f"{out} is not empty: pass --resume to continue its run")
+            cfg = TrainConfig(
+                algo=AlgoConfig(algo=algo),
+                steps=steps,
+                seed=seed,
+                opponent=opponent.value,
+                update_every=update_every,
+                warmup_steps=warmup,
+                eval_every=eval_every,
+                eval_matches=eval_matches,
+                threads=threads,
+            )
+            trainer = Trainer(cfg, out, name=name or out.name)
+    except ValueError as err:
+        console.print(f"[red]{err}[/]", soft_wrap=True)
+        raise typer.Exit(2) from None
+    columns = (
+        TextColumn(f"[bold]{algo}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn(
+            "{task.fields[rate]:>6} steps/s  return {task.fields[ret]}  "
+            "goals {task.fields[goals]}  {task.fields[eval]}"
+        ),  # fmt: skip
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=console) as bar:
+        task = bar.add_task("train", total=trainer.cfg.steps, completed=trainer.step, rate="",
+                            ret="", goals="", eval="")  # fmt: skip
+
+        def show(row: dict) -> None:
+            if "eval_matches" in row:
+                e = row
+                text = f"eval vs scripted {e['eval_wins']}/{e['eval_draws']}/{e['eval_losses']}"
+                bar.update(task, eval=text)
+                console.log(f"step {row['step']}: {text}, goals "
+                            f"{e['eval_goals_for']}:{e['eval_goals_against']}")  # fmt: skip
+                return
+            bar.update(
+                task,
+                completed=row["step"],
+                rate=f"{row['steps_per_s']:.0f}",
+                ret=f"{row['return']:+.2f}",
+                goals=f"{row['goals_for']:.2f}:{row['goals_against']:.2f}",
+            )
+
+        trainer.progress = show
+        path = trainer.run()
+    console.print(f"bundle written: {path} ({trainer.step} steps, {trainer.wall_s:.0f} s)")
+
+
+def _command(algo: str):
+    def command(
+        steps: Annotated[int, typer.Option(help="env steps in all")] = 1_000_000,
+        seed: Annotated[int, typer.Option(help="seed of the run")] = 0,
+        out: Annotated[Path, typer.Option(help="bundle directory to write")] = Path(f"{algo}-run"),
+        opponent: Annotated[Opponent, typer.Option(help="who drives yellow")] = Opponent.SCRIPTED,
+        resume: Annotated[bool, typer.Option(help="continue the run saved in --out")] = False,
+        update_every: Annotated[int, typer.Option(help="env steps per gradient update")] = 4,
+        warmup: Annotated[int, typer.Option(help="random-action steps before learning")] = 10_000,
+        eval_every: Annotated[int, typer.Option(help="steps between evaluations (0: none)")] = (
+            100_000
+        ),
+        eval_matches: Annotated[int, typer.Option(help="matches per evaluation")] = 20,
+        threads: Annotated[int, typer.Option(help="torch threads for the updates")] = 1,
+        name: Annotated[str | None, typer.Option(help="bundle name (default: --out's)")] = None,
+    ) -> None:
+        _train(algo, steps=steps, seed=seed, out=out, opponent=opponent, resume=resume,
+               update_every=update_every, warmup=warmup, eval_every=eval_every,
+               eval_matches=eval_matches, threads=threads, name=name)  # fmt: skip
+
+    command.__doc__ = f"Train a {algo.upper()} team (three blue robots, rsoccer mode)."
+    return command
+
+
+train_app.command("maddpg")(_command("maddpg"))
+train_app.command("matd3")(_command("matd3"))
+
+
+class TableFormat(enum.StrEnum):
+    MARKDOWN = "markdown"
+    CSV = "csv"
+
+
+def evaluate_command(
+    agent: Annotated[str, typer.Argument(help="agent: name, built-in, or bundle path")],
+    against: Annotated[str, typer.Option(help="comma-separated opponents")] = "random,scripted",
+    matches: Annotated[int, typer.Option(help="matches per opponent")] = 100,
+    seed: Annotated[int, typer.Option(help="tournament seed")] = 1,
+    steps: Annotated[int | None, typer.Option(help="match length (default 2000)")] = None,
+    workers: Annotated[int | None, typer.Option(help="worker processes")] = None,
+    format: Annotated[TableFormat, typer.Option(help="markdown or csv")] = TableFormat.MARKDOWN,
+) -> None:
+    """Play a gauntlet of `match`-mode games (recorded in the league) and print the agent's
+    W/D/L and goal difference against each opponent, with 95 % intervals."""
+    from analytics.matchups import matchup_table
+    from league.cli_league import _open, create_tournament_from_refs, run_tournament
+    from league.models import Agent, TournamentEntry
+    from league.queries import games_frame
+
+    refs = [agent, *(a for a in against.split(",") if a.strip())]
+    tid, planned = create_tournament_from_refs(
+        refs, name=f"evaluation of {agent}", format="gauntlet", matches_per_pair=matches,
+        seed=seed, match_steps=steps,
+    )  # fmt: skip
+    console.print(f"evaluation: tournament {tid}, {planned} matches")
+    run_tournament(tid, workers=workers)
+    db = _open()
+    with db.session() as session:
+        first = session.query(TournamentEntry).filter_by(tournament_id=tid, seat=0).one()
+        label = session.get(Agent, first.agent_id).label
+        table = matchup_table(games_frame(session, tournament_id=tid), label)
+    db.dispose()
+    if format is TableFormat.CSV:
+        typer.echo(table.to_csv(index=False), nl=False)
+        return
+    lines = [
+        f"| {label} vs | W/D/L | win rate [95 % CI] | loss rate [95 % CI] | goals | "
+        "goal diff / match [95 % CI] |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in table.itertuples(index=False):
+        lines.append(
+            f"| {r.opponent} | {r.wins}/{r.draws}/{r.losses} | {r.win_rate:.0%} "
+            f"[{r.win_low:.0%}, {r.win_high:.0%}] | {r.loss_rate:.0%} [{r.loss_low:.0%}, "
+            f"{r.loss_high:.0%}] | {r.goals_for}:{r.goals_against} | {r.goal_diff:+.2f} "
+            f"[{r.goal_diff_low:+.2f}, {r.goal_diff_high:+.2f}] |"
+        )
+    typer.echo("\n".join(lines))

@@ -1,0 +1,59 @@
+"""`vsss train` and `vsss evaluate` from the command line."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from agents.bundle import validate_bundle
+from analytics.matchups import matchup_table
+from league.cli import app
+
+
+def vsss(*args: str):
+    return CliRunner().invoke(app, list(args))
+
+
+@pytest.mark.slow
+def test_train_then_resume_then_evaluate(league_env, tmp_path):
+    out = tmp_path / "tiny"
+    args = ["--steps", "400", "--warmup", "300", "--eval-every", "0", "--out", str(out)]
+    result = vsss("train", "maddpg", *args, "--opponent", "random")
+    assert result.exit_code == 0, result.output
+    assert "bundle written" in result.output and "400 steps" in result.output
+    assert validate_bundle(out).manifest.training["method"] == "maddpg"
+    again = vsss("train", "maddpg", *args)
+    assert again.exit_code == 2 and "not empty: pass --resume" in again.output
+    resumed = vsss("train", "maddpg", "--steps", "500", "--resume", "--out", str(out))
+    assert resumed.exit_code == 0, resumed.output
+    assert validate_bundle(out).manifest.training["env_steps"] == 500
+    evaluated = vsss("evaluate", str(out), "--matches", "2", "--steps", "100", "--workers", "1")
+    assert evaluated.exit_code == 0, evaluated.output
+    assert "| random | " in evaluated.output and "| scripted | " in evaluated.output
+
+
+def test_resuming_a_folder_without_a_run_is_a_clear_error(league_env, tmp_path):
+    result = vsss("train", "matd3", "--resume", "--out", str(tmp_path))
+    assert result.exit_code == 2 and "no resumable training state" in result.output
+
+
+def test_the_matchup_table_counts_both_colours_with_intervals():
+    games = pd.DataFrame(
+        {
+            "blue": ["a", "b", "a", "c"],
+            "yellow": ["b", "a", "c", "a"],
+            "goals_blue": [2, 0, 1, 1],
+            "goals_yellow": [0, 0, 1, 3],
+            "points_blue": [1.0, 0.5, 0.5, 0.0],
+        }
+    )
+    table = matchup_table(games, "a", n_boot=200).set_index("opponent")
+    assert table.loc["b", ["games", "wins", "draws", "losses"]].tolist() == [2, 1, 1, 0]
+    assert table.loc["c", ["wins", "draws", "losses", "goals_for", "goals_against"]].tolist() == [
+        1, 1, 0, 4, 2
+    ]  # fmt: skip
+    assert table.loc["b", "goal_diff"] == 1.0 and table.loc["c", "goal_diff"] == 1.0
+    assert table.loc["b", "win_low"] < 0.5 < table.loc["b", "win_high"]
+    with pytest.raises(ValueError, match="no finished games"):
+        matchup_table(games, "z")
