@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import numpy as np
@@ -36,6 +36,7 @@ DEFAULT_STEP_BUDGET_S = 0.025
 DEFAULT_MAX_FAULTS = 20
 
 Ending = Literal["full_time", "forfeit"]
+StepObserver = Callable[[int, StepResult], None]  # (match index in the batch, its result)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -83,6 +84,7 @@ def play_match(
     step_budget_s: float = DEFAULT_STEP_BUDGET_S,
     max_faults: int = DEFAULT_MAX_FAULTS,
     record: bool = False,
+    on_step: StepObserver | None = None,
 ) -> MatchReport:
     """Play a whole match (the mode's length) and return its report."""
     (report,) = play_matches(
@@ -92,6 +94,7 @@ def play_match(
         step_budget_s=step_budget_s,
         max_faults=max_faults,
         record=record,
+        on_step=on_step,
     )
     return report
 
@@ -113,6 +116,7 @@ def play_matches(
     step_budget_s: float = DEFAULT_STEP_BUDGET_S,
     max_faults: int = DEFAULT_MAX_FAULTS,
     record: bool = False,
+    on_step: StepObserver | None = None,
 ) -> list[MatchReport]:
     """Play several matches in lockstep: each step, every team acts for all the matches it
     plays in with one `act_batch` call (one forward pass for a network team).
@@ -120,7 +124,8 @@ def play_matches(
     A team may play in any number of the fixtures, on either side (even both sides of one
     match: stateful teams keep one copy per seat). Matches that end early (a forfeit, an
     rSoccer goal) stop stepping while the others go on. `record` keeps each match's
-    trajectory (positions and actions) in its report.
+    trajectory (positions and actions) in its report. `on_step(i, result)` is called after the
+    reset and after every step of match i (a live viewer hooks in here).
     """
     if step_budget_s <= 0 or max_faults < 1:
         raise ValueError("step_budget_s must be positive and max_faults at least 1")
@@ -140,6 +145,8 @@ def play_matches(
         events[i].extend(results[i].events)
         if recorders[i] is not None:
             recorders[i].record_state(results[i].state)
+        if on_step is not None:
+            on_step(i, results[i])
     seats: list[list[_Seat]] = [[] for _ in teams]
     for i, f in enumerate(fixtures):
         seats[f.blue].append(_Seat(i, "blue"))
@@ -170,6 +177,8 @@ def play_matches(
             events[i].extend(results[i].events)
             if recorders[i] is not None:
                 recorders[i].record_state(results[i].state)
+            if on_step is not None:
+                on_step(i, results[i])
             live[i] = not results[i].done
     wall_s = time.perf_counter() - started
     return [

@@ -19,6 +19,7 @@ import hashlib
 import io
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,7 @@ import numpy as np
 from arena.state import WorldState
 
 FORMAT_VERSION = 1
+_ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the zip format's epoch
 _FIELDS = ("ball", "robots", "actions", "score", "swapped")
 
 
@@ -60,11 +62,29 @@ class Trajectory:
                 raise TrajectoryError(f"trajectory {name} has shape {got}, expected {shape}")
 
     def to_bytes(self) -> bytes:
-        """The compressed .npz file's bytes."""
+        """The compressed .npz file's bytes: a pure function of the arrays.
+
+        `np.savez_compressed` stamps each member with the current time, so the same trajectory
+        would hash differently on every write. Members here carry a fixed date, so a
+        re-simulated match can be checked against the stored file's sha256.
+        """
         buffer = io.BytesIO()
-        arrays = {name: getattr(self, name) for name in _FIELDS}
-        np.savez_compressed(buffer, version=np.array(FORMAT_VERSION), **arrays)
+        members = [("version", np.array(FORMAT_VERSION))]
+        members += [(name, getattr(self, name)) for name in _FIELDS]
+        with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for name, array in members:
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_DATE)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                # (ascontiguousarray would turn the 0-d version into a 1-d array)
+                data = array if array.flags.c_contiguous else np.ascontiguousarray(array)
+                with zf.open(info, "w") as f:
+                    np.lib.format.write_array(f, data, allow_pickle=False)
         return buffer.getvalue()
+
+    @property
+    def sha256(self) -> str:
+        """The sha256 of `to_bytes()`, as stored with the match."""
+        return hashlib.sha256(self.to_bytes()).hexdigest()
 
     @classmethod
     def from_bytes(cls, data: bytes, *, sha256: str | None = None) -> Trajectory:

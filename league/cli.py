@@ -11,6 +11,7 @@ from rich.table import Table
 
 from arena.config import ArenaConfig, Mode
 from league.cli_league import leaderboard_command, report_app, tournament_app
+from league.cli_replay import replay_command
 from league.cli_train import evaluate_command, train_app
 
 app = typer.Typer(
@@ -29,6 +30,7 @@ app.add_typer(report_app, name="report")
 app.command("leaderboard")(leaderboard_command)
 app.add_typer(train_app, name="train")
 app.command("evaluate")(evaluate_command)
+app.command("replay")(replay_command)
 
 
 @app.command()
@@ -74,6 +76,9 @@ def match_command(
     mode: Annotated[Mode, typer.Option(help="match or official")] = Mode.MATCH,
     step_budget_ms: Annotated[float, typer.Option(help="per-step time budget per team")] = 25.0,
     max_faults: Annotated[int, typer.Option(help="faults before a team forfeits")] = 20,
+    rerun: Annotated[
+        str | None, typer.Option(help="stream it live to Rerun: spawn, a URL or a .rrd file")
+    ] = None,
 ) -> None:
     """Play one match between two teams and print the score and the teams' statistics."""
     from agents.manifest import BundleError
@@ -91,17 +96,22 @@ def match_command(
         except (BundleError, ValueError) as err:
             console.print(f"[red]cannot load {side} team {spec!r}:[/] {err}")
             raise typer.Exit(2) from None
+    cfg = ArenaConfig(mode=mode, match_steps=steps)
+    on_step = _live_viewer(rerun, cfg, f"{blue}-vs-{yellow}-{seed}") if rerun else None
     try:
         report = play_match(
             teams["blue"],
             teams["yellow"],
-            cfg=ArenaConfig(mode=mode, match_steps=steps),
+            cfg=cfg,
             seed=seed,
             step_budget_s=step_budget_ms / 1e3,
             max_faults=max_faults,
+            on_step=on_step,
         )
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
+    if on_step is not None:
+        on_step.recording.flush()
     ended = "full time" if report.ended == "full_time" else f"{report.forfeited} forfeited"
     console.print(
         f"[blue]{blue}[/] {report.score[0]} - {report.score[1]} [yellow]{yellow}[/]  "
@@ -114,6 +124,32 @@ def match_command(
         cell = (lambda v: f"{v:.0%}") if key == "possession" else (lambda v: str(int(v)))
         table.add_row(key, cell(b), cell(y))
     console.print(table)
+
+
+def _live_viewer(target: str, cfg: ArenaConfig, recording_id: str):
+    """An on_step hook that logs every step of the match to a Rerun recording."""
+    from arena.replay import ReplayLogger, open_recording
+
+    try:
+        recording = open_recording(target, recording_id=recording_id)
+    except (ImportError, RuntimeError, ValueError) as err:
+        console.print(f"[red]cannot reach a Rerun viewer: {err}[/]")
+        raise typer.Exit(2) from None
+    logger = ReplayLogger(recording, cfg)
+    logger.log_field()
+
+    def on_step(_: int, result) -> None:
+        state = result.state
+        logger.log_frame(
+            state.step,
+            ball_xy=state.ball[:2],
+            robots=state.robots[:, :3],
+            score=state.score,
+            events=result.events,
+        )
+
+    on_step.recording = recording
+    return on_step
 
 
 agents_app = typer.Typer(help="Agent bundles: validate, pack, list.", no_args_is_help=True)

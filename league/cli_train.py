@@ -35,6 +35,7 @@ def _train(
     eval_matches: int,
     threads: int,
     name: str | None,
+    rerun: str | None = None,
 ) -> None:
     from agents.marl.algo import AlgoConfig
     from agents.marl.train import TrainConfig, Trainer
@@ -90,9 +91,44 @@ def _train(
                 goals=f"{row['goals_for']:.2f}:{row['goals_against']:.2f}",
             )
 
-        trainer.progress = show
+        recording = _metrics_recording(rerun) if rerun else None
+        if recording is not None:
+            trainer.progress = lambda row: (show(row), _log_metrics(recording, row))
+        else:
+            trainer.progress = show
         path = trainer.run()
+    if recording is not None:
+        recording.flush()
     console.print(f"bundle written: {path} ({trainer.step} steps, {trainer.wall_s:.0f} s)")
+
+
+def _metrics_recording(target: str):
+    """A Rerun recording of the training metrics: `spawn` a viewer, a gRPC URL, or a file."""
+    try:
+        import rerun as rr
+    except ImportError:
+        console.print("[red]--rerun needs the Rerun SDK: pip install rerun-sdk[/]")
+        raise typer.Exit(2) from None
+    recording = rr.RecordingStream("vsss-train")
+    if target == "spawn":
+        recording.spawn()
+    elif target.startswith(("rerun+http://", "rerun://", "http://")):
+        recording.connect_grpc(target)
+    else:
+        recording.save(target)
+    return recording
+
+
+def _log_metrics(recording, row: dict) -> None:
+    """Each metric as a scalar series on the `step` timeline: train/* and eval/*."""
+    import rerun as rr
+
+    recording.set_time("step", sequence=int(row["step"]))
+    for key, value in row.items():
+        if key == "step" or not isinstance(value, int | float):
+            continue
+        path = f"eval/{key[5:]}" if key.startswith("eval_") else f"train/{key}"
+        recording.log(path, rr.Scalars(float(value)))
 
 
 def _command(algo: str):
@@ -110,10 +146,13 @@ def _command(algo: str):
         eval_matches: Annotated[int, typer.Option(help="matches per evaluation")] = 20,
         threads: Annotated[int, typer.Option(help="torch threads for the updates")] = 1,
         name: Annotated[str | None, typer.Option(help="bundle name (default: --out's)")] = None,
+        rerun: Annotated[
+            str | None, typer.Option(help="metrics to Rerun: spawn, a gRPC URL or a .rrd file")
+        ] = None,
     ) -> None:
         _train(algo, steps=steps, seed=seed, out=out, opponent=opponent, resume=resume,
                update_every=update_every, warmup=warmup, eval_every=eval_every,
-               eval_matches=eval_matches, threads=threads, name=name)  # fmt: skip
+               eval_matches=eval_matches, threads=threads, name=name, rerun=rerun)  # fmt: skip
 
     command.__doc__ = f"Train a {algo.upper()} team (three blue robots, rsoccer mode)."
     return command

@@ -86,3 +86,12 @@ def test_zones_number_from_the_own_corner_and_centroids_invert_them():
     assert third_index(np.array([-0.5, 0.0, 0.5]), cfg).tolist() == [0, 1, 2]
     with pytest.raises(ValueError, match="zone index"):
         zone_centroid(36, cfg)
+
+
+def test_the_file_is_a_pure_function_of_the_arrays(played):
+    import time
+
+    first = played.trajectory.to_bytes()
+    time.sleep(1.1)  # a timestamped zip would differ now
+    assert played.trajectory.to_bytes() == first
+    assert played.trajectory.sha256 == hashlib.sha256(first).hexdigest()

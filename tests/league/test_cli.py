@@ -4,15 +4,19 @@ from league.cli import app
 
 
 def test_demo_runs_a_round_robin_league_and_prints_its_leaderboard(league_env) -> None:
+    from agents.registry import BUILTINS, shipped_bundles
+
     args = ["demo", "--matches-per-pair", "2", "--steps", "100", "--workers", "1"]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
-    assert "4 agents, 12 matches" in result.output
-    assert "finished, 12/12 matches (0 failed)" in result.output
-    for agent in ("scripted", "random", "still", "scripted-v1"):
+    names = sorted(BUILTINS) + [p.name for p in shipped_bundles()]
+    n = len(names) * (len(names) - 1)  # 2 per pairing
+    assert f"{len(names)} agents, {n} matches" in result.output
+    assert f"finished, {n}/{n} matches (0 failed)" in result.output
+    for agent in names:
         assert agent in result.output
     assert (league_env / "league.db").is_file()
-    assert len(list((league_env / "trajectories").rglob("*.npz"))) == 12
+    assert len(list((league_env / "trajectories").rglob("*.npz"))) == n
 
 
 def test_demo_rejects_bad_options_clearly(league_env) -> None:

@@ -33,6 +33,23 @@ def test_train_then_resume_then_evaluate(league_env, tmp_path):
     assert "| random | " in evaluated.output and "| scripted | " in evaluated.output
 
 
+@pytest.mark.slow
+def test_training_metrics_stream_to_a_rerun_recording(league_env, tmp_path):
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "metrics.rrd"
+    args = ["--steps", "300", "--warmup", "100", "--eval-every", "300", "--eval-matches", "2"]
+    out = str(tmp_path / "run")
+    result = vsss("train", "matd3", *args, "--out", out, "--rerun", str(rrd))
+    assert result.exit_code == 0, result.output
+    chunks = RrdReader(rrd).stream().to_chunks()
+    rows: dict[str, int] = {}
+    for chunk in chunks:
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    assert rows["/train/return"] == 1 and rows["/train/critic_loss"] == 1  # one log, at 300
+    assert rows["/eval/wins"] == 1 and "/eval/goals_for" in rows
+
+
 def test_resuming_a_folder_without_a_run_is_a_clear_error(league_env, tmp_path):
     result = vsss("train", "matd3", "--resume", "--out", str(tmp_path))
     assert result.exit_code == 2 and "no resumable training state" in result.output

@@ -1,0 +1,135 @@
+"""Replays of recorded matches: the stored trajectory as a Rerun recording, and re-simulation
+that proves the trajectory is the match that was played.
+
+`verify_match` re-runs a match from what its row stores (seed, arena config) and the actions of
+its trajectory file, in a fresh `Match`, and compares the trajectory it produces with the
+stored one: first the stored file against its recorded sha256 (tampering or damage), then the
+re-simulated file's sha256 against the same checksum (the physics, rules and recorded actions
+agree bit for bit). On a mismatch it names the first step where the two differ.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from arena.config import ArenaConfig
+from arena.match import Match as ArenaMatch
+from arena.trajectory import Trajectory, TrajectoryError, TrajectoryRecorder
+from league.db import Database
+from league.models import Match
+from league.queries import events_frame
+
+
+class ReplayError(ValueError):
+    """A match that has no replay (unknown, not finished, no trajectory) or a damaged one."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class StoredMatch:
+    match_id: int
+    blue: str
+    yellow: str
+    seed: int
+    cfg: ArenaConfig
+    trajectory: Trajectory
+    sha256: str
+    events: list[dict]
+    trajectory_file: Path
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Verification:
+    ok: bool
+    steps: int
+    message: str
+
+
+def load_stored_match(db: Database, match_id: int, *, data_dir: Path) -> StoredMatch:
+    """A finished match's row, events and trajectory (checked against its sha256)."""
+    with db.session() as session:
+        m = session.get(Match, match_id)
+        if m is None:
+            raise ReplayError(f"no match with id {match_id}")
+        if m.status != "finished" or not m.trajectory_path:
+            raise ReplayError(f"match {match_id} has no replay: it is {m.status}")
+        events = events_frame(session, match_id)
+        blue, yellow = m.blue.label, m.yellow.label
+        path, sha256, seed, arena = m.trajectory_path, m.trajectory_sha256, m.seed, m.arena
+    try:
+        trajectory = Trajectory.load(Path(data_dir) / path, sha256=sha256)  # checked
+        cfg = ArenaConfig.from_dict(arena)
+    except TrajectoryError as err:
+        raise ReplayError(f"match {match_id}: {err}") from None
+    records = [
+        {
+            **{k: row[k] for k in ("step", "sim_time_s", "kind", "team", "robot", "x", "y")},
+            **(row["details"] or {}),
+        }  # fmt: skip
+        for row in events.to_dict("records")
+    ]
+    for r in records:  # pandas gives NaN for a missing robot
+        if r["robot"] is not None and r["robot"] != r["robot"]:
+            r["robot"] = None
+    file = Path(data_dir) / path
+    return StoredMatch(match_id, blue, yellow, seed, cfg, trajectory, sha256, records, file)
+
+
+def resimulate(cfg: ArenaConfig, seed: int, actions: np.ndarray) -> Trajectory:
+    """Play `actions` ((T, 6, 2) float32, blue rows then yellow) from `Match.reset(seed)`."""
+    match = ArenaMatch(cfg)
+    recorder = TrajectoryRecorder(max(len(actions), cfg.steps_per_match))
+    result = match.reset(seed=seed)
+    recorder.record_state(result.state)
+    for step_actions in actions:
+        if result.done:
+            break
+        recorder.record_actions(step_actions[:3], step_actions[3:])
+        result = match.step(step_actions[:3], step_actions[3:])
+        recorder.record_state(result.state)
+    return recorder.finish()
+
+
+def verify_match(db: Database, match_id: int, *, data_dir: Path) -> Verification:
+    """Re-simulate a stored match and compare it with its trajectory (see the module doc)."""
+    try:
+        stored = load_stored_match(db, match_id, data_dir=data_dir)
+    except ReplayError as err:
+        return Verification(False, 0, str(err))
+    stored_traj = stored.trajectory
+    again = resimulate(stored.cfg, stored.seed, stored_traj.actions)
+    if again.sha256 == stored.sha256:
+        return Verification(
+            True, again.steps, f"match {match_id}: {again.steps} steps re-simulated, identical"
+        )
+    return Verification(
+        False, again.steps, f"match {match_id}: {_first_difference(stored_traj, again)}"
+    )
+
+
+def _first_difference(stored: Trajectory, again: Trajectory) -> str:
+    if stored.steps != again.steps:
+        return f"re-simulation ran {again.steps} steps, the trajectory has {stored.steps}"
+    for name in ("ball", "robots", "score", "swapped"):
+        a, b = getattr(stored, name), getattr(again, name)
+        rows = np.nonzero((a != b).reshape(len(a), -1).any(axis=1))[0]
+        if len(rows):
+            return f"re-simulation differs from the trajectory at step {int(rows[0])} ({name})"
+    return "re-simulation differs from the trajectory (same arrays, different file)"
+
+
+def replay_file(db: Database, match_id: int, data_dir: Path) -> Path:
+    """The match's .rrd, written from its stored trajectory if not cached yet."""
+    from arena.replay import write_rrd
+
+    target = data_dir / "replays" / f"m{match_id}.rrd"
+    stored = load_stored_match(db, match_id, data_dir=data_dir)
+    newest = stored.trajectory_file.stat().st_mtime
+    if not target.is_file() or target.stat().st_mtime < newest:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_rrd(
+            target, stored.trajectory, stored.events, stored.cfg, recording_id=f"match-{match_id}"
+        )  # fmt: skip (written atomically)
+    return target

@@ -1,0 +1,136 @@
+"""Replays from storage: re-simulation proves a stored match, and tampering is caught."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sqlalchemy import update
+from typer.testing import CliRunner
+
+from arena.trajectory import Trajectory
+from league.cli import app
+from league.db import open_database
+from league.models import Match
+from league.registry import resolve_participants
+from league.replays import load_stored_match, verify_match
+from league.schedule import TournamentConfig
+from league.settings import get_settings
+from league.store import claim_batch, create_tournament, job_for, record_outcome
+from league.worker import play_batch
+
+
+@pytest.fixture
+def recorded(league_env):
+    """A database (the settings' default) with two finished 150-step matches."""
+    db = open_database(get_settings().database)
+    with db.session() as session:
+        agents = resolve_participants(session, ["scripted", "random"])
+        config = TournamentConfig(
+            format="round-robin", agents=(agents[0].id, agents[1].id), matches_per_pair=2,
+            match_steps=150,
+        )  # fmt: skip
+        tid = create_tournament(session, config).id
+        jobs = [job_for(m) for m in claim_batch(session, tid, "r", size=2)]
+    for outcome in play_batch(jobs):
+        assert record_outcome(db, outcome, runner_id="r", data_dir=league_env)
+    yield db, league_env
+    db.dispose()
+
+
+def _rewrite(db, data_dir, match_id, change) -> None:
+    """Replace match `match_id`'s trajectory by `change(trajectory)`, checksum updated too."""
+    stored = load_stored_match(db, match_id, data_dir=data_dir)
+    arrays = {
+        k: getattr(stored.trajectory, k).copy()
+        for k in ("ball", "robots", "actions", "score", "swapped")
+    }  # noqa: E501
+    change(arrays)
+    with db.session() as session:
+        path = data_dir / session.get(Match, match_id).trajectory_path
+        sha = Trajectory(**arrays).save(path)
+        session.execute(update(Match).where(Match.id == match_id).values(trajectory_sha256=sha))
+
+
+def test_a_stored_match_re_simulates_identically(recorded):
+    db, data_dir = recorded
+    for match_id in (1, 2):
+        result = verify_match(db, match_id, data_dir=data_dir)
+        assert result.ok and result.steps == 150, result.message
+        assert "identical" in result.message
+
+
+def test_a_damaged_file_is_caught_by_its_checksum(recorded):
+    db, data_dir = recorded
+    with db.session() as session:
+        path = data_dir / session.get(Match, 1).trajectory_path
+    data = bytearray(path.read_bytes())
+    data[-40] ^= 0x01
+    path.write_bytes(bytes(data))
+    result = verify_match(db, 1, data_dir=data_dir)
+    assert not result.ok and "does not match its recorded sha256" in result.message
+
+
+def test_a_consistently_rewritten_trajectory_is_caught_by_re_simulation(recorded):
+    db, data_dir = recorded
+
+    def nudge(arrays):
+        arrays["robots"][60, 2, 0] += 0.01  # blue_2 moved by a centimetre at step 60
+
+    _rewrite(db, data_dir, 1, nudge)
+    result = verify_match(db, 1, data_dir=data_dir)
+    assert not result.ok and "differs from the trajectory at step 60 (robots)" in result.message
+
+    def other_actions(arrays):
+        arrays["actions"][30:] = np.clip(arrays["actions"][30:] + 0.5, -1, 1)
+
+    _rewrite(db, data_dir, 2, other_actions)
+    result = verify_match(db, 2, data_dir=data_dir)
+    assert not result.ok and "differs from the trajectory at step" in result.message
+    step = int(result.message.split("at step ")[1].split()[0])
+    assert step > 30  # the new actions move the robots from step 31 on
+
+
+def test_matches_without_a_replay_are_clear_errors(recorded):
+    db, data_dir = recorded
+    assert "no match with id 9" in verify_match(db, 9, data_dir=data_dir).message
+    with db.session() as session:
+        session.execute(update(Match).where(Match.id == 2).values(status="failed"))
+    assert "has no replay: it is failed" in verify_match(db, 2, data_dir=data_dir).message
+
+
+def test_replay_verify_from_the_command_line(recorded):
+    result = CliRunner().invoke(app, ["replay", "1", "--verify"])
+    assert result.exit_code == 0 and "verified" in result.output, result.output
+    result = CliRunner().invoke(app, ["replay", "7", "--verify"])
+    assert result.exit_code == 1 and "no match with id 7" in result.output
+    result = CliRunner().invoke(app, ["replay", "1", "--spawn", "--out", "x.rrd"])
+    assert result.exit_code != 0 and "at most one of" in result.output
+
+
+def test_replay_writes_the_stored_match_as_an_rrd(recorded, tmp_path):
+    from rerun.chunk import RrdReader
+
+    out = tmp_path / "one.rrd"
+    result = CliRunner().invoke(app, ["replay", "1", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert f"rerun {out}" in result.output
+    rows = {}
+    for chunk in RrdReader(out).stream().to_chunks():
+        if not chunk.is_static:  # frames only, not the static styling
+            rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    assert rows["/ball"] == 151 and rows["/robots/yellow/2/centre"] == 151
+
+
+def test_a_match_streams_live_to_a_recording(league_env, tmp_path):
+    from rerun.chunk import RrdReader
+
+    out = tmp_path / "live.rrd"
+    args = ["match", "scripted", "random", "--steps", "60", "--rerun", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    rows = {}
+    for chunk in RrdReader(out).stream().to_chunks():
+        if not chunk.is_static:  # frames only, not the static styling
+            rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    assert rows["/ball"] == 61  # the kickoff state and 60 steps
+    assert "/events" in rows and "/stats/ball_speed" in rows
