@@ -130,9 +130,14 @@ def _settle(jobs: list[MatchJob], outcomes: Any, *, wall_s: float) -> list[Match
     return _fail_all(jobs, error, wall_s=wall_s)
 
 
+STALLED_EXIT_CODE = 70  # a worker's watchdog ends it when its batch stops making progress
+
+
 def _exit_text(code: int | None) -> str:
     if code is None:
         return "exit code unknown"
+    if code == STALLED_EXIT_CODE:
+        return "a team stopped responding: no match step within the stall limit, exit code 70"
     if code < 0:
         with contextlib.suppress(ValueError):
             return f"killed by {signal.Signals(-code).name}, exit code {code}"

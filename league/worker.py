@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import threading
 import time
 import traceback
 from collections import defaultdict
@@ -20,11 +22,45 @@ from agents.base import Team
 from agents.play import Fixture, MatchReport, play_matches
 from analytics.kpis import events_frame, match_kpis
 from arena.config import ArenaConfig
+from league.executors import STALLED_EXIT_CODE
 from league.jobs import AgentSpec, MatchJob, MatchOutcome, failed_outcome
 
 log = logging.getLogger(__name__)
 
 _TEAMS: dict[tuple[str, str | None], Team] = {}  # per process: built once, reused
+STALL_SLACK_S = 30.0  # team resets and the first forward pass, before the first step
+
+
+class Watchdog:
+    """Ends the worker process when a batch makes no step for `limit_s` seconds.
+
+    A team's `act` that never returns cannot be interrupted from inside the process; this
+    turns it into a worker exit the executor sees at once (and records as failed matches),
+    instead of waiting for the whole batch's wall-clock limit.
+    """
+
+    def __init__(self, limit_s: float) -> None:
+        self.limit_s = limit_s
+        self._last = time.monotonic()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="vsss-watchdog", daemon=True)
+
+    def __enter__(self) -> Watchdog:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self._done.set()
+
+    def beat(self, *_: object) -> None:
+        self._last = time.monotonic()
+
+    def _watch(self) -> None:
+        while not self._done.wait(min(1.0, self.limit_s / 4)):
+            stalled = time.monotonic() - self._last
+            if stalled > self.limit_s:
+                log.error("no match step for %.0f s: a team stopped responding", stalled)
+                os._exit(STALLED_EXIT_CODE)
 
 
 class AgentLoadError(RuntimeError):
@@ -105,15 +141,20 @@ def _play_group(jobs: list[MatchJob]) -> list[MatchOutcome]:
         return failed + [failed_outcome(j, f"bad arena config: {err}") for j in playable]
     fixtures = [Fixture(index[j.blue.agent_id], index[j.yellow.agent_id], j.seed) for j in playable]
     wall0, cpu0 = time.perf_counter(), time.process_time()
+    budget_s = playable[0].step_budget_s
+    # a lockstep step lets every team spend its budget on every match: allow 4 times that
+    stall_s = STALL_SLACK_S + 4 * budget_s * 2 * len(playable)
     try:
-        reports = play_matches(
-            teams,
-            fixtures,
-            cfg=cfg,
-            step_budget_s=playable[0].step_budget_s,
-            max_faults=playable[0].max_faults,
-            record=True,
-        )
+        with Watchdog(stall_s) as watchdog:
+            reports = play_matches(
+                teams,
+                fixtures,
+                cfg=cfg,
+                step_budget_s=budget_s,
+                max_faults=playable[0].max_faults,
+                record=True,
+                on_step=watchdog.beat,
+            )
         wall_s = (time.perf_counter() - wall0) / len(playable)
         cpu_s = (time.process_time() - cpu0) / len(playable)
         return failed + [

@@ -59,3 +59,21 @@ def by_seed(jobs: list[MatchJob]) -> list[MatchOutcome]:
     """Misbehave as the first job's seed says (HANG, CRASH, RAISE, WRONG_COUNT), else `echo`."""
     behaviour = {HANG: sleep_forever, CRASH: crash, RAISE: raise_error, WRONG_COUNT: wrong_count}
     return behaviour.get(jobs[0].seed, echo)(jobs)
+
+
+def hanging_team(jobs):
+    """The real worker, with a built-in team whose act never returns (registered here, in the
+    worker process) and a short stall slack, so the watchdog fires within seconds."""
+    import league.worker as worker
+    from agents.base import BaseTeam
+    from agents.registry import BUILTINS
+
+    class Hang(BaseTeam):
+        name = "hang"
+
+        def act(self, observation):
+            time.sleep(3600)
+
+    BUILTINS["hang"] = (lambda **params: Hang(), "never answers")
+    worker.STALL_SLACK_S = 1.0
+    return worker.play_batch(jobs)
