@@ -47,6 +47,11 @@ class AlgoConfig:
     noise_decay: float = 5e-7
     noise_min: float = 0.05
     grad_clip: float = 0.5  # max gradient norm per update (as in the MADDPG authors' code)
+    # penalty on the actor's squared pre-tanh outputs (the MADDPG authors' code uses 1e-3):
+    # without it the actor drifts into tanh saturation, where its actions stop depending on
+    # the observation (measured: pre-activations around 15 after 500k steps, every robot
+    # driving flat out in one direction)
+    action_reg: float = 1e-3
     policy_delay: int = 2  # MATD3: critic updates per actor (and target) update
     target_noise: float = 0.2  # MATD3: std of the target-policy smoothing noise
     target_noise_clip: float = 0.5
@@ -187,7 +192,8 @@ class Learner:
         return out
 
     def _actor_step(self, obs: torch.Tensor, actions: torch.Tensor) -> float:
-        mine = self.actor(obs)  # (3, B, 2)
+        pre = self.actor.pre_activation(obs)
+        mine = torch.tanh(pre)  # (3, B, 2)
         batch = obs.shape[1]
         # critic k sees robot k's action from its actor and the others' from the buffer
         joint = actions.unsqueeze(0).repeat(N_ROBOTS, 1, 1, 1)  # (critic k, robot j, B, 2)
@@ -197,8 +203,9 @@ class Learner:
         flat_act = joint.permute(0, 2, 1, 3).reshape(N_ROBOTS, batch, -1)
         q = self._critic_q1(torch.cat([flat_obs, flat_act], dim=-1))
         actor_loss = -q.mean(dim=(1, 2)).sum()
+        loss = actor_loss + self.cfg.action_reg * (pre**2).mean(dim=(1, 2)).sum()
         self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        loss.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
         self.actor_opt.step()
         return actor_loss.item() / N_ROBOTS

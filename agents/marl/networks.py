@@ -38,12 +38,17 @@ class BatchedMLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(n, batch, in) -> (n, batch, out)."""
+        out = self.pre_activation(x)
+        return torch.tanh(out) if self.tanh_out else out
+
+    def pre_activation(self, x: torch.Tensor) -> torch.Tensor:
+        """The last layer's output before the tanh (what the actor regulariser penalises)."""
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = torch.baddbmm(b, x, w)
             if i < last:
                 x = torch.relu(x)
-        return torch.tanh(x) if self.tanh_out else x
+        return x
 
     def numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The weights as `agents.nets.mlp_forward` takes them (float32 copies)."""

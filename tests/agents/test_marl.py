@@ -210,3 +210,21 @@ def test_a_short_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_path):
     resumed.run()
     assert validate_bundle(out).manifest.training["env_steps"] == 800
     assert dataclasses.replace(cfg, steps=800) == resumed.cfg
+
+
+def test_the_action_regulariser_alone_pulls_the_actor_out_of_saturation():
+    batch = _batch(32)
+    obs = batch["obs"].permute(1, 0, 2)
+    actions = batch["actions"].permute(1, 0, 2)
+    for reg, shrinks in ((0.0, False), (1e-3, True)):
+        learner = Learner(AlgoConfig(algo="maddpg", actor_lr=1e-2, action_reg=reg), seed=4)
+        _constant_critics(learner, 0.0, [0.0, 0.0, 0.0])  # Q ignores the actions entirely
+        with torch.no_grad():
+            learner.actor.biases[-1].fill_(5.0)  # deep in tanh saturation
+        before = learner.actor.pre_activation(obs).abs().mean().item()
+        params = _params(learner.actor)
+        for _ in range(5):
+            learner._actor_step(obs, actions)
+        after = learner.actor.pre_activation(obs).abs().mean().item()
+        assert (after < before) is shrinks
+        assert _same(params, _params(learner.actor)) is not shrinks  # no gradient without it
