@@ -80,7 +80,14 @@ def _file(files: Mapping[str, bytes], name: str, error: type[Exception], what: s
 
 
 class MlpTeam(BaseTeam):
-    """An actor MLP per robot (shared or one per robot), run in numpy float32."""
+    """An actor MLP per robot (shared or one per robot), run in numpy.
+
+    The weights are float32 in the bundle but the pass runs in float64 and rounds the actions
+    to float32 at the end: BLAS sums a (1, n) and an (m, n) product in different orders, and in
+    float32 that shows in the last bits, which the physics then amplifies. In float64 the
+    difference is far below float32 resolution, so a match played in a lockstep batch takes the
+    same actions as alone.
+    """
 
     def __init__(
         self,
@@ -98,21 +105,21 @@ class MlpTeam(BaseTeam):
         """Stateless: nothing to reset."""
 
     def act(self, observation: TeamObservation) -> np.ndarray:
-        return self._forward(np.asarray(observation.obs, dtype=np.float32)[None])[0]
+        return self._forward(np.asarray(observation.obs, dtype=np.float64)[None])[0]
 
     def act_batch(self, observations: Sequence[TeamObservation]) -> np.ndarray:
         if not observations:
             return np.zeros((0, *ACTION_SHAPE), dtype=np.float32)
-        return self._forward(np.stack([o.obs for o in observations]).astype(np.float32))
+        return self._forward(np.stack([o.obs for o in observations]).astype(np.float64))
 
     def _forward(self, obs: np.ndarray) -> np.ndarray:
         """(n, 3, 40) -> (n, 3, 2) in one batched pass."""
         n = obs.shape[0]
         if self.shared:
             out = mlp_forward(obs.reshape(1, n * N_ROBOTS, OBS_SIZE), self._layers, self.activation)
-            return out.reshape(n, N_ROBOTS, N_ACTIONS)
+            return out.reshape(n, N_ROBOTS, N_ACTIONS).astype(np.float32)
         out = mlp_forward(obs.transpose(1, 0, 2), self._layers, self.activation)
-        return np.ascontiguousarray(out.transpose(1, 0, 2))
+        return np.ascontiguousarray(out.transpose(1, 0, 2), dtype=np.float32)
 
 
 def _mlp_arch(manifest: Manifest) -> tuple[list[int], str, bool, str]:
@@ -166,7 +173,7 @@ class MlpHandler:
         for i in range(len(hidden) + 1):
             wt = np.stack([arrays[f"{p}layers.{i}.weight"].T for p in prefixes])
             b = np.stack([arrays[f"{p}layers.{i}.bias"][None] for p in prefixes])
-            layers.append((np.ascontiguousarray(wt, dtype=np.float32), b.astype(np.float32)))
+            layers.append((np.ascontiguousarray(wt, dtype=np.float64), b.astype(np.float64)))
         return MlpTeam(manifest.name, layers, activation, shared)
 
 

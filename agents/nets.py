@@ -92,7 +92,7 @@ def mlp_tensor_shapes(hidden: Sequence[int], prefix: str = "") -> dict[str, tupl
 def mlp_forward(
     x: np.ndarray, layers: Sequence[tuple[np.ndarray, np.ndarray]], activation: str
 ) -> np.ndarray:
-    """Batched actor forward pass in float32.
+    """Batched actor forward pass (in the dtype of `x` and the layers).
 
     x is (R, m, in); each layer is (W^T stacked (R, in, out), bias (R, 1, out)), R = 1 for a
     shared actor (all robots in one batch) or 3 for one actor per robot. Hidden layers use

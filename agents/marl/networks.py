@@ -51,9 +51,10 @@ class BatchedMLP(nn.Module):
         return x
 
     def numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The weights as `agents.nets.mlp_forward` takes them (float32 copies)."""
+        """The weights as `agents.kinds.MlpTeam` runs them (float64 copies of the float32
+        values, the same numbers a bundle of this net loads)."""
         return [
-            (w.detach().numpy().astype(np.float32), b.detach().numpy().astype(np.float32))
+            (w.detach().numpy().astype(np.float64), b.detach().numpy().astype(np.float64))
             for w, b in zip(self.weights, self.biases, strict=True)
         ]
 
