@@ -57,15 +57,7 @@ TEAM_KPIS = (
     "zones",
 )
 ROBOT_KPIS = ("side", "robot", "touches", "passes", "receptions", "interceptions", "distance_m")
-SUMMARY_KPIS = (
-    "goals",
-    "goals_against",
-    "possession",
-    "passes",
-    "interceptions",
-    "shots",
-    "touches",
-)
+SUMMARY_KPIS = TEAM_KPIS[1:8]  # goals, goals_against, possession, ... touches: the per-match counts
 
 # events after which the rules re-place the bodies and nobody controls the ball
 RESTART_KINDS = frozenset({"kickoff", "free_ball", "penalty", "goal_kick"})
