@@ -58,12 +58,18 @@ class MatchReport:
     @property
     def winner(self) -> Side | None:
         """The winning side, None for a draw; a forfeit loses whatever the score."""
-        if self.forfeited is not None:
-            return "yellow" if self.forfeited == "blue" else "blue"
-        blue, yellow = self.score
-        if blue == yellow:
-            return None
-        return "blue" if blue > yellow else "yellow"
+        return match_winner(self.score, self.forfeited)
+
+
+def match_winner(score: tuple[int, int], forfeited: str | None) -> Side | None:
+    """The winner of a match with this (blue, yellow) score: a forfeit loses whatever the
+    score; None for a draw."""
+    if forfeited is not None:
+        return "yellow" if forfeited == "blue" else "blue"
+    blue, yellow = score
+    if blue == yellow:
+        return None
+    return "blue" if blue > yellow else "yellow"
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

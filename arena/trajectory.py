@@ -105,21 +105,7 @@ class Trajectory:
 
     def save(self, path: str | os.PathLike[str]) -> str:
         """Write atomically (temporary file, fsync, rename) and return the file's sha256."""
-        data = self.to_bytes()
-        target = Path(path)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.name, suffix=".tmp")
-        try:
-            os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide replays from a web server's user
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return hashlib.sha256(data).hexdigest()
+        return write_trajectory_file(path, self.to_bytes())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], *, sha256: str | None = None) -> Trajectory:
@@ -128,6 +114,25 @@ class Trajectory:
         except OSError as err:
             raise TrajectoryError(f"cannot read trajectory {path}: {err.strerror}") from None
         return cls.from_bytes(data, sha256=sha256)
+
+
+def write_trajectory_file(path: str | os.PathLike[str], data: bytes) -> str:
+    """Write a trajectory file's bytes atomically (temporary file, fsync, rename); returns
+    their sha256. For bytes already made by `Trajectory.to_bytes` (a worker's outcome)."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.name, suffix=".tmp")
+    try:
+        os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide replays from a web server's user
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return hashlib.sha256(data).hexdigest()
 
 
 class TrajectoryRecorder:

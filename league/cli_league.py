@@ -247,11 +247,18 @@ def tournament_list() -> None:
 
 def _print_sprt(result: dict[str, Any]) -> None:
     decision = {"H1": "H1 accepted", "H0": "H0 accepted", None: "undecided"}[result["decision"]]
+
+    def num(key: str, fmt: str) -> str:  # None: stored open (no data, or infinite)
+        value = result.get(key)
+        return "n/a" if value is None else format(value, fmt)
+
     console.print(
-        f"SPRT {result['agent']} vs {result['opponent']}: {decision}, LLR {result['llr']:.2f} "
-        f"in [{result['lower']:.2f}, {result['upper']:.2f}], {result['pairs']} pairs "
-        f"{result['pentanomial']}, Elo {result['elo']:+.1f} "
-        f"[{result['elo_low']:+.1f}, {result['elo_high']:+.1f}]"
+        f"SPRT {result['agent']} vs {result['opponent']}: {decision}, LLR {num('llr', '.2f')} "
+        f"in [{num('lower', '.2f')}, {num('upper', '.2f')}], {result['pairs']} pairs "
+        f"{result['pentanomial']}, Elo {num('elo', '+.1f')} "
+        f"[{num('elo_low', '+.1f')}, {num('elo_high', '+.1f')}]",
+        markup=False,  # the brackets are intervals, not rich markup
+        soft_wrap=True,
     )
 
 

@@ -60,14 +60,9 @@ class MatchOutcome:
     @property
     def winner(self) -> str | None:
         """'blue', 'yellow' or None (a draw or a failed match); a forfeit loses."""
-        if self.failed:
-            return None
-        if self.forfeited is not None:
-            return "yellow" if self.forfeited == "blue" else "blue"
-        blue, yellow = self.score
-        if blue == yellow:
-            return None
-        return "blue" if blue > yellow else "yellow"
+        from agents.play import match_winner  # the one rule; agents is heavy, import on use
+
+        return None if self.failed else match_winner(self.score, self.forfeited)
 
 
 def failed_outcome(job: MatchJob, error: str, *, wall_s: float = 0.0) -> MatchOutcome:

@@ -23,7 +23,7 @@ from pathlib import Path
 from sqlalchemy import func, insert, select, update
 from sqlalchemy.orm import Session
 
-from arena.trajectory import Trajectory
+from arena.trajectory import Trajectory, write_trajectory_file
 from league.db import Database
 from league.jobs import AgentSpec, MatchJob, MatchOutcome
 from league.models import Agent, Event, Match, RobotKpi, TeamKpi, Tournament, TournamentEntry
@@ -265,8 +265,9 @@ def _result_values(outcome: MatchOutcome, match: Match, data_dir: Path) -> dict:
     }
     if outcome.trajectory is not None:
         rel = trajectory_relpath(match)
-        trajectory = Trajectory.from_bytes(outcome.trajectory)  # refuse a damaged payload
-        values["trajectory_sha256"] = trajectory.save(data_dir / rel)
+        Trajectory.from_bytes(outcome.trajectory)  # refuse a damaged payload
+        # the worker's bytes are `to_bytes()` already: written as they are, not re-encoded
+        values["trajectory_sha256"] = write_trajectory_file(data_dir / rel, outcome.trajectory)
         values["trajectory_path"] = rel
     return values
 

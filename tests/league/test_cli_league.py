@@ -108,3 +108,14 @@ def test_bad_input_is_a_clear_error_not_a_traceback(league_env, args, message):
 def test_an_empty_league_has_an_empty_leaderboard(league_env):
     result = vsss("leaderboard")
     assert result.exit_code == 0 and "no finished matches" in result.output
+
+
+def test_an_sprt_result_with_open_intervals_prints(capsys):
+    from league.cli_league import _print_sprt
+
+    result = {"agent": "a", "opponent": "b", "decision": None, "pairs": 0,
+              "pentanomial": [0, 0, 0, 0, 0], "llr": 0.0, "lower": -2.94, "upper": 2.94,
+              "elo": None, "elo_low": None, "elo_high": None}  # fmt: skip
+    _print_sprt(result)  # stored JSON has None where the interval is infinite
+    out = capsys.readouterr().out
+    assert "undecided" in out and "Elo n/a [n/a, n/a]" in out
