@@ -27,7 +27,7 @@ def _train(
     steps: int,
     seed: int,
     out: Path,
-    opponent: Opponent,
+    opponent: Opponent | None,
     resume: bool,
     update_every: int,
     warmup: int,
@@ -42,7 +42,9 @@ def _train(
 
     try:
         if resume:
-            trainer = Trainer.resume(out, steps=steps)
+            trainer = Trainer.resume(
+                out, steps=steps, opponent=None if opponent is None else opponent.value
+            )
         else:
             if out.exists() and any(out.iterdir()):
                 raise ValueError(f"{out} is not empty: pass --resume to continue its run")
@@ -50,7 +52,7 @@ def _train(
                 algo=AlgoConfig(algo=algo),
                 steps=steps,
                 seed=seed,
-                opponent=opponent.value,
+                opponent=(opponent or Opponent.SCRIPTED).value,
                 update_every=update_every,
                 warmup_steps=warmup,
                 eval_every=eval_every,
@@ -78,7 +80,8 @@ def _train(
         def show(row: dict) -> None:
             if "eval_matches" in row:
                 e = row
-                text = f"eval vs scripted {e['eval_wins']}/{e['eval_draws']}/{e['eval_losses']}"
+                text = (f"eval vs {e['eval_opponent']} "
+                        f"{e['eval_wins']}/{e['eval_draws']}/{e['eval_losses']}")  # fmt: skip
                 bar.update(task, eval=text)
                 console.log(f"step {row['step']}: {text}, goals "
                             f"{e['eval_goals_for']}:{e['eval_goals_against']}")  # fmt: skip
@@ -127,7 +130,10 @@ def _log_metrics(recording, row: dict) -> None:
     for key, value in row.items():
         if key == "step" or not isinstance(value, int | float):
             continue
-        path = f"eval/{key[5:]}" if key.startswith("eval_") else f"train/{key}"
+        if key.startswith("eval_"):
+            path = f"eval/{row.get('eval_opponent', 'scripted')}/{key[5:]}"
+        else:
+            path = f"train/{key}"
         recording.log(path, rr.Scalars(float(value)))
 
 
@@ -136,7 +142,10 @@ def _command(algo: str):
         steps: Annotated[int, typer.Option(help="env steps in all")] = 1_000_000,
         seed: Annotated[int, typer.Option(help="seed of the run")] = 0,
         out: Annotated[Path, typer.Option(help="bundle directory to write")] = Path(f"{algo}-run"),
-        opponent: Annotated[Opponent, typer.Option(help="who drives yellow")] = Opponent.SCRIPTED,
+        opponent: Annotated[
+            Opponent | None,
+            typer.Option(help="who drives yellow (default scripted; on --resume, the run's)"),
+        ] = None,
         resume: Annotated[bool, typer.Option(help="continue the run saved in --out")] = False,
         update_every: Annotated[int, typer.Option(help="env steps per gradient update")] = 4,
         warmup: Annotated[int, typer.Option(help="random-action steps before learning")] = 10_000,

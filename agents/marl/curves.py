@@ -14,12 +14,27 @@ def _read(path: Path) -> dict[str, list[float]]:
     return {k: [float(r[k]) for r in rows] for k in rows[0]}
 
 
+def _read_evals(path: Path) -> dict[str, dict[str, list[float]]]:
+    """eval.csv by opponent (rows written before the `opponent` column are scripted)."""
+    if not path.exists():
+        return {}
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    out: dict[str, dict[str, list[float]]] = {}
+    for row in rows:
+        series = out.setdefault(row.get("opponent") or "scripted", {})
+        for key, value in row.items():
+            if key != "opponent":
+                series.setdefault(key, []).append(float(value))
+    return out
+
+
 def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
     """Draw the run's curves into a PNG (default: RUN/training/curve.png) and return its path.
 
     Top: mean episode return and goals per episode (last 100 episodes) against env steps.
-    Bottom: the periodic evaluation against the scripted team (wins, draws, losses and goals
-    per match).
+    Bottom: the periodic evaluations (wins and losses per match against each evaluation
+    opponent).
     """
     import matplotlib
 
@@ -30,7 +45,7 @@ def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
     metrics = _read(records / "metrics.csv")
     if not metrics:
         raise ValueError(f"{records / 'metrics.csv'} has no rows: nothing to plot")
-    evals = _read(records / "eval.csv") if (records / "eval.csv").exists() else {}
+    evals = _read_evals(records / "eval.csv")
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     steps = metrics["step"]
     top.plot(steps, metrics["return"], color="tab:blue", label="episode return")
@@ -42,16 +57,19 @@ def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
     lines = top.get_lines() + goals.get_lines()
     top.legend(lines, [line.get_label() for line in lines], loc="lower right", fontsize=8)
     top.set_title(f"{Path(run).name}: training (rsoccer mode)")
+    colours = {"scripted": "tab:purple", "random": "tab:orange"}
+    for opponent, series in evals.items():
+        n = series["matches"]
+        colour = colours.get(opponent, "tab:gray")
+        for key, style in (("wins", "-"), ("losses", ":")):
+            rate = [v / m for v, m in zip(series[key], n, strict=True)]
+            bottom.plot(series["step"], rate, style, marker="o", color=colour,
+                        label=f"{key} vs {opponent}")  # fmt: skip
     if evals:
-        n = evals["matches"]
-        for key, colour in (("wins", "tab:green"), ("draws", "tab:gray"), ("losses", "tab:red")):
-            bottom.plot(evals["step"], [v / m for v, m in zip(evals[key], n, strict=True)],
-                        marker="o", color=colour, label=key)  # fmt: skip
-        per_match = [g / m for g, m in zip(evals["goals_for"], n, strict=True)]
-        bottom.plot(evals["step"], per_match, "--", color="tab:blue", label="goals for / match")
         bottom.set_ylabel("share of eval matches")
+        bottom.set_ylim(-0.02, 1.02)
         bottom.legend(fontsize=8)
-        bottom.set_title("evaluation: 2000-step matches against scripted", fontsize=10)
+        bottom.set_title("evaluation: 2000-step matches in match mode", fontsize=10)
     bottom.set_xlabel("env steps")
     fig.tight_layout()
     path = Path(out) if out is not None else records / "curve.png"

@@ -41,7 +41,9 @@ BLUE = ("blue_0", "blue_1", "blue_2")
 OPPONENTS = ("scripted", "random", "still", "mixed")
 METRICS = ("step", "episodes", "return", "goals_for", "goals_against", "noise", "critic_loss",
            "actor_loss", "updates", "steps_per_s")  # fmt: skip
-EVAL_FIELDS = ("step", "matches", "wins", "draws", "losses", "goals_for", "goals_against")
+EVAL_FIELDS = ("step", "opponent", "matches", "wins", "draws", "losses", "goals_for",
+               "goals_against")  # fmt: skip
+EVAL_OPPONENTS = ("scripted", "random")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -109,13 +111,15 @@ def make_opponent(name: str) -> TeamOpponent | MixedOpponent:
     return TeamOpponent(make_builtin(name))
 
 
-def evaluate(learner: Learner, *, matches: int, name: str = "learner") -> dict[str, int]:
-    """`matches` 2000-step `match`-mode games against the scripted team, colours alternating,
+def evaluate(
+    learner: Learner, *, matches: int, opponent: str = "scripted", name: str = "learner"
+) -> dict[str, int]:
+    """`matches` 2000-step `match`-mode games against a built-in team, colours alternating,
     on fixed seeds (so evaluations along a run are comparable)."""
     team = MlpTeam(name, learner.actor.numpy_layers(), "relu", shared=False)
     fixtures = [Fixture(i % 2, 1 - i % 2, 10_000 + i // 2) for i in range(matches)]
-    reports = play_matches([team, make_builtin("scripted")], fixtures, cfg=ArenaConfig())
-    out = dict.fromkeys(EVAL_FIELDS[1:], 0)
+    reports = play_matches([team, make_builtin(opponent)], fixtures, cfg=ArenaConfig())
+    out = dict.fromkeys(EVAL_FIELDS[2:], 0)
     for f, r in zip(fixtures, reports, strict=True):
         ours = 0 if f.blue == 0 else 1
         gf, ga = r.score[ours], r.score[1 - ours]
@@ -154,6 +158,13 @@ class Trainer:
         self._returns: deque[float] = deque(maxlen=100)
         self._goals: deque[tuple[int, int]] = deque(maxlen=100)
         self._losses: dict[str, float] = {}
+        # the run's stages: a resume may extend the run or change its opponent (a curriculum),
+        # and each stage keeps the command that ran it
+        self.stages: list[dict[str, Any]] = [self._stage(0)]
+
+    def _stage(self, start: int) -> dict[str, Any]:
+        return {"from_step": start, "to_step": self.cfg.steps, "opponent": self.cfg.opponent,
+                "command": self.command()}  # fmt: skip
 
     # --- records ---------------------------------------------------------------------------
     @property
@@ -163,6 +174,8 @@ class Trainer:
     def _append(self, name: str, fields: tuple[str, ...], row: dict[str, Any]) -> None:
         path = self.records / name
         new = not path.exists()
+        if not new:
+            _upgrade_header(path, fields)
         with path.open("a", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
             if new:
@@ -179,6 +192,7 @@ class Trainer:
             "episodes": self.episodes,
             "wall_s": round(self.wall_s, 1),
             "command": self.command(),
+            "stages": self.stages,
             **dataclasses.asdict(self.cfg.algo),
             "opponent": self.cfg.opponent,
             "update_every": self.cfg.update_every,
@@ -203,6 +217,7 @@ class Trainer:
             "wall_s": self.wall_s,
             "rng": self.rng.bit_generator.state,
             "name": self.name,
+            "stages": self.stages,
         }
         save_file(tensors, self.records / "state.safetensors")
         (self.records / "state.json").write_text(json.dumps(meta))
@@ -210,16 +225,23 @@ class Trainer:
 
     def command(self) -> str:
         c = self.cfg
+        resume = " --resume" if getattr(self, "stages", None) else ""
         return (
             f"vsss train {c.algo.algo} --steps {c.steps} --seed {c.seed} --opponent {c.opponent} "
-            f"--out {self.out.name}"
+            f"--out {self.out.name}{resume}"
         )
 
     @classmethod
     def resume(
-        cls, out: Path, *, steps: int | None = None, progress: ProgressCallback | None = None
+        cls,
+        out: Path,
+        *,
+        steps: int | None = None,
+        opponent: str | None = None,
+        progress: ProgressCallback | None = None,
     ) -> Trainer:
-        """Continue the run saved in `out` (to `steps` env steps in all, if given)."""
+        """Continue the run saved in `out`: to `steps` env steps in all and against
+        `opponent` from now on, where given (a new stage of the run)."""
         records = Path(out) / "training"
         try:
             meta = json.loads((records / "state.json").read_text())
@@ -229,9 +251,21 @@ class Trainer:
         cfg = TrainConfig.from_dict(meta["config"])
         if steps is not None:
             cfg = dataclasses.replace(cfg, steps=steps)
+        if opponent is not None:
+            cfg = dataclasses.replace(cfg, opponent=opponent)
         trainer = cls(cfg, Path(out), name=meta["name"], progress=progress)
         trainer.learner.load_state(tensors, meta)
         trainer.step, trainer.episodes = int(meta["step"]), int(meta["episodes"])
+        if trainer.step > cfg.steps:
+            raise ValueError(f"{out} is already at step {trainer.step}, past --steps {cfg.steps}")
+        stages = meta.get("stages") or [
+            {"from_step": 0, "to_step": meta["config"]["steps"],
+             "opponent": meta["config"]["opponent"], "command": trainer.command()}
+        ]  # fmt: skip
+        last = stages[-1]
+        if (last["to_step"], last["opponent"]) != (cfg.steps, cfg.opponent):
+            stages = [*stages, trainer._stage(trainer.step)]
+        trainer.stages = stages
         trainer.wall_s = float(meta["wall_s"])
         trainer.rng.bit_generator.state = meta["rng"]
         return trainer
@@ -321,10 +355,29 @@ class Trainer:
     def _evaluate(self) -> None:
         if not self.cfg.eval_matches:
             return
-        result = evaluate(self.learner, matches=self.cfg.eval_matches)
-        self._append("eval.csv", EVAL_FIELDS, {"step": self.step, **result})
-        if self.progress is not None:
-            self.progress({"step": self.step, **{f"eval_{k}": v for k, v in result.items()}})
+        for opponent in EVAL_OPPONENTS:
+            result = evaluate(self.learner, matches=self.cfg.eval_matches, opponent=opponent)
+            row = {"step": self.step, "opponent": opponent, **result}
+            self._append("eval.csv", EVAL_FIELDS, row)
+            if self.progress is not None:
+                self.progress({"step": self.step, "eval_opponent": opponent,
+                               **{f"eval_{k}": v for k, v in result.items()}})  # fmt: skip
+
+
+def _upgrade_header(path: Path, fields: tuple[str, ...]) -> None:
+    """Rewrite a record written before a column was added (eval.csv had no `opponent`
+    column: those evaluations were all against scripted)."""
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        if tuple(reader.fieldnames or ()) == fields:
+            return
+        rows = list(reader)
+    defaults = {"opponent": "scripted"}
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: row.get(k, defaults.get(k, "")) for k in fields})
 
 
 def _goal_of(info: dict[str, Any]) -> str | None:

@@ -204,12 +204,34 @@ def test_a_short_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_path):
     metrics = (out / "training" / "metrics.csv").read_text().splitlines()
     assert metrics[0].startswith("step,") and len(metrics) == 1 + 6
     evals = (out / "training" / "eval.csv").read_text().splitlines()
-    assert len(evals) == 1 + 2 and evals[1].startswith("300,2,")
-    resumed = Trainer.resume(out, steps=800)
+    # two evaluations (at 300 and at the end), each against scripted and against random
+    assert evals[0].startswith("step,opponent,matches,")
+    assert [row.split(",")[:3] for row in evals[1:]] == [
+        ["300", "scripted", "2"], ["300", "random", "2"],
+        ["600", "scripted", "2"], ["600", "random", "2"],
+    ]  # fmt: skip
+    resumed = Trainer.resume(out, steps=800, opponent="random")
     assert resumed.step == 600 and resumed.learner.updates > 0
     resumed.run()
-    assert validate_bundle(out).manifest.training["env_steps"] == 800
-    assert dataclasses.replace(cfg, steps=800) == resumed.cfg
+    training = validate_bundle(out).manifest.training
+    assert training["env_steps"] == 800 and training["opponent"] == "random"
+    assert dataclasses.replace(cfg, steps=800, opponent="random") == resumed.cfg
+    # the curriculum is on record: each stage with its range, opponent and command
+    stages = [(s["from_step"], s["to_step"], s["opponent"]) for s in training["stages"]]
+    assert stages == [(0, 600, "mixed"), (600, 800, "random")]
+    assert training["stages"][1]["command"].endswith("--opponent random --out smoke --resume")
+    with pytest.raises(ValueError, match="already at step 800"):
+        Trainer.resume(out, steps=700)
+
+
+def test_an_eval_record_from_before_the_opponent_column_is_upgraded_in_place(tmp_path):
+    from agents.marl.train import EVAL_FIELDS, _upgrade_header
+
+    path = tmp_path / "eval.csv"
+    path.write_text("step,matches,wins,draws,losses,goals_for,goals_against\n100,20,0,1,19,0,90\n")
+    _upgrade_header(path, EVAL_FIELDS)
+    lines = path.read_text().splitlines()
+    assert lines == [",".join(EVAL_FIELDS), "100,scripted,20,0,1,19,0,90"]
 
 
 def test_the_action_regulariser_alone_pulls_the_actor_out_of_saturation():

@@ -47,7 +47,8 @@ def test_training_metrics_stream_to_a_rerun_recording(league_env, tmp_path):
     for chunk in chunks:
         rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
     assert rows["/train/return"] == 1 and rows["/train/critic_loss"] == 1  # one log, at 300
-    assert rows["/eval/wins"] == 1 and "/eval/goals_for" in rows
+    assert rows["/eval/scripted/wins"] == 1 and "/eval/scripted/goals_for" in rows
+    assert rows["/eval/random/wins"] == 1
 
 
 def test_resuming_a_folder_without_a_run_is_a_clear_error(league_env, tmp_path):
