@@ -16,6 +16,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    Boolean,
     DateTime,
     Float,
     ForeignKey,
@@ -48,9 +49,39 @@ class Base(DeclarativeBase):
     type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}
 
 
+class User(Base):
+    """Someone who may write through the HTTP API (upload agents, schedule tournaments)."""
+
+    __tablename__ = "users"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    is_admin: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class ApiToken(Base):
+    """A bearer token of a user. Only its sha256 is stored (tokens are 256 random bits, so a
+    plain digest is as good as a slow hash); `prefix` is the first characters, for display."""
+
+    __tablename__ = "api_tokens"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"), index=True)
+    token_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    prefix: Mapped[str] = mapped_column(String(16))
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    last_used_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
+    revoked_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
+
+    user: Mapped[User] = relationship()
+
+
 class Agent(Base):
     """A team the league can play: a built-in (`source` is its name, no sha256) or a bundle
-    (`source` is its path, `sha256` its content hash, unique: one agent per bundle)."""
+    (`source` is its path, `sha256` its content hash, unique: one agent per bundle).
+    `owner_id` is the user who uploaded it over HTTP (None for built-ins and bundles
+    registered from the command line)."""
 
     __tablename__ = "agents"
     __table_args__ = (UniqueConstraint("name", "version"),)
@@ -65,6 +96,7 @@ class Agent(Base):
     manifest: Mapped[dict[str, Any]] = mapped_column(default=dict)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     retired_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
+    owner_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), index=True)
 
     @property
     def label(self) -> str:

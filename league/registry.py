@@ -11,11 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from league.models import Agent
+
+if TYPE_CHECKING:
+    from agents.bundle import Bundle
 
 BUILTIN_VERSION = "builtin"
 
@@ -58,7 +62,19 @@ def register_bundle(session: Session, path: str | Path, *, owner: str | None = N
         raise AgentRefError(f"cannot read bundle {path}: {err.strerror or err}") from None
     except ValueError as err:  # every BundleError
         raise AgentRefError(f"bundle {path} was rejected: {err}") from None
-    existing = session.scalars(select(Agent).where(Agent.sha256 == bundle.sha256)).first()
+    return register_validated(session, bundle, owner=owner)
+
+
+def find_by_sha256(session: Session, sha256: str) -> Agent | None:
+    return session.scalars(select(Agent).where(Agent.sha256 == sha256)).first()
+
+
+def register_validated(
+    session: Session, bundle: Bundle, *, owner: str | None = None, owner_id: int | None = None
+) -> Agent:
+    """The agent of an already validated bundle: the existing one with the same content
+    hash, else a new one (an error if its name@version is taken by other contents)."""
+    existing = find_by_sha256(session, bundle.sha256)
     if existing is not None:
         return existing
     manifest = bundle.manifest
@@ -75,6 +91,7 @@ def register_bundle(session: Session, path: str | Path, *, owner: str | None = N
         version=manifest.version,
         kind=manifest.kind,
         owner=owner or manifest.author,
+        owner_id=owner_id,
         source=str(bundle.source),
         sha256=bundle.sha256,
         manifest=manifest.model_dump(mode="json"),

@@ -3,6 +3,7 @@
 - `VSSS_DATA_DIR` (default `./data`): the database file, trajectories and uploaded bundles.
 - `VSSS_DATABASE_URL` (default `sqlite:///<data dir>/league.db`): any SQLAlchemy URL;
   PostgreSQL works with the same code (`postgresql+psycopg://user:pw@host/db`).
+- `VSSS_MAX_UPLOAD_BYTES` (default 16 MiB): the largest bundle upload the web service takes.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ class Settings(BaseSettings):
 
     data_dir: Path = Path("data")
     database_url: str | None = None
+    max_upload_bytes: int = 16 * 1024 * 1024
 
     @property
     def database(self) -> str:
@@ -29,6 +31,11 @@ class Settings(BaseSettings):
     @property
     def trajectory_dir(self) -> Path:
         return self.data_dir / "trajectories"
+
+    @property
+    def bundle_dir(self) -> Path:
+        """Where uploaded bundles are kept, one `<sha256>.zip` each."""
+        return self.data_dir / "bundles"
 
 
 @functools.cache

@@ -1,0 +1,233 @@
+"""What the web service does, shared by the JSON API and the HTML pages.
+
+Every write goes through one of these functions, so a page's form and an API call take the
+same path and the same checks. Each raises `ServiceError(status, message)` for anything the
+client can fix (bad input, not found, not allowed, conflict); routes turn it into a JSON error
+or a message on the page. Nothing here plays a match: a tournament is only stored as pending,
+and the worker process (`vsss worker`, started by `vsss serve`) runs it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import func, or_, select
+from sqlalchemy.orm import Session
+
+from league.db import Database
+from league.models import Agent, Match, Tournament, TournamentEntry, User, utcnow
+from league.registry import (
+    AgentRefError,
+    find_agent,
+    find_by_sha256,
+    register_builtin,
+    register_validated,
+)
+from league.schedule import FORMATS, ScheduleError, TournamentConfig
+from league.settings import Settings
+from league.store import create_tournament
+
+FINAL_STATUSES = ("finished", "cancelled")
+
+
+class ServiceError(Exception):
+    """A request the service refuses, with the HTTP status that says why."""
+
+    def __init__(self, status: int, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+        self.message = message
+
+
+def _may_manage(user: User, owner_id: int | None) -> bool:
+    """Admins manage everything; a user manages what they uploaded. Agents registered from
+    the command line (no owner_id) and built-ins are an admin's."""
+    return user.is_admin or (owner_id is not None and owner_id == user.id)
+
+
+# --- agents -----------------------------------------------------------------------------------
+
+
+def upload_agent(db: Database, settings: Settings, user: User, data: bytes) -> tuple[Agent, bool]:
+    """Store and register an uploaded bundle (.zip bytes); returns (agent, created).
+
+    The bytes are validated in full (archive limits, manifest, weights, a smoke test) before
+    anything is kept; a valid bundle is stored as `<bundle dir>/<sha256>.zip`. The same
+    contents uploaded again give back the existing agent (created False).
+    """
+    from agents.bundle import validate_bundle
+
+    if not data:
+        raise ServiceError(400, "the uploaded bundle is empty")
+    if len(data) > settings.max_upload_bytes:
+        raise ServiceError(
+            413, f"the upload is {len(data):,} bytes, over the limit of "
+            f"{settings.max_upload_bytes:,}"
+        )  # fmt: skip
+    bundle_dir = settings.bundle_dir
+    bundle_dir.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=".upload-", suffix=".zip", dir=bundle_dir)
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        try:
+            bundle = validate_bundle(tmp)
+        except ValueError as err:  # every BundleError: the message says what to fix
+            raise ServiceError(422, f"the bundle was rejected: {err}") from None
+        final = bundle_dir / f"{bundle.sha256}.zip"
+        with db.session() as session:
+            existing = find_by_sha256(session, bundle.sha256)
+            if existing is not None:
+                return existing, False
+            if not final.exists():
+                os.replace(tmp, final)
+            kept = validate_bundle(final)  # the stored copy is what the league will load
+            try:
+                agent = register_validated(session, kept, owner=user.name, owner_id=user.id)
+            except AgentRefError as err:
+                raise ServiceError(409, str(err)) from None
+            return agent, True
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def agent_has_history(session: Session, agent_id: int) -> bool:
+    """Whether any match or tournament refers to the agent (then it is retired, not deleted)."""
+    played = session.scalar(
+        select(func.count())
+        .select_from(Match)
+        .where(or_(Match.blue_id == agent_id, Match.yellow_id == agent_id))
+    )
+    entered = session.scalar(
+        select(func.count())
+        .select_from(TournamentEntry)
+        .where(TournamentEntry.agent_id == agent_id)
+    )
+    return bool(played or entered)
+
+
+def delete_agent(db: Database, settings: Settings, user: User, agent_id: int) -> str:
+    """Delete an agent (owner or admin), or retire it if results refer to it.
+
+    Returns "deleted" or "retired". A retired agent keeps its rows and file, so no recorded
+    result is lost; it can no longer enter tournaments.
+    """
+    with db.session() as session:
+        agent = session.get(Agent, agent_id)
+        if agent is None:
+            raise ServiceError(404, f"no agent with id {agent_id}")
+        if not _may_manage(user, agent.owner_id):
+            raise ServiceError(403, f"agent {agent.label} belongs to someone else")
+        if agent.retired_at is not None:
+            return "retired"
+        if agent_has_history(session, agent_id):
+            agent.retired_at = utcnow()
+            return "retired"
+        stored = Path(agent.source)
+        session.delete(agent)
+        session.flush()
+    # only files the service itself stored are removed (never a path registered from the CLI)
+    if stored.parent.resolve() == settings.bundle_dir.resolve():
+        with contextlib.suppress(FileNotFoundError):
+            stored.unlink()
+    return "deleted"
+
+
+# --- tournaments ------------------------------------------------------------------------------
+
+
+def resolve_web_agent(session: Session, ref: int | str) -> Agent:
+    """An agent named in a request: an id, a registered name or name@version, or a built-in.
+    Never a file path: a client must not make the server read its files."""
+    from agents.registry import BUILTINS
+
+    if isinstance(ref, int) or (isinstance(ref, str) and ref.strip().isdigit()):
+        agent = session.get(Agent, int(ref))
+        if agent is None:
+            raise ServiceError(422, f"no agent with id {int(ref)}")
+        return agent
+    name = str(ref).strip()
+    if name in BUILTINS:
+        return register_builtin(session, name)
+    agent = find_agent(session, name)
+    if agent is None:
+        raise ServiceError(422, f"unknown agent {name!r}: give an agent id or a registered name")
+    return agent
+
+
+def schedule_tournament(
+    db: Database,
+    user: User,
+    *,
+    agents: Sequence[int | str],
+    format: str = "round-robin",
+    matches_per_pair: int = 10,
+    mode: str = "match",
+    steps: int | None = None,
+    seed: int = 1,
+    name: str | None = None,
+) -> int:
+    """Store a pending tournament for the worker to run; returns its id."""
+    if format not in FORMATS:
+        raise ServiceError(422, f"unknown format {format!r}: expected one of {', '.join(FORMATS)}")
+    with db.session() as session:
+        entrants = [resolve_web_agent(session, ref) for ref in agents]
+        ids = [a.id for a in entrants]
+        if len(set(ids)) != len(ids):
+            raise ServiceError(422, "an agent appears twice in the participant list")
+        retired = [a.label for a in entrants if a.retired_at is not None]
+        if retired:
+            raise ServiceError(422, f"retired agents cannot enter: {', '.join(retired)}")
+        try:
+            config = TournamentConfig(
+                format=format, agents=tuple(ids), matches_per_pair=matches_per_pair,
+                seed=seed, mode=mode, match_steps=steps,
+            )  # fmt: skip
+            tournament = create_tournament(session, config, name=name, created_by=user.name)
+        except (ScheduleError, ValueError) as err:
+            raise ServiceError(422, str(err)) from None
+        return tournament.id
+
+
+def cancel_tournament(db: Database, user: User, tournament_id: int) -> str:
+    """Cancel a pending or running tournament (its creator or an admin); returns the status.
+    Matches already played stay recorded; the worker stops at its next batch."""
+    with db.session() as session:
+        tournament = session.get(Tournament, tournament_id)
+        if tournament is None:
+            raise ServiceError(404, f"no tournament with id {tournament_id}")
+        if not (user.is_admin or tournament.created_by == user.name):
+            raise ServiceError(403, f"tournament {tournament_id} was created by someone else")
+        if tournament.status in FINAL_STATUSES:
+            raise ServiceError(409, f"tournament {tournament_id} is already {tournament.status}")
+        tournament.status = "cancelled"
+        tournament.updated_at = utcnow()
+        return tournament.status
+
+
+def progress(tournament: Tournament) -> dict[str, Any]:
+    """Planned, finished and failed matches, the fraction done and an ETA in seconds."""
+    remaining = max(tournament.planned - tournament.finished, 0)
+    eta = None
+    if tournament.status == "running" and tournament.rate_mps and tournament.rate_mps > 0:
+        eta = remaining / tournament.rate_mps
+    done = tournament.finished / tournament.planned if tournament.planned else 0.0
+    return {
+        "planned": tournament.planned,
+        "finished": tournament.finished,
+        "failed": tournament.failed,
+        "fraction": round(done, 4),
+        "eta_s": None if eta is None else round(eta, 1),
+    }
+
+
+def iso(value: dt.datetime | None) -> str | None:
+    return None if value is None else value.isoformat()
