@@ -203,7 +203,7 @@ class Trainer:
             actors,
             self.out,
             name=self.name,
-            version="1.0.0",
+            version=self.version,
             author="vsss-league",
             description=f"{self.cfg.algo.algo.upper()} team trained with `{self.command()}`",
             training=training,
@@ -222,6 +222,12 @@ class Trainer:
         save_file(tensors, self.records / "state.safetensors")
         (self.records / "state.json").write_text(json.dumps(meta))
         return self.out
+
+    @property
+    def version(self) -> str:
+        """The bundle version: 1.0.0 for a run's first stage, 1.1.0 after one resume that
+        changed the run, and so on (a league never sees two weights under one version)."""
+        return f"1.{len(self.stages) - 1}.0"
 
     def command(self) -> str:
         c = self.cfg

@@ -199,6 +199,7 @@ def test_a_short_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_path):
     Trainer(cfg, out, name="smoke").run()
     bundle = validate_bundle(out)
     assert bundle.manifest.kind == "mlp" and bundle.manifest.training["env_steps"] == 600
+    assert bundle.manifest.version == "1.0.0"
     report = play_match(make_team(out), make_team("random"), cfg=ArenaConfig(match_steps=300))
     assert report.steps == 300 and report.faults == {"blue": 0, "yellow": 0}
     metrics = (out / "training" / "metrics.csv").read_text().splitlines()
@@ -220,6 +221,7 @@ def test_a_short_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_path):
     stages = [(s["from_step"], s["to_step"], s["opponent"]) for s in training["stages"]]
     assert stages == [(0, 600, "mixed"), (600, 800, "random")]
     assert training["stages"][1]["command"].endswith("--opponent random --out smoke --resume")
+    assert validate_bundle(out).manifest.version == "1.1.0"  # new weights, new version
     with pytest.raises(ValueError, match="already at step 800"):
         Trainer.resume(out, steps=700)
 
