@@ -14,6 +14,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from web.services import ServiceError
@@ -21,6 +22,18 @@ from web.services import ServiceError
 log = logging.getLogger("vsss.web")
 
 API_PREFIX = "/api"
+UPLOAD_PATHS = ("/api/agents", "/agents/upload")
+UPLOAD_OVERHEAD_BYTES = 64 * 1024  # multipart boundaries, headers and the token field
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves at the request's path."""
+    methods: set[str] = set()
+    for route in request.app.router.routes:
+        regex, route_methods = getattr(route, "path_regex", None), getattr(route, "methods", None)
+        if regex is not None and route_methods and regex.match(request.url.path):
+            methods |= set(route_methods)
+    return sorted(methods)
 
 
 def _wants_json(request: Request) -> bool:
@@ -48,7 +61,9 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     """The whole service. `viewer_url` is the Rerun web viewer the match pages embed."""
     from web.routes import agents, league, pages, replays, tournaments
 
-    app = FastAPI(
+    # FastAPIOffline: the /docs and /redoc pages load Swagger UI and ReDoc from files in the
+    # package, not from a CDN
+    app = FastAPIOffline(
         title="vsss-league",
         summary="Tournaments and ratings for IEEE VSSS 3v3 reinforcement-learning teams.",
         version="0.1.0",
@@ -64,7 +79,25 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
         response = error_response(request, err.status_code, str(err.detail))
         for key, value in (err.headers or {}).items():
             response.headers[key] = value
+        if err.status_code == 405:  # Starlette names only the first route's methods on a path
+            response.headers["Allow"] = ", ".join(_allowed_methods(request))
         return response
+
+    @app.middleware("http")
+    async def _refuse_oversized_uploads(request: Request, call_next):
+        # FastAPI parses a multipart body (to disk) before any dependency runs, the token
+        # check included: refuse a body that announces itself too large before reading it
+        if request.method == "POST" and request.url.path in UPLOAD_PATHS:
+            from league.settings import get_settings
+
+            limit = get_settings().max_upload_bytes + UPLOAD_OVERHEAD_BYTES
+            length = request.headers.get("content-length", "")
+            if length.isdigit() and int(length) > limit:
+                return error_response(
+                    request, 413, f"the upload is {int(length):,} bytes, over the limit of "
+                    f"{get_settings().max_upload_bytes:,}"
+                )  # fmt: skip
+        return await call_next(request)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, err: RequestValidationError) -> Response:

@@ -33,7 +33,11 @@ from league.schedule import FORMATS, ScheduleError, TournamentConfig
 from league.settings import Settings
 from league.store import create_tournament
 
-FINAL_STATUSES = ("finished", "cancelled")
+FINAL_STATUSES = ("finished", "cancelled", "failed")
+# the most matches one request may schedule (the scheduler's own cap is far higher, for the
+# command line): a client cannot make the service insert a million rows in one call
+MAX_WEB_MATCHES = 20_000
+MAX_WEB_STEPS = 100_000  # match length a request may ask for (official mode is 15,000)
 
 
 class ServiceError(Exception):
@@ -176,6 +180,8 @@ def schedule_tournament(
     name: str | None = None,
 ) -> int:
     """Store a pending tournament for the worker to run; returns its id."""
+    if steps is not None and not 1 <= steps <= MAX_WEB_STEPS:
+        raise ServiceError(422, f"steps must be between 1 and {MAX_WEB_STEPS:,}")
     if format not in FORMATS:
         raise ServiceError(422, f"unknown format {format!r}: expected one of {', '.join(FORMATS)}")
     with db.session() as session:
@@ -191,6 +197,11 @@ def schedule_tournament(
                 format=format, agents=tuple(ids), matches_per_pair=matches_per_pair,
                 seed=seed, mode=mode, match_steps=steps,
             )  # fmt: skip
+            if config.planned_total() > MAX_WEB_MATCHES:
+                raise ServiceError(
+                    422, f"{config.planned_total():,} matches is over the web service's limit "
+                    f"of {MAX_WEB_MATCHES:,}: fewer agents or matches per pair"
+                )  # fmt: skip
             tournament = create_tournament(session, config, name=name, created_by=user.name)
         except (ScheduleError, ValueError) as err:
             raise ServiceError(422, str(err)) from None

@@ -96,3 +96,9 @@ def play_small_tournament(db: Database, data_dir: Path, refs=("scripted", "rando
 def played(web) -> int:
     """The id of a small finished tournament (scripted vs random, 2 matches) in `web`'s league."""
     return play_small_tournament(web.db, web.data_dir)
+
+
+@pytest.fixture
+def play(web) -> Callable[..., int]:
+    """play(refs=("scripted", "random")) records another small tournament; returns its id."""
+    return lambda refs=("scripted", "random"): play_small_tournament(web.db, web.data_dir, refs)

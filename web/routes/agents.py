@@ -1,7 +1,79 @@
-"""Placeholder: filled in by the web API work."""
+"""Agents over HTTP: upload a bundle, list and read agents, delete (or retire) one."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
 
-router = APIRouter()
+from fastapi import APIRouter, Depends, File, Response, UploadFile
+
+from league.db import Database
+from league.models import User
+from league.settings import Settings
+from web import services, views
+from web.auth import require_user
+from web.deps import get_database, settings
+from web.schemas import AgentDeleted, AgentDetail, AgentPublic, IdPath, errors
+
+router = APIRouter(prefix="/api/agents", tags=["agents"])
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=AgentPublic,
+    response_description="the new agent",
+    responses={
+        200: {"model": AgentPublic, "description": "the same bundle was uploaded before"},
+        **errors(400, 401, 409, 413, 422),
+    },
+)
+def upload_agent(
+    bundle: Annotated[UploadFile, File(description="the agent bundle, a .zip")],
+    response: Response,
+    user: Annotated[User, Depends(require_user)],
+    db: Annotated[Database, Depends(get_database)],
+    cfg: Annotated[Settings, Depends(settings)],
+) -> dict:
+    """Register an uploaded bundle (201), or return the agent it already is (200).
+
+    The bundle is validated in full (manifest, weights, a smoke test) before it is kept; a
+    422 says what to fix.
+    """
+    limit = cfg.max_upload_bytes
+    data = bundle.file.read(limit + 1)  # one byte over is enough to know it is too big
+    if len(data) > limit:
+        size = f"{bundle.size:,} bytes" if bundle.size else "over the limit"
+        raise services.ServiceError(413, f"the upload is {size}; the limit is {limit:,} bytes")
+    agent, created = services.upload_agent(db, cfg, user, data)
+    if not created:
+        response.status_code = 200
+    return views.agent_view(agent)  # loaded before its session closed (no expire on commit)
+
+
+@router.get("", response_model=list[AgentPublic], responses=errors(422))
+def list_agents(
+    db: Annotated[Database, Depends(get_database)], include_retired: bool = False
+) -> list[dict]:
+    """Every agent, by name and version; retired ones when `include_retired` is set."""
+    with db.session() as session:
+        return views.list_agents(session, include_retired=include_retired)
+
+
+@router.get("/{agent_id}", response_model=AgentDetail, responses=errors(404, 422))
+def get_agent(agent_id: IdPath, db: Annotated[Database, Depends(get_database)]) -> dict:
+    """One agent, with the number of finished matches it played."""
+    with db.session() as session:
+        return views.get_agent(session, agent_id)
+
+
+@router.delete("/{agent_id}", response_model=AgentDeleted, responses=errors(401, 403, 404, 422))
+def delete_agent(
+    agent_id: IdPath,
+    user: Annotated[User, Depends(require_user)],
+    db: Annotated[Database, Depends(get_database)],
+    cfg: Annotated[Settings, Depends(settings)],
+) -> dict:
+    """Delete an agent you uploaded (an admin: any agent). One that results refer to is
+    retired instead: kept with its matches, barred from new tournaments."""
+    status = services.delete_agent(db, cfg, user, agent_id)
+    return {"id": agent_id, "status": status}

@@ -1,7 +1,75 @@
-"""Placeholder: filled in by the web API work."""
+"""The league-wide reads over HTTP: the leaderboard, head-to-head results, matches."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
 
-router = APIRouter()
+from fastapi import APIRouter, Depends
+
+from league.db import Database
+from web import views
+from web.deps import get_database
+from web.schemas import (
+    EventsPerPageQuery,
+    HeadToHead,
+    IdPath,
+    IdQuery,
+    LeaderboardRow,
+    MatchDetail,
+    MatchPage,
+    MatchStatusQuery,
+    PageQuery,
+    PerPageQuery,
+    errors,
+)
+
+router = APIRouter(prefix="/api")
+
+
+@router.get("/leaderboard", response_model=list[LeaderboardRow], tags=["leaderboard"])
+def get_leaderboard(db: Annotated[Database, Depends(get_database)]) -> list[dict]:
+    """Ratings and results over every finished match the league recorded, best Elo first."""
+    with db.session() as session:
+        return views.leaderboard_rows(session)
+
+
+@router.get("/head-to-head", response_model=HeadToHead, tags=["leaderboard"], responses=errors(422))
+def get_head_to_head(
+    db: Annotated[Database, Depends(get_database)], tournament: IdQuery = None
+) -> dict:
+    """Who beat whom, over every finished match or one tournament's, in leaderboard order."""
+    with db.session() as session:
+        return views.head_to_head_view(session, tournament_id=tournament)
+
+
+@router.get("/matches", response_model=MatchPage, tags=["matches"], responses=errors(422))
+def list_matches(
+    db: Annotated[Database, Depends(get_database)],
+    agent: IdQuery = None,
+    tournament: IdQuery = None,
+    status: MatchStatusQuery = None,
+    page: PageQuery = 1,
+    per_page: PerPageQuery = 50,
+) -> dict:
+    """A page of matches of any status, newest first; `agent` matches either colour."""
+    with db.session() as session:
+        return views.list_matches(
+            session, agent_id=agent, tournament_id=tournament, status=status,
+            page=page, per_page=per_page,
+        )  # fmt: skip
+
+
+@router.get(
+    "/matches/{match_id}", response_model=MatchDetail, tags=["matches"], responses=errors(404, 422)
+)
+def get_match(
+    match_id: IdPath,
+    db: Annotated[Database, Depends(get_database)],
+    events_page: PageQuery = 1,
+    events_per_page: EventsPerPageQuery = 100,
+) -> dict:
+    """One match: score, arena config, team and robot KPIs, and a page of its events."""
+    with db.session() as session:
+        return views.get_match(
+            session, match_id, events_page=events_page, events_per_page=events_per_page
+        )

@@ -1,14 +1,359 @@
-"""Placeholder: filled in by the pages work."""
+"""The HTML pages: the leaderboard, agents, tournaments and matches, and the forms that write.
+
+Server-rendered (Jinja2, autoescaped) and usable without JavaScript: tables sort through
+header links, a tournament that is still going refreshes itself with
+`<meta http-equiv="refresh">`, and every form posts and then redirects (303). Reads come from
+`web.views` (the dicts the JSON API returns), writes go through `web.services` with the API
+token typed into the form; a refused form is shown again with the message and the 4xx status
+the service chose. Charts are inline SVG from `web.charts`.
+"""
 
 from __future__ import annotations
 
+import functools
+import logging
 from html import escape
+from http import HTTPStatus
+from typing import Annotated, Any
+from urllib.parse import urlencode
 
-from fastapi import APIRouter, Request
-from fastapi.responses import HTMLResponse
+from fastapi import APIRouter, Depends, File, Form, Path, Query, Request, UploadFile
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from fastapi.templating import Jinja2Templates
+from jinja2 import Environment, PackageLoader, select_autoescape
+from markupsafe import Markup
 
-router = APIRouter()
+from league.db import Database
+from league.models import User
+from league.queries import events_frame, team_kpi_frame
+from league.settings import Settings
+from web import charts, services, views
+from web.auth import user_for_token
+from web.deps import get_database, settings
+from web.presenters import (
+    MODES,
+    ScheduleForm,
+    builtin_choices,
+    duration,
+    format_details,
+    manifest_rows,
+    num,
+    pct,
+    result_for,
+    sort_leaderboard,
+    when,
+)
+from web.routes.replays import viewer_fragment
+from web.services import ServiceError
+
+log = logging.getLogger("vsss.web.pages")
+router = APIRouter(include_in_schema=False)
+
+MAX_ID = 2**62  # ids stay inside SQLite's signed 64-bit INTEGER
+Id = Annotated[int, Path(ge=1, le=MAX_ID, description="a record id")]
+Page = Annotated[int, Query(ge=1, le=views.MAX_PAGE)]
+DbDep = Annotated[Database, Depends(get_database)]
+SettingsDep = Annotated[Settings, Depends(settings)]
+Token = Annotated[str, Form()]
+PER_PAGE = 50
+EVENTS_PER_PAGE = 100
+RESULTS_PER_PAGE = 100
+MAX_MESSAGE = 300  # a ?msg= flash is cut to this many characters
+TREND_MATCHES = 200  # the agent page charts its latest matches
+
+
+# --- rendering --------------------------------------------------------------------------------
+
+
+@functools.cache
+def _templates() -> Jinja2Templates:
+    env = Environment(
+        loader=PackageLoader("web", "templates"),
+        autoescape=select_autoescape(),
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    env.filters.update(num=num, pct=pct, when=when, duration=duration, details=format_details)
+    return Jinja2Templates(env=env, context_processors=[_common])
+
+
+def _common(request: Request) -> dict[str, Any]:
+    try:
+        static = request.url_for("static", path="style.css").path
+    except Exception:  # an error page outside the router: fall back to the mount point
+        static = "/static/style.css"
+    return {"stylesheet": static, "current_path": request.url.path}
+
+
+def _render(request: Request, name: str, *, status: int = 200, **context: Any) -> HTMLResponse:
+    return _templates().TemplateResponse(request, name, context, status_code=status)
 
 
 def error_page(request: Request, status: int, message: str) -> HTMLResponse:
-    return HTMLResponse(f"<h1>{status}</h1><p>{escape(message)}</p>", status_code=status)
+    """The HTML error page for every non-/api error (web.app calls it)."""
+    try:
+        title = HTTPStatus(status).phrase
+    except ValueError:
+        title = "Error"
+    try:
+        return _render(
+            request, "error.html", status=status, code=status, title=title, message=message
+        )
+    except Exception:  # the error page itself must never fail
+        log.exception("the error page could not be rendered")
+        body = f"<!doctype html><title>{status}</title><h1>{status}</h1><p>{escape(message)}</p>"
+        return HTMLResponse(body, status_code=status)
+
+
+def _redirect(url: str, **query: str) -> RedirectResponse:
+    return RedirectResponse(f"{url}?{urlencode(query)}" if query else url, status_code=303)
+
+
+def _user(db: Database, token: str) -> User:
+    """The user of a form's token, or a 401 the page shows beside the form."""
+    if not token.strip():
+        raise ServiceError(401, "enter your API token (from `vsss users create`) to do this")
+    user = user_for_token(db, token)
+    if user is None:
+        raise ServiceError(401, "the API token is not valid (unknown or revoked)")
+    return user
+
+
+# --- leaderboard ------------------------------------------------------------------------------
+
+
+@router.get("/", response_class=HTMLResponse)
+@router.get("/leaderboard", response_class=HTMLResponse, name="leaderboard_page")
+def leaderboard_page(
+    request: Request,
+    db: DbDep,
+    sort: str | None = None,
+    order: str | None = None,
+) -> HTMLResponse:
+    """Every agent that played, by Elo (or the column asked for)."""
+    with db.session() as session:
+        rows = views.leaderboard_rows(session)
+    for rank, row in enumerate(rows, start=1):
+        row["rank"] = rank
+    chart = None
+    if rows:
+        chart = charts.ratings_chart(
+            [r["agent"] for r in rows],
+            [r["elo"] for r in rows],
+            low=[r["elo_low"] for r in rows],
+            high=[r["elo_high"] for r in rows],
+        )
+    table = sort_leaderboard(rows, sort=sort, order=order)
+    return _render(request, "leaderboard.html", table=table, chart=Markup(chart or ""))
+
+
+# --- agents -----------------------------------------------------------------------------------
+
+
+def _agents(request: Request, db: Database, *, status: int = 200, **extra: Any) -> HTMLResponse:
+    with db.session() as session:
+        agents = views.list_agents(session, include_retired=True)
+    return _render(request, "agents.html", status=status, agents=agents, **extra)
+
+
+@router.get("/agents", response_class=HTMLResponse, name="agents_page")
+def agents_page(request: Request, db: DbDep, msg: str | None = None) -> HTMLResponse:
+    """The registered agents and the upload form."""
+    return _agents(request, db, message=_flash(msg))
+
+
+@router.post("/agents/upload", response_class=HTMLResponse)
+def upload_page(
+    request: Request,
+    db: DbDep,
+    cfg: SettingsDep,
+    token: Token = "",
+    bundle: Annotated[UploadFile | None, File()] = None,
+) -> Response:
+    """Upload a bundle with the form's token; on success, go to the new agent's page."""
+    try:
+        user = _user(db, token)
+        if bundle is None or not bundle.filename:
+            raise ServiceError(422, "choose a bundle (.zip) to upload")
+        data = bundle.file.read(cfg.max_upload_bytes + 1)
+        agent, created = services.upload_agent(db, cfg, user, data)
+    except ServiceError as err:
+        return _agents(request, db, status=err.status, error=err.message)
+    url = str(request.url_for("agent_page", agent_id=agent.id))
+    return _redirect(url) if created else _redirect(url, msg="this bundle was already registered")
+
+
+def _agent(
+    request: Request, db: Database, *, agent_id: int, status: int = 200, page: int = 1,
+    **extra: Any,
+) -> HTMLResponse:  # fmt: skip
+    with db.session() as session:
+        agent = views.get_agent(session, agent_id)
+        matches = views.list_matches(session, agent_id=agent_id, page=page, per_page=PER_PAGE)
+        kpis = team_kpi_frame(session)
+    kpis = kpis[kpis["agent_id"] == agent_id].sort_values("match_id").tail(TREND_MATCHES)
+    trend = None
+    if not kpis.empty:
+        trend = charts.kpi_trend_chart(
+            kpis["goals"].tolist(),
+            kpis["goals_against"].tolist(),
+            possession=kpis["possession"].tolist(),
+        )
+    for m in matches["items"]:
+        m["result"] = result_for(m, agent_id)
+    return _render(
+        request, "agent.html", status=status, agent=agent, matches=matches,
+        trend=Markup(trend or ""), manifest=manifest_rows(agent["manifest"]), **extra,
+    )  # fmt: skip
+
+
+@router.get("/agents/{agent_id}", response_class=HTMLResponse, name="agent_page")
+def agent_page(
+    request: Request,
+    agent_id: Id,
+    db: DbDep,
+    page: Page = 1,
+    msg: str | None = None,
+) -> HTMLResponse:
+    """One agent: its manifest, matches and KPI trends."""
+    return _agent(request, db, agent_id=agent_id, page=page, message=_flash(msg))
+
+
+@router.post("/agents/{agent_id}/delete", response_class=HTMLResponse)
+def delete_agent_page(
+    request: Request, agent_id: Id, db: DbDep, cfg: SettingsDep, token: Token = ""
+) -> Response:
+    """Delete the agent (or retire it, when results refer to it), then list the agents."""
+    with db.session() as session:
+        label = views.get_agent(session, agent_id)["label"]
+    try:
+        outcome = services.delete_agent(db, cfg, _user(db, token), agent_id)
+    except ServiceError as err:
+        if err.status == 404:
+            raise
+        return _agent(request, db, agent_id=agent_id, status=err.status, error=err.message)
+    return _redirect(str(request.url_for("agents_page")), msg=f"{label} was {outcome}")
+
+
+# --- tournaments ------------------------------------------------------------------------------
+
+
+def _tournaments(
+    request: Request, db: Database, *, form: ScheduleForm, status: int = 200, page: int = 1,
+    **extra: Any,
+) -> HTMLResponse:  # fmt: skip
+    with db.session() as session:
+        tournaments = views.list_tournaments(session, page=page, per_page=PER_PAGE)
+        agents = views.list_agents(session, include_retired=True)
+    choices = [(str(a["id"]), a["label"]) for a in agents if not a["retired"]]
+    choices += builtin_choices(a["label"] for a in agents)
+    return _render(
+        request, "tournaments.html", status=status, tournaments=tournaments, choices=choices,
+        form=form, modes=MODES, formats=services.FORMATS, **extra,
+    )  # fmt: skip
+
+
+@router.get("/tournaments", response_class=HTMLResponse, name="tournaments_page")
+def tournaments_page(request: Request, db: DbDep, page: Page = 1) -> HTMLResponse:
+    """The tournaments, newest first, and the form that schedules one."""
+    return _tournaments(request, db, page=page, form=ScheduleForm())
+
+
+@router.post("/tournaments/new", response_class=HTMLResponse)
+def schedule_page(
+    request: Request,
+    db: DbDep,
+    token: Token = "",
+    agents: Annotated[list[str] | None, Form()] = None,
+    matches_per_pair: Annotated[str, Form()] = "10",
+    steps: Annotated[str, Form()] = "",
+    seed: Annotated[str, Form()] = "1",
+    mode: Annotated[str, Form()] = "match",
+    format: Annotated[str, Form()] = "round-robin",
+    name: Annotated[str, Form()] = "",
+) -> Response:
+    """Schedule a tournament from the form; the worker plays it."""
+    form = ScheduleForm(
+        agents=tuple(agents or ()), matches_per_pair=matches_per_pair, steps=steps, seed=seed,
+        mode=mode, format=format, name=name,
+    )  # fmt: skip
+    try:
+        user = _user(db, token)
+        tid = services.schedule_tournament(db, user, **form.arguments(max_id=MAX_ID))
+    except ServiceError as err:
+        return _tournaments(request, db, form=form, status=err.status, error=err.message)
+    return _redirect(str(request.url_for("tournament_page", tournament_id=tid)))
+
+
+def _tournament(
+    request: Request, db: Database, *, tournament_id: int, status: int = 200, page: int = 1,
+    **extra: Any,
+) -> HTMLResponse:  # fmt: skip
+    with db.session() as session:
+        tournament = views.get_tournament(session, tournament_id)
+        board = views.leaderboard_rows(session, tournament_id=tournament_id)
+        h2h = views.head_to_head_view(session, tournament_id)
+        results = views.list_matches(
+            session, tournament_id=tournament_id, page=page, per_page=RESULTS_PER_PAGE
+        )
+    h2h["colours"] = [[charts.score_colour(s) for s in row] for row in h2h["score"]]
+    final = tournament["status"] in services.FINAL_STATUSES
+    return _render(
+        request, "tournament.html", status=status, t=tournament, board=board, h2h=h2h,
+        results=results, final=final, **extra,
+    )  # fmt: skip
+
+
+@router.get("/tournaments/{tournament_id}", response_class=HTMLResponse, name="tournament_page")
+def tournament_page(request: Request, tournament_id: Id, db: DbDep, page: Page = 1) -> HTMLResponse:
+    """One tournament: status and progress, head-to-head, standings and results."""
+    return _tournament(request, db, tournament_id=tournament_id, page=page)
+
+
+@router.post("/tournaments/{tournament_id}/cancel", response_class=HTMLResponse)
+def cancel_page(request: Request, tournament_id: Id, db: DbDep, token: Token = "") -> Response:
+    """Cancel a tournament that has not finished; played matches stay recorded."""
+    try:
+        services.cancel_tournament(db, _user(db, token), tournament_id)
+    except ServiceError as err:
+        if err.status == 404:
+            raise
+        return _tournament(
+            request, db, tournament_id=tournament_id, status=err.status, error=err.message
+        )
+    return _redirect(str(request.url_for("tournament_page", tournament_id=tournament_id)))
+
+
+# --- matches ----------------------------------------------------------------------------------
+
+
+@router.get("/matches/{match_id}", response_class=HTMLResponse, name="match_page")
+def match_page(request: Request, match_id: Id, db: DbDep, events_page: Page = 1) -> HTMLResponse:
+    """One match: the score, team and robot KPIs, possession, zones, events and the replay."""
+    with db.session() as session:
+        match = views.get_match(
+            session, match_id, events_page=events_page, events_per_page=EVENTS_PER_PAGE
+        )
+        events = events_frame(session, match_id)
+    steps = match["steps"] or 0
+    timeline = None
+    if steps:
+        segments = charts.possession_segments(events, steps=steps)
+        dt_s = float(match["arena"].get("dt_s", 0.025))
+        timeline = charts.possession_timeline(segments, steps=steps, dt_s=dt_s)
+    labels = {"blue": match["blue"]["label"], "yellow": match["yellow"]["label"]}
+    zones = [
+        Markup(charts.zones_heatmap(k["zones"], side=k["side"], label=labels[k["side"]]))
+        for k in match["team_kpis"]
+    ]
+    viewer_url = getattr(request.app.state, "viewer_url", None)
+    replay = viewer_fragment(request, match_id, viewer_url=viewer_url)
+    return _render(
+        request, "match.html", m=match, labels=labels, timeline=Markup(timeline or ""),
+        zones=zones, replay=Markup(replay),
+    )  # fmt: skip
+
+
+def _flash(message: str | None) -> str | None:
+    """A `?msg=` note from a redirect, cut short (it is only ever escaped text)."""
+    return message[:MAX_MESSAGE] if message else None

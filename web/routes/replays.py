@@ -17,6 +17,7 @@ from league.db import Database
 from league.replays import ReplayError, replay_file
 from league.settings import Settings
 from web.deps import get_database, settings
+from web.schemas import ErrorPublic, IdPath, errors
 
 router = APIRouter(tags=["matches"])
 RRD_MEDIA_TYPE = "application/x-rerun"
@@ -25,10 +26,14 @@ RRD_MEDIA_TYPE = "application/x-rerun"
 @router.get(
     "/api/matches/{match_id}/replay.rrd",
     response_class=FileResponse,
-    responses={404: {"description": "no such match, or it has no replay"}},
+    responses={
+        200: {"content": {RRD_MEDIA_TYPE: {}}, "description": "the Rerun recording"},
+        **errors(404, 422),
+        404: {"model": ErrorPublic, "description": "no such match, or it has no replay"},
+    },
 )
 def get_replay(
-    match_id: int,
+    match_id: IdPath,
     db: Annotated[Database, Depends(get_database)],
     cfg: Annotated[Settings, Depends(settings)],
 ) -> FileResponse:
