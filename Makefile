@@ -1,4 +1,5 @@
-# vsss-league: `make demo` plays a demo, `make test` runs the tests. Both set up .venv first.
+# vsss-league: `make demo` plays a demo league and serves it, `make test` runs the tests.
+# Both set up .venv first.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -14,8 +15,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev,ray]'
 	touch $(STAMP)
 
+# the demo league, then the web service showing it (Ctrl-C stops it)
 demo: $(STAMP)
 	$(VENV)/bin/vsss demo
+	$(VENV)/bin/vsss serve
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -14,6 +14,7 @@ from league.cli_league import leaderboard_command, report_app, tournament_app
 from league.cli_replay import replay_command
 from league.cli_train import evaluate_command, train_app
 from league.cli_users import users_app
+from league.cli_web import serve_command, worker_command
 
 app = typer.Typer(
     help="vsss-league: VSSS 3v3 simulation, agents and tournaments.", no_args_is_help=True
@@ -33,6 +34,8 @@ app.add_typer(train_app, name="train")
 app.command("evaluate")(evaluate_command)
 app.command("replay")(replay_command)
 app.add_typer(users_app, name="users")
+app.command("worker")(worker_command)
+app.command("serve")(serve_command)
 
 
 @app.command()

@@ -37,7 +37,8 @@ NAMING = {
 }
 
 MATCH_STATUSES = ("pending", "running", "finished", "failed")
-TOURNAMENT_STATUSES = ("pending", "running", "finished", "cancelled")
+# a tournament is "failed" when it cannot be run at all (a stored config that no longer reads)
+TOURNAMENT_STATUSES = ("pending", "running", "finished", "cancelled", "failed")
 
 
 def utcnow() -> dt.datetime:

@@ -62,6 +62,7 @@ class TournamentRunner:
         batch_size: int = 10,
         lease_s: float = DEFAULT_LEASE_S,
         progress: ProgressCallback | None = None,
+        should_stop: Callable[[], bool] | None = None,
     ) -> None:
         if batch_size < 1:
             raise ValueError("batch_size must be at least 1")
@@ -71,6 +72,9 @@ class TournamentRunner:
         self.batch_size = batch_size
         self.lease_s = lease_s
         self.progress = progress
+        # asked before each claim: True stops claiming, the batches in flight still finish and
+        # the tournament is left resumable (its unclaimed matches pending)
+        self.should_stop = should_stop or (lambda: False)
         self.runner_id = store.new_runner_id()
 
     def run(self, tournament_id: int) -> Tournament:
@@ -90,11 +94,12 @@ class TournamentRunner:
                 log.info("released %d matches claimed by a runner that is gone", released)
             tournament.status = "running"
             tournament.started_at = tournament.started_at or store.utcnow()
+            tournament.updated_at = store.utcnow()  # a live runner, even before its first claim
         self._started = time.perf_counter()
         self._recorded = 0
         while True:
             self._play_pending(tournament_id)
-            if self._cancelled(tournament_id):
+            if self._cancelled(tournament_id) or self.should_stop():
                 break
             if config.format != "sprt" or not self._extend_sprt(tournament_id, config):
                 break
@@ -113,7 +118,7 @@ class TournamentRunner:
             self._report(tournament_id)
 
     def _batches(self, tournament_id: int) -> Iterator[list[MatchJob]]:
-        while not self._cancelled(tournament_id):
+        while not self._cancelled(tournament_id) and not self.should_stop():
             with self.db.session() as session:
                 claimed = store.claim_batch(
                     session, tournament_id, self.runner_id, size=self.batch_size

@@ -116,10 +116,8 @@ def add_matches(
 
 
 def release_dead_claims(session: Session, tournament_id: int, *, lease_s: float) -> int:
-    """Put back to pending the running matches whose runner is gone: on this host, a pid that
-    no longer exists; anywhere, a claim older than `lease_s`. Returns how many."""
-    host = socket.gethostname()
-    stale_before = utcnow() - dt.timedelta(seconds=lease_s)
+    """Put back to pending the running matches whose runner is gone (see `claim_is_dead`).
+    Returns how many."""
     released = 0
     running = session.execute(
         select(Match.id, Match.claimed_by, Match.claimed_at).where(
@@ -127,12 +125,7 @@ def release_dead_claims(session: Session, tournament_id: int, *, lease_s: float)
         )
     ).all()
     for match_id, claimed_by, claimed_at in running:
-        claim_host, _, rest = (claimed_by or "").partition(":")
-        pid = rest.partition(":")[0]
-        dead = claim_host == host and pid.isdigit() and not _pid_alive(int(pid))
-        if claimed_at is not None and claimed_at.tzinfo is None:
-            claimed_at = claimed_at.replace(tzinfo=dt.UTC)  # SQLite drops the zone
-        if dead or claimed_at is None or claimed_at < stale_before:
+        if claim_is_dead(claimed_by, claimed_at, lease_s=lease_s):
             session.execute(
                 update(Match)
                 .where(Match.id == match_id, Match.status == "running")
@@ -140,6 +133,22 @@ def release_dead_claims(session: Session, tournament_id: int, *, lease_s: float)
             )
             released += 1
     return released
+
+
+def claim_is_dead(
+    claimed_by: str | None, claimed_at: dt.datetime | None, *, lease_s: float
+) -> bool:
+    """Whether a claim's runner is gone: on this host, a pid that no longer exists; anywhere,
+    a claim older than `lease_s` (or one without a time)."""
+    claim_host, _, rest = (claimed_by or "").partition(":")
+    pid = rest.partition(":")[0]
+    if claim_host == socket.gethostname() and pid.isdigit() and not _pid_alive(int(pid)):
+        return True
+    if claimed_at is None:
+        return True
+    if claimed_at.tzinfo is None:
+        claimed_at = claimed_at.replace(tzinfo=dt.UTC)  # SQLite drops the zone
+    return claimed_at < utcnow() - dt.timedelta(seconds=lease_s)
 
 
 def _pid_alive(pid: int) -> bool:

@@ -9,14 +9,15 @@ auto`); it carries a `<title>` for screen readers. Nothing here reads the databa
 
 from __future__ import annotations
 
+import collections
 import functools
 import io
 import math
 import re
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from html import escape
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -61,6 +62,29 @@ def _styled(chart: Callable[..., str]) -> Callable[..., str]:
             return chart(*args, **kwargs)
 
     return wrapper
+
+
+class SvgCache:
+    """Drawn charts by a key that fixes their data (a league fingerprint, a finished match):
+    drawing costs 0.1-0.3 s of matplotlib per chart, a page view after the first none.
+    Thread-safe (pages render in a thread pool); the oldest entries go first."""
+
+    def __init__(self, size: int = 256) -> None:
+        self.size = size
+        self._items: collections.OrderedDict[Hashable, Any] = collections.OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: Hashable, build: Callable[[], Any]) -> Any:
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                return self._items[key]
+        value = build()  # outside the lock: two first views may both draw, and that is fine
+        with self._lock:
+            self._items[key] = value
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+        return value
 
 
 def possession_segments(events: pd.DataFrame, *, steps: int) -> list[tuple[str, int, int]]:

@@ -65,6 +65,9 @@ TREND_MATCHES = 200  # the agent page charts its latest matches
 # --- rendering --------------------------------------------------------------------------------
 
 
+_CHARTS = charts.SvgCache()
+
+
 @functools.cache
 def _templates() -> Jinja2Templates:
     env = Environment(
@@ -137,11 +140,16 @@ def leaderboard_page(
         row["rank"] = rank
     chart = None
     if rows:
-        chart = charts.ratings_chart(
-            [r["agent"] for r in rows],
-            [r["elo"] for r in rows],
-            low=[r["elo_low"] for r in rows],
-            high=[r["elo_high"] for r in rows],
+        # the chart's data is its key: the same ratings never get drawn twice
+        key = ("ratings", *((r["agent"], r["elo"], r["elo_low"], r["elo_high"]) for r in rows))
+        chart = _CHARTS.get(
+            key,
+            lambda: charts.ratings_chart(
+                [r["agent"] for r in rows],
+                [r["elo"] for r in rows],
+                low=[r["elo_low"] for r in rows],
+                high=[r["elo_high"] for r in rows],
+            ),
         )
     table = sort_leaderboard(rows, sort=sort, order=order)
     return _render(request, "leaderboard.html", table=table, chart=Markup(chart or ""))
@@ -334,18 +342,25 @@ def match_page(request: Request, match_id: Id, db: DbDep, events_page: Page = 1)
         match = views.get_match(
             session, match_id, events_page=events_page, events_per_page=EVENTS_PER_PAGE
         )
-        events = events_frame(session, match_id)
-    steps = match["steps"] or 0
-    timeline = None
-    if steps:
-        segments = charts.possession_segments(events, steps=steps)
-        dt_s = float(match["arena"].get("dt_s", 0.025))
-        timeline = charts.possession_timeline(segments, steps=steps, dt_s=dt_s)
-    labels = {"blue": match["blue"]["label"], "yellow": match["yellow"]["label"]}
-    zones = [
-        Markup(charts.zones_heatmap(k["zones"], side=k["side"], label=labels[k["side"]]))
-        for k in match["team_kpis"]
-    ]
+        labels = {"blue": match["blue"]["label"], "yellow": match["yellow"]["label"]}
+
+        def draw() -> tuple[str | None, list[str]]:
+            steps = match["steps"] or 0
+            timeline = None
+            if steps:
+                segments = charts.possession_segments(events_frame(session, match_id), steps=steps)
+                dt_s = float(match["arena"].get("dt_s", 0.025))
+                timeline = charts.possession_timeline(segments, steps=steps, dt_s=dt_s)
+            zones = [
+                charts.zones_heatmap(k["zones"], side=k["side"], label=labels[k["side"]])
+                for k in match["team_kpis"]
+            ]
+            return timeline, zones
+
+        # a recorded match never changes: its charts are drawn once
+        final = match["status"] in ("finished", "failed")
+        timeline, zones = _CHARTS.get(("match", match_id), draw) if final else draw()
+    zones = [Markup(z) for z in zones]
     viewer_url = getattr(request.app.state, "viewer_url", None)
     replay = viewer_fragment(request, match_id, viewer_url=viewer_url)
     return _render(

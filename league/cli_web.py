@@ -1,0 +1,229 @@
+"""`vsss worker` (the tournament worker) and `vsss serve` (the web service beside it).
+
+`vsss serve` runs the FastAPI app with uvicorn in this process, the Rerun web viewer in the
+background of the same process, and the tournament worker as a child process
+(`python -m league.cli worker`), restarted if it dies; it stops the worker when it exits.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import signal
+import socket
+import subprocess
+import sys
+import threading
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from league.cli_league import _open
+
+console = Console()
+
+WORKER_STOP_WAIT_S = 60.0  # the worker finishes its batches in flight before it exits
+WORKER_RESTART_WAIT_S = 5.0
+_WILDCARD_HOSTS = ("", "0.0.0.0", "::")
+
+
+def _log_to_stderr() -> None:
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    logging.getLogger("alembic").setLevel(logging.WARNING)  # "Context impl SQLiteImpl", ...
+
+
+def _fail(message: str) -> typer.Exit:
+    """One line on the terminal, however wide, and exit code 2."""
+    console.print(message, style="red", markup=False, soft_wrap=True)
+    return typer.Exit(2)
+
+
+def _check_workers(workers: int | None) -> None:
+    if workers is not None and workers < 1:
+        raise typer.BadParameter("workers must be at least 1", param_hint="--workers")
+
+
+# --- vsss worker ------------------------------------------------------------------------------
+
+
+def worker_command(
+    workers: Annotated[int | None, typer.Option(help="worker processes (default: cores)")] = None,
+    poll: Annotated[float, typer.Option(help="seconds between looks when idle")] = 1.0,
+    once: Annotated[
+        bool, typer.Option("--once", help="run what is runnable now, then exit")
+    ] = False,
+    batch_size: Annotated[int, typer.Option(help="matches per lockstep batch")] = 10,
+    exit_with_parent: Annotated[bool, typer.Option(hidden=True)] = False,
+) -> None:
+    """Play stored tournaments (pending, or left running by a runner that died) as they
+    come. SIGTERM or Ctrl-C stops it after the batches in flight; a second one at once."""
+    from league.service import TournamentWorker
+    from league.settings import get_settings
+
+    _check_workers(workers)
+    if poll <= 0:
+        raise typer.BadParameter("poll must be positive", param_hint="--poll")
+    if batch_size < 1:
+        raise typer.BadParameter("batch size must be at least 1", param_hint="--batch-size")
+    _log_to_stderr()
+    db = _open()
+    worker = TournamentWorker(
+        db,
+        data_dir=get_settings().data_dir,
+        workers=workers,
+        poll_s=poll,
+        batch_size=batch_size,
+        exit_with_parent=exit_with_parent,
+    )
+    signals = 0
+
+    def on_signal(signum: int, _frame: object) -> None:
+        nonlocal signals
+        signals += 1
+        if signals > 1:
+            raise KeyboardInterrupt  # abandon the batches in flight: their claims are released
+        logging.getLogger("league.service").info(
+            "%s: stopping after the batches in flight", signal.Signals(signum).name
+        )
+        worker.stop()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        worker.run(once=once)
+    except KeyboardInterrupt:
+        logging.getLogger("league.service").info("stopped at once: batches in flight abandoned")
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        worker.close()
+        db.dispose()
+
+
+# --- vsss serve -------------------------------------------------------------------------------
+
+
+def _listen(host: str, port: int) -> socket.socket:
+    """The server's listening socket, bound here so that a taken port is a clear error."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as err:
+        sock.close()
+        reason = (
+            "the port is in use" if err.errno == errno.EADDRINUSE else (err.strerror or str(err))
+        )
+        raise _fail(f"cannot listen on {host}:{port}: {reason}") from None
+    return sock
+
+
+def _url(host: str, port: int) -> str:
+    host = "127.0.0.1" if host in _WILDCARD_HOSTS else host
+    return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
+
+
+class _WorkerChild:
+    """The tournament worker as a child process: started, restarted if it dies, stopped."""
+
+    def __init__(self, workers: int | None) -> None:
+        self.command = [sys.executable, "-m", "league.cli", "worker", "--exit-with-parent"]
+        if workers is not None:
+            self.command += ["--workers", str(workers)]
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self.process = self._spawn()
+        threading.Thread(target=self._watch, name="vsss-worker-watch", daemon=True).start()
+
+    def _spawn(self) -> subprocess.Popen:
+        # its own session: a terminal's Ctrl-C reaches serve only, which then stops the
+        # worker with one SIGTERM (so its batches in flight finish)
+        return subprocess.Popen(self.command, start_new_session=True)
+
+    def _watch(self) -> None:
+        while True:
+            code = self.process.wait()
+            if self._stopping.wait(WORKER_RESTART_WAIT_S):
+                return
+            with self._lock:
+                if self._stopping.is_set():
+                    return
+                console.print(f"[red]the tournament worker exited ({code}); restarting it[/]")
+                self.process = self._spawn()
+
+    def stop(self) -> None:
+        """SIGTERM, then wait for its batches in flight; kill it past the wait or on Ctrl-C."""
+        with self._lock:
+            self._stopping.set()
+            process = self.process
+        if process.poll() is not None:
+            return
+        process.terminate()
+        try:
+            try:
+                process.wait(2.0)
+            except subprocess.TimeoutExpired:
+                console.print("stopping the tournament worker (its batches in flight finish)")
+                process.wait(WORKER_STOP_WAIT_S)
+        except (subprocess.TimeoutExpired, KeyboardInterrupt):
+            # its claims die with it; the next worker releases them and resumes
+            process.kill()
+            process.wait()
+
+
+def serve_command(
+    host: Annotated[str, typer.Option(help="address to listen on")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="HTTP port", min=0, max=65535)] = 8000,
+    workers: Annotated[
+        int | None, typer.Option(help="the tournament worker's processes (default: cores)")
+    ] = None,
+    worker: Annotated[
+        bool, typer.Option("--worker/--no-worker", help="run the tournament worker beside it")
+    ] = True,
+    viewer: Annotated[
+        bool, typer.Option("--viewer/--no-viewer", help="serve the Rerun web viewer")
+    ] = True,
+    viewer_port: Annotated[
+        int, typer.Option(help="the Rerun web viewer's port", min=1, max=65535)
+    ] = 9090,
+) -> None:
+    """The web service: pages, the JSON API (/docs), replays in the Rerun web viewer, and
+    the tournament worker that plays what is scheduled. Ctrl-C stops everything."""
+    import uvicorn
+
+    from web.app import create_app
+
+    _check_workers(workers)
+    if viewer and viewer_port == port:
+        raise typer.BadParameter("the viewer needs a port of its own", param_hint="--viewer-port")
+    _open().dispose()  # migrate once, here, before the worker and the app open it
+    sock = _listen(host, port)
+    viewer_url = _start_viewer(host, viewer_port) if viewer else None
+    child = _WorkerChild(workers) if worker else None
+    app = create_app(viewer_url=viewer_url)
+    server = uvicorn.Server(uvicorn.Config(app, host=host, port=sock.getsockname()[1]))
+    console.print(f"serving on {_url(host, sock.getsockname()[1])}", markup=False)
+    # uvicorn re-raises the signal that stopped it once it has shut down: SIGTERM's default
+    # would end the process before the worker is stopped, so it raises KeyboardInterrupt too
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        server.run(sockets=[sock])
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if child is not None:
+            child.stop()
+        sock.close()
+
+
+def _start_viewer(host: str, port: int) -> str:
+    from web.viewer import start_web_viewer
+
+    try:
+        return start_web_viewer(port=port, host="127.0.0.1" if host in _WILDCARD_HOSTS else host)
+    except RuntimeError as err:
+        reason = "the port is in use" if "already in use" in str(err) else str(err)
+        raise _fail(f"cannot start the Rerun web viewer on port {port}: {reason}") from None

@@ -1,0 +1,273 @@
+"""The tournament worker: plays the tournaments that the web service (or anyone) stores.
+
+`TournamentWorker.run()` picks up tournaments with status `pending`, oldest first, and plays
+each to its end with a `TournamentRunner` on one local executor (its worker processes live as
+long as the worker, so a new tournament starts at once); when nothing is pending it polls the
+database every `poll_s` seconds. It also resumes a `running` tournament whose runner is gone:
+one with a match claimed by a dead runner (`store.claim_is_dead`, whose claims the runner
+releases), or one holding no claims at all and untouched for `orphan_after_s` (a runner that
+died before its first claim; a live one claims within the executor's start-up limit).
+
+- **Cancelled** (status set by the API): the runner looks before every claim, so the worker
+  stops at the next batch, keeps what was played, and moves on.
+- **Stop** (`stop()`, from SIGTERM or SIGINT in `vsss worker`): no new batch is claimed, the
+  batches in flight finish and are recorded, and the tournament goes back to `pending`, so
+  the next worker resumes it. A second signal abandons the batches in flight; their claims
+  are released the same way.
+- **Errors** in one tournament never end the worker: one that cannot be run at all (a stored
+  config that no longer reads) is marked `failed`; any other error is logged, the tournament
+  goes back to `pending`, and this worker retries it after `retry_s`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Self
+
+from sqlalchemy import exists, select, update
+from sqlalchemy.orm import Session
+
+from league import store
+from league.db import Database
+from league.executors import Executor, make_executor
+from league.models import Match, Tournament
+from league.runner import DEFAULT_LEASE_S, ProgressCallback, TournamentError, TournamentRunner
+
+log = logging.getLogger(__name__)
+
+DEFAULT_POLL_S = 1.0
+# a live runner claims its first batch within the executor's 120 s start-up limit
+ORPHAN_AFTER_S = 180.0
+RETRY_S = 60.0
+IDLE_SLICE_S = 0.1
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class RunResult:
+    """What one tournament run ended as: its status, or "error" for a run that broke off."""
+
+    tournament_id: int
+    status: str
+    finished: int
+    planned: int
+
+
+def runnable_tournaments(
+    session: Session,
+    *,
+    lease_s: float = DEFAULT_LEASE_S,
+    orphan_after_s: float = ORPHAN_AFTER_S,
+) -> list[int]:
+    """Ids of the tournaments a worker should run now, oldest first: every pending one, and
+    every running one whose runner is gone (see the module docstring)."""
+    rows = session.scalars(
+        select(Tournament)
+        .where(Tournament.status.in_(("pending", "running")))
+        .order_by(Tournament.created_at, Tournament.id)
+    )
+    return [
+        t.id
+        for t in rows
+        if t.status == "pending" or _orphaned(session, t, lease_s, orphan_after_s)
+    ]
+
+
+def _orphaned(session: Session, tournament: Tournament, lease_s: float, idle_s: float) -> bool:
+    claims = session.execute(
+        select(Match.claimed_by, Match.claimed_at).where(
+            Match.tournament_id == tournament.id, Match.status == "running"
+        )
+    ).all()
+    if claims:
+        return all(store.claim_is_dead(by, at, lease_s=lease_s) for by, at in claims)
+    touched = max((t for t in (tournament.updated_at, tournament.started_at) if t), default=None)
+    if touched is None:
+        return True
+    if touched.tzinfo is None:
+        touched = touched.replace(tzinfo=dt.UTC)  # SQLite drops the zone
+    return touched < store.utcnow() - dt.timedelta(seconds=idle_s)
+
+
+class TournamentWorker:
+    """Runs stored tournaments one after another (see the module docstring); closes its
+    executor on `close()` or when used as a context manager."""
+
+    def __init__(
+        self,
+        db: Database,
+        *,
+        data_dir: Path,
+        workers: int | None = None,
+        executor: Executor | None = None,
+        poll_s: float = DEFAULT_POLL_S,
+        batch_size: int = 10,
+        lease_s: float = DEFAULT_LEASE_S,
+        orphan_after_s: float = ORPHAN_AFTER_S,
+        retry_s: float = RETRY_S,
+        exit_with_parent: bool = False,
+        progress: ProgressCallback | None = None,
+    ) -> None:
+        if poll_s <= 0:
+            raise ValueError(f"poll_s must be positive, got {poll_s}")
+        self.db = db
+        self.data_dir = Path(data_dir)
+        self.executor = executor or make_executor("local", workers=workers)
+        self.poll_s = poll_s
+        self.batch_size = batch_size
+        self.lease_s = lease_s
+        self.orphan_after_s = orphan_after_s
+        self.retry_s = retry_s
+        self.progress = progress
+        self._stop = False  # a plain flag: an Event's lock is not safe in a signal handler
+        # started by `vsss serve`: a worker whose parent is gone stops (it would serve nobody)
+        self._parent = os.getppid() if exit_with_parent else None
+        self._retry_at: dict[int, float] = {}
+
+    # --- control ---------------------------------------------------------------------------
+    def stop(self) -> None:
+        """Claim no more batches; `run` returns once the batches in flight are recorded.
+        Safe to call from a signal handler."""
+        self._stop = True
+
+    @property
+    def stopping(self) -> bool:
+        if self._parent is not None and os.getppid() != self._parent:
+            if not self._stop:
+                log.warning("the parent process is gone: stopping")
+            self._stop = True
+        return self._stop
+
+    def close(self) -> None:
+        self.executor.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    # --- the loop ----------------------------------------------------------------------------
+    def run(self, *, once: bool = False) -> list[RunResult]:
+        """Run tournaments until stopped; with `once`, run each tournament that is runnable
+        now (and any that becomes so meanwhile) once, then return. Returns what was run."""
+        results: list[RunResult] = []
+        tried: set[int] = set()
+        log.info("tournament worker started (%d worker processes)", self.executor.workers)
+        while not self.stopping:
+            try:
+                tid = self._next(skip=tried if once else set())
+                if tid is not None:
+                    tried.add(tid)
+                    results.append(self.run_one(tid))
+                    continue
+            except Exception:  # the database unreachable, say: the next poll tries again
+                log.exception("tournament worker: error between tournaments")
+            if once:
+                break
+            self._idle()
+        log.info("tournament worker stopped")
+        return results
+
+    def _idle(self) -> None:
+        """Sleep `poll_s`, in short slices so that a stop is seen at once."""
+        until = time.monotonic() + self.poll_s
+        while not self.stopping and (left := until - time.monotonic()) > 0:
+            time.sleep(min(left, IDLE_SLICE_S))
+
+    def _next(self, *, skip: set[int]) -> int | None:
+        now = time.monotonic()
+        with self.db.session() as session:
+            ids = runnable_tournaments(
+                session, lease_s=self.lease_s, orphan_after_s=self.orphan_after_s
+            )
+        for tid in ids:
+            if tid not in skip and self._retry_at.get(tid, 0.0) <= now:
+                return tid
+        return None
+
+    def run_one(self, tournament_id: int) -> RunResult:
+        """Run one tournament to its end, its cancellation or a stop; never raises for a
+        problem of the tournament's own (a KeyboardInterrupt still propagates)."""
+        runner = TournamentRunner(
+            self.db,
+            self.executor,
+            data_dir=self.data_dir,
+            batch_size=self.batch_size,
+            lease_s=self.lease_s,
+            progress=self.progress,
+            should_stop=lambda: self.stopping,
+        )
+        log.info("tournament %d: running", tournament_id)
+        started = time.perf_counter()
+        try:
+            tournament = runner.run(tournament_id)
+        except TournamentError as err:
+            log.error("tournament %d cannot be run, marked failed: %s", tournament_id, err)
+            return self._mark_failed(tournament_id)
+        except Exception:
+            log.exception(
+                "tournament %d: the run broke off; back to pending, retried in %.0f s",
+                tournament_id,
+                self.retry_s,
+            )
+            self._retry_at[tournament_id] = time.monotonic() + self.retry_s
+            return self._requeue(tournament_id, runner.runner_id, status="error")
+        except BaseException:  # a second signal: abandon the batches in flight
+            self._requeue(tournament_id, runner.runner_id)
+            raise
+        self._retry_at.pop(tournament_id, None)
+        if tournament.status == "running" and self.stopping:
+            result = self._requeue(tournament_id, runner.runner_id)
+            log.info("tournament %d: stopped after %d matches, back to pending",
+                     tournament_id, result.finished)  # fmt: skip
+            return result
+        log.info(
+            "tournament %d: %s, %d/%d matches (%d failed) in %.1f s",
+            tournament_id,
+            tournament.status,
+            tournament.finished,
+            tournament.planned,
+            tournament.failed,
+            time.perf_counter() - started,
+        )
+        return RunResult(tournament_id, tournament.status, tournament.finished, tournament.planned)
+
+    def _requeue(self, tournament_id: int, runner_id: str, *, status: str = "") -> RunResult:
+        """Release this runner's claims and, unless another runner holds some, put a running
+        tournament back to pending (a cancelled one stays cancelled)."""
+        with self.db.session() as session:
+            session.execute(
+                update(Match)
+                .where(Match.claimed_by == runner_id, Match.status == "running")
+                .values(status="pending", claimed_by=None, claimed_at=None)
+            )
+            held = exists().where(Match.tournament_id == tournament_id, Match.status == "running")
+            session.execute(
+                update(Tournament)
+                .where(Tournament.id == tournament_id, Tournament.status == "running", ~held)
+                .values(status="pending", updated_at=store.utcnow())
+            )
+            return self._result(session, tournament_id, status)
+
+    def _mark_failed(self, tournament_id: int) -> RunResult:
+        with self.db.session() as session:
+            session.execute(
+                update(Tournament)
+                .where(
+                    Tournament.id == tournament_id, Tournament.status.in_(("pending", "running"))
+                )
+                .values(status="failed", updated_at=store.utcnow())
+            )
+            return self._result(session, tournament_id, "")
+
+    @staticmethod
+    def _result(session: Session, tournament_id: int, status: str) -> RunResult:
+        t = session.get(Tournament, tournament_id)
+        if t is None:  # deleted meanwhile
+            return RunResult(tournament_id, status or "gone", 0, 0)
+        return RunResult(tournament_id, status or t.status, t.finished, t.planned)
