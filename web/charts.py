@@ -65,26 +65,34 @@ def _styled(chart: Callable[..., str]) -> Callable[..., str]:
 
 
 class SvgCache:
-    """Drawn charts by a key that fixes their data (a league fingerprint, a finished match):
-    drawing costs 0.1-0.3 s of matplotlib per chart, a page view after the first none.
-    Thread-safe (pages render in a thread pool); the oldest entries go first."""
+    """Drawn charts (or whole pages) by a key that fixes their data (a league version, a
+    finished match): drawing costs 0.1-0.3 s of matplotlib per chart, a page view after the
+    first none. Thread-safe (pages render in a thread pool); the oldest entries go first."""
 
     def __init__(self, size: int = 256) -> None:
         self.size = size
         self._items: collections.OrderedDict[Hashable, Any] = collections.OrderedDict()
         self._lock = threading.Lock()
 
-    def get(self, key: Hashable, build: Callable[[], Any]) -> Any:
+    def get(self, key: Hashable, build: Callable[[], Any] | None = None) -> Any:
+        """The value kept under `key`; if there is none, `build()` is kept and returned (or
+        None, without `build`)."""
         with self._lock:
             if key in self._items:
                 self._items.move_to_end(key)
                 return self._items[key]
+        if build is None:
+            return None
         value = build()  # outside the lock: two first views may both draw, and that is fine
+        self.put(key, value)
+        return value
+
+    def put(self, key: Hashable, value: Any) -> None:
         with self._lock:
             self._items[key] = value
+            self._items.move_to_end(key)
             while len(self._items) > self.size:
                 self._items.popitem(last=False)
-        return value
 
 
 def possession_segments(events: pd.DataFrame, *, steps: int) -> list[tuple[str, int, int]]:

@@ -193,6 +193,12 @@ _BOARDS_LOCK = threading.Lock()
 _BOARDS_KEPT = 64
 
 
+def board_version(session: Session, tournament_id: int | None = None) -> tuple:
+    """A value that changes whenever a match is recorded (in the tournament, if given): a
+    cache key for anything drawn from the finished matches."""
+    return _board_fingerprint(session, tournament_id)
+
+
 def _board_fingerprint(session: Session, tournament_id: int | None) -> tuple:
     query = select(func.count(Match.id), func.max(Match.id), func.max(Match.finished_at)).where(
         Match.status.in_(("finished", "failed"))
@@ -209,7 +215,8 @@ def leaderboard_rows(session: Session, *, tournament_id: int | None = None) -> l
     Over every finished match, or one tournament's; a tournament with no finished match yet
     (or one that does not exist) has an empty board. Cached until a match is recorded.
     """
-    key = (id(session.get_bind()), tournament_id, _board_fingerprint(session, tournament_id))
+    bind = session.get_bind()
+    key = (str(bind.url), id(bind), tournament_id, _board_fingerprint(session, tournament_id))
     with _BOARDS_LOCK:
         cached = _BOARDS.get(key)
         if cached is not None:

@@ -635,3 +635,18 @@ def test_a_crash_is_an_html_500_page_that_names_no_internals(web):
     assert "internal error" in alert(response.text)
     assert "secret" not in response.text
     assert 'href="/static/style.css"' in response.text
+
+
+def test_the_cached_leaderboard_page_follows_new_results(web, played, play):
+    before = web.client.get("/").text
+    assert web.client.get("/").text == before  # the second view comes from the page cache
+    assert "still" not in before
+    play(("scripted", "still"))
+    assert "still" in web.client.get("/").text
+
+
+def test_a_recorded_match_page_is_the_same_from_the_cache(web, played):
+    first = web.client.get("/matches/1")
+    again = web.client.get("/matches/1")
+    assert first.status_code == again.status_code == 200 and first.text == again.text
+    assert 'id="score"' in again.text

@@ -66,6 +66,14 @@ TREND_MATCHES = 200  # the agent page charts its latest matches
 
 
 _CHARTS = charts.SvgCache()
+# whole pages whose content is fixed by their key (a recorded match; the leaderboard at one
+# league version), so that a busy page costs a lookup instead of queries and templates
+_PAGES = charts.SvgCache(size=512)
+
+
+def _db_key(db: Database) -> tuple[str, int]:
+    """Which league a cached page belongs to (one process may serve several, as tests do)."""
+    return (str(db.engine.url), id(db.engine))
 
 
 @functools.cache
@@ -135,6 +143,11 @@ def leaderboard_page(
 ) -> HTMLResponse:
     """Every agent that played, by Elo (or the column asked for)."""
     with db.session() as session:
+        version = views.board_version(session)
+        key = ("board-page", _db_key(db), version, sort, order, str(request.base_url))
+        cached = _PAGES.get(key)
+        if cached is not None:
+            return HTMLResponse(cached)
         rows = views.leaderboard_rows(session)
     for rank, row in enumerate(rows, start=1):
         row["rank"] = rank
@@ -152,7 +165,9 @@ def leaderboard_page(
             ),
         )
     table = sort_leaderboard(rows, sort=sort, order=order)
-    return _render(request, "leaderboard.html", table=table, chart=Markup(chart or ""))
+    response = _render(request, "leaderboard.html", table=table, chart=Markup(chart or ""))
+    _PAGES.put(key, bytes(response.body))
+    return response
 
 
 # --- agents -----------------------------------------------------------------------------------
@@ -338,6 +353,10 @@ def cancel_page(request: Request, tournament_id: Id, db: DbDep, token: Token = "
 @router.get("/matches/{match_id}", response_class=HTMLResponse, name="match_page")
 def match_page(request: Request, match_id: Id, db: DbDep, events_page: Page = 1) -> HTMLResponse:
     """One match: the score, team and robot KPIs, possession, zones, events and the replay."""
+    key = ("match-page", _db_key(db), match_id, events_page, str(request.base_url))
+    cached = _PAGES.get(key)  # only recorded matches are kept, and they never change
+    if cached is not None:
+        return HTMLResponse(cached)
     with db.session() as session:
         match = views.get_match(
             session, match_id, events_page=events_page, events_per_page=EVENTS_PER_PAGE
@@ -359,14 +378,17 @@ def match_page(request: Request, match_id: Id, db: DbDep, events_page: Page = 1)
 
         # a recorded match never changes: its charts are drawn once
         final = match["status"] in ("finished", "failed")
-        timeline, zones = _CHARTS.get(("match", match_id), draw) if final else draw()
+        timeline, zones = _CHARTS.get(("match", _db_key(db), match_id), draw) if final else draw()
     zones = [Markup(z) for z in zones]
     viewer_url = getattr(request.app.state, "viewer_url", None)
     replay = viewer_fragment(request, match_id, viewer_url=viewer_url)
-    return _render(
+    response = _render(
         request, "match.html", m=match, labels=labels, timeline=Markup(timeline or ""),
         zones=zones, replay=Markup(replay),
     )  # fmt: skip
+    if final:
+        _PAGES.put(key, bytes(response.body))
+    return response
 
 
 def _flash(message: str | None) -> str | None:
