@@ -130,9 +130,10 @@ def run_tournament(
     address: str | None = None,
     batch_size: int = 10,
     show_progress: bool = True,
+    retry_failed: bool = False,
 ) -> None:
     from league.executors import make_executor
-    from league.runner import TournamentError, TournamentRunner
+    from league.runner import RunInterrupted, TournamentError, TournamentRunner
     from league.settings import get_settings
 
     db = _open()
@@ -160,9 +161,11 @@ def run_tournament(
             db, ex, data_dir=get_settings().data_dir, batch_size=batch_size, progress=update
         )
         try:
-            tournament = runner.run(tid)
+            tournament = runner.run(tid, retry_failed=retry_failed)
         except TournamentError as err:
             raise _fail(str(err)) from None
+        except RunInterrupted as err:
+            raise _fail(str(err), code=1) from None
     console.print(
         f"tournament {tid}: {tournament.status}, {tournament.finished}/{tournament.planned} "
         f"matches ({tournament.failed} failed)"
@@ -179,6 +182,9 @@ def tournament_run(
     executor: Annotated[ExecutorKind, typer.Option(help="local or ray")] = ExecutorKind.LOCAL,
     address: Annotated[str | None, typer.Option(help="ray: auto or ray://host:port")] = None,
     batch_size: Annotated[int, typer.Option(help="matches per lockstep batch")] = 10,
+    retry_failed: Annotated[
+        bool, typer.Option(help="play its failed matches again (once their cause is fixed)")
+    ] = False,
 ) -> None:
     """Play a tournament's pending matches; safe to kill and run again."""
     if workers is not None and workers < 1:
@@ -186,7 +192,12 @@ def tournament_run(
     if batch_size < 1:
         raise typer.BadParameter("batch size must be at least 1", param_hint="--batch-size")
     run_tournament(
-        tid, workers=workers, executor=executor.value, address=address, batch_size=batch_size
+        tid,
+        workers=workers,
+        executor=executor.value,
+        address=address,
+        batch_size=batch_size,
+        retry_failed=retry_failed,
     )
     print_leaderboard(tid)
 

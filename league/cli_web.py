@@ -19,9 +19,11 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from league.cli_league import _open
+from league.cli_league import ExecutorKind, _open
 
 console = Console()
+
+RAY_ADDRESS_ENV = "VSSS_RAY_ADDRESS"
 
 WORKER_STOP_WAIT_S = 60.0  # the worker finishes its batches in flight before it exits
 WORKER_RESTART_WAIT_S = 5.0
@@ -49,8 +51,45 @@ def _check_workers(workers: int | None) -> None:
 # --- vsss worker ------------------------------------------------------------------------------
 
 
+def _ray_address(ctx: typer.Context, executor: ExecutorKind, address: str | None) -> str | None:
+    """The Ray address in effect: `--address` with the local executor is an error; the same
+    from the environment is ignored (one variable can serve a whole deployment's commands)."""
+    if address is None or executor is ExecutorKind.RAY:
+        return address
+    source = ctx.get_parameter_source("address")  # by name: typer vendors its own click
+    if source is not None and source.name == "ENVIRONMENT":
+        logging.getLogger("league.service").warning(
+            "%s is set but the executor is local: ignored", RAY_ADDRESS_ENV
+        )
+        return None
+    raise _fail("--address applies to --executor ray only")
+
+
+def _one_line(err: BaseException) -> str:
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    return lines[0] if lines else type(err).__name__
+
+
 def worker_command(
-    workers: Annotated[int | None, typer.Option(help="worker processes (default: cores)")] = None,
+    ctx: typer.Context,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            help="worker processes (default: cores), or Ray batches in flight (default: "
+            "twice the cluster's CPUs)"
+        ),
+    ] = None,
+    executor: Annotated[
+        ExecutorKind, typer.Option(help="local worker processes, or Ray tasks")
+    ] = ExecutorKind.LOCAL,
+    address: Annotated[
+        str | None,
+        typer.Option(
+            envvar=RAY_ADDRESS_ENV,
+            help="ray: the cluster, host:port, auto or ray://host:port (default: a local "
+            "Ray instance)",
+        ),
+    ] = None,
     poll: Annotated[float, typer.Option(help="seconds between looks when idle")] = 1.0,
     once: Annotated[
         bool, typer.Option("--once", help="run what is runnable now, then exit")
@@ -68,16 +107,23 @@ def worker_command(
         raise typer.BadParameter("poll must be positive", param_hint="--poll")
     if batch_size < 1:
         raise typer.BadParameter("batch size must be at least 1", param_hint="--batch-size")
+    address = _ray_address(ctx, executor, address)
     _log_to_stderr()
     db = _open()
-    worker = TournamentWorker(
-        db,
-        data_dir=get_settings().data_dir,
-        workers=workers,
-        poll_s=poll,
-        batch_size=batch_size,
-        exit_with_parent=exit_with_parent,
-    )
+    try:
+        worker = TournamentWorker(
+            db,
+            data_dir=get_settings().data_dir,
+            workers=workers,
+            executor_kind=executor.value,
+            address=address,
+            poll_s=poll,
+            batch_size=batch_size,
+            exit_with_parent=exit_with_parent,
+        )
+    except Exception as err:  # Ray missing, its cluster unreachable, ...
+        db.dispose()
+        raise _fail(f"cannot start the {executor.value} executor: {_one_line(err)}") from None
     signals = 0
 
     def on_signal(signum: int, _frame: object) -> None:

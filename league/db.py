@@ -7,6 +7,9 @@ engine and a session factory. There is no module-level engine: each process open
 SQLite (the embedded default) runs in WAL mode, so readers (the web pages) never block the
 writer (the runner), with foreign keys enforced and a busy timeout so that two writers queue
 rather than fail.
+
+PostgreSQL (`postgresql+psycopg://...`, the `postgres` extra) runs every session in UTC, so
+timestamps read back are in UTC whatever the server's time zone.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Connection, Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -26,6 +29,7 @@ from league.settings import get_settings
 
 MIGRATIONS = Path(__file__).parent / "migrations"
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+MIGRATION_LOCK = 0x7653_5353_4D49_4752  # PostgreSQL advisory lock key: "vSSSMIGR"
 
 
 class DatabaseError(RuntimeError):
@@ -56,6 +60,12 @@ def _sqlite_pragmas(dbapi_connection, _record) -> None:
     cursor.close()
 
 
+def _postgres_utc(dbapi_connection, _record) -> None:
+    with dbapi_connection.cursor() as cursor:
+        cursor.execute("SET TIME ZONE 'UTC'")
+    dbapi_connection.commit()  # a SET inside a transaction that rolls back is undone
+
+
 def make_engine(url: str) -> Engine:
     """An engine for `url`; for SQLite, creates the file's folder and sets the pragmas."""
     try:
@@ -71,9 +81,12 @@ def make_engine(url: str) -> Engine:
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
     try:
-        return create_engine(parsed, pool_pre_ping=True)
+        engine = create_engine(parsed, pool_pre_ping=True)
     except Exception as err:  # e.g. the driver is not installed
         raise DatabaseError(f"cannot create an engine for {parsed!r}: {err}") from None
+    if parsed.get_backend_name() == "postgresql":
+        event.listen(engine, "connect", _postgres_utc)
+    return engine
 
 
 def alembic_config() -> Config:
@@ -83,15 +96,54 @@ def alembic_config() -> Config:
 
 
 def migrate(engine: Engine, revision: str = "head") -> None:
-    """Upgrade the schema to `revision` inside one transaction."""
+    """Upgrade the schema to `revision` inside one transaction, holding the database's
+    migration lock, so that processes opening a new database at once (a web service and its
+    worker, two runners) migrate it one after the other: the first builds, the others find it
+    built."""
     config = alembic_config()
     try:
-        with engine.begin() as connection:
-            config.attributes["connection"] = connection
-            command.upgrade(config, revision)
+        with engine.connect() as connection:
+            sqlite = connection.dialect.name == "sqlite"
+            if sqlite:
+                _sqlite_foreign_keys(connection, on=False)
+            try:
+                with connection.begin():
+                    _lock_for_migration(connection)
+                    config.attributes["connection"] = connection
+                    command.upgrade(config, revision)
+                    if sqlite:
+                        _check_foreign_keys(connection)
+            finally:
+                if sqlite:
+                    _sqlite_foreign_keys(connection, on=True)
     except Exception as err:
         url = engine.url.render_as_string(hide_password=True)
         raise DatabaseError(f"cannot open or migrate the database at {url}: {err}") from err
+
+
+def _sqlite_foreign_keys(connection: Connection, *, on: bool) -> None:
+    """Batch mode rebuilds a table (copy, drop, rename); with enforcement on, dropping one that
+    others refer to fails. SQLite's own recipe for such changes: enforcement off (outside any
+    transaction: it cannot change inside one), the change, a foreign_key_check, back on."""
+    connection.exec_driver_sql(f"PRAGMA foreign_keys={'ON' if on else 'OFF'}")
+    connection.commit()
+
+
+def _check_foreign_keys(connection: Connection) -> None:
+    broken = connection.exec_driver_sql("PRAGMA foreign_key_check").all()
+    if broken:
+        raise DatabaseError(f"the migration left rows whose foreign keys are broken: {broken[:5]}")
+
+
+def _lock_for_migration(connection: Connection) -> None:
+    backend = connection.dialect.name
+    if backend == "sqlite":
+        # the driver would run the DDL outside any transaction: take the write lock first (it
+        # waits out the busy timeout), so the migration is one transaction, alone
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+    elif backend == "postgresql":
+        # released when the transaction ends; DDL is transactional there
+        connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK})
 
 
 def open_database(url: str | None = None, *, migrate_schema: bool = True) -> Database:

@@ -2,11 +2,18 @@
 
 Ray is imported only when a RayExecutor is made (`pip install 'vsss-league[ray]'`). Results
 come back to the coordinator, which writes them; cluster nodes need vsss-league installed.
+
+A worker node that dies takes its tasks with it: Ray runs them again on the nodes left (or on
+one that joins later), `max_retries` times. While the cluster has no CPU at all, no batch can
+run, so the batches' clocks stand still; when the cluster loses CPUs, the clocks of the
+batches in flight start again (Ray replays the lost ones from the start). So a node lost and
+replaced costs time, not matches (tests/league/test_ray_cluster.py kills one mid-tournament).
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import time
@@ -28,6 +35,9 @@ from league.executors import (  # the pool's shared helpers: one definition of e
 from league.jobs import MatchJob, MatchOutcome
 
 log = logging.getLogger(__name__)
+
+_CHECK_S = 5.0  # how often the cluster's CPUs are looked at while batches are in flight
+_GET_S = 60.0  # a result reported ready arrives at once; a lost one must not hang the run
 
 
 def _import_ray() -> Any:
@@ -67,7 +77,9 @@ class RayExecutor(_Closing):
     times; one that fails for good comes back as failed outcomes with Ray's reason. A batch
     is cancelled (failed outcomes) when unfinished `time_limit(jobs)` x ceil(max_in_flight /
     cluster CPUs) seconds after submission (default limit `batch_time_limit`), the factor
-    allowing for the wait behind other tasks. Outcomes come back to this process.
+    allowing for the wait behind other tasks; the clock stands still while the cluster has no
+    CPU and starts again when it loses some (see the module docstring). Outcomes come back to
+    this process.
     """
 
     def __init__(
@@ -100,7 +112,9 @@ class RayExecutor(_Closing):
             )
         elif runtime_env is not None or num_cpus is not None:
             log.warning("Ray is already initialised: runtime_env and num_cpus are ignored")
-        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._cpus = ray.cluster_resources().get("CPU", 0)
+        self._checked_s = time.monotonic()
+        cpus = max(1, int(self._cpus))
         self.workers = 2 * cpus if max_in_flight is None else max_in_flight
         # tasks beyond the cluster's CPUs queue, and their clock runs from submission
         self._queue_factor = math.ceil(self.workers / cpus)
@@ -129,8 +143,9 @@ class RayExecutor(_Closing):
                     pending[ref] = _Submitted(jobs, time.monotonic(), limit_s)
                 if not pending:
                     return
+                self._adjust_clocks(pending)
                 earliest = min(s.since_s + s.limit_s for s in pending.values())
-                timeout = max(0.0, earliest - time.monotonic())
+                timeout = min(max(0.0, earliest - time.monotonic()), _CHECK_S)
                 ready, _ = self._ray.wait(list(pending), num_returns=1, timeout=timeout)
                 if ready:
                     yield self._result(ready[0], pending.pop(ready[0]))
@@ -148,10 +163,31 @@ class RayExecutor(_Closing):
             self._ray.shutdown()
         self._owns_connection = False
 
+    def _adjust_clocks(self, pending: dict[Any, _Submitted]) -> None:
+        """Stop the batches' clocks while the cluster has no CPU; restart them when it has
+        lost CPUs (a node died: Ray runs its tasks again from the start)."""
+        now = time.monotonic()
+        if now - self._checked_s < _CHECK_S:
+            return
+        elapsed_s, self._checked_s = now - self._checked_s, now
+        try:
+            cpus = self._ray.cluster_resources().get("CPU", 0)
+        except Exception as exc:  # the head unreachable for a moment: look again later
+            log.warning("cannot read the cluster's resources: %s", _describe(exc))
+            return
+        lost, self._cpus = cpus < self._cpus, cpus
+        if lost:
+            log.warning("the cluster lost CPUs (%g left): batch clocks restarted", cpus)
+        for ref, submitted in pending.items():
+            if lost:
+                pending[ref] = dataclasses.replace(submitted, since_s=now)
+            elif cpus < 1:
+                pending[ref] = dataclasses.replace(submitted, since_s=submitted.since_s + elapsed_s)
+
     def _result(self, ref: Any, submitted: _Submitted) -> list[MatchOutcome]:
         wall_s = time.monotonic() - submitted.since_s
         try:
-            kind, payload = self._ray.get(ref)
+            kind, payload = self._ray.get(ref, timeout=_GET_S)
         except self._ray.exceptions.RayError as exc:
             return _fail_all(submitted.jobs, f"Ray task failed: {_describe(exc)}", wall_s=wall_s)
         if kind == "raised":

@@ -6,11 +6,15 @@ its trajectory file, in a fresh `Match`, and compares the trajectory it produces
 stored one: first the stored file against its recorded sha256 (tampering or damage), then the
 re-simulated file's sha256 against the same checksum (the physics, rules and recorded actions
 agree bit for bit). On a mismatch it names the first step where the two differ.
+
+A trajectory file that is missing, damaged or truncated is a `ReplayError` that says so ("the
+trajectory file ... is corrupted"), for the command line and the web route to show as it is.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -58,11 +62,14 @@ def load_stored_match(db: Database, match_id: int, *, data_dir: Path) -> StoredM
         events = events_frame(session, match_id)
         blue, yellow = m.blue.label, m.yellow.label
         path, sha256, seed, arena = m.trajectory_path, m.trajectory_sha256, m.seed, m.arena
+    file = Path(data_dir) / path
+    trajectory = _load_trajectory(match_id, file, path, sha256)
     try:
-        trajectory = Trajectory.load(Path(data_dir) / path, sha256=sha256)  # checked
         cfg = ArenaConfig.from_dict(arena)
-    except TrajectoryError as err:
-        raise ReplayError(f"match {match_id}: {err}") from None
+    except (TypeError, ValueError) as err:
+        raise ReplayError(
+            f"match {match_id}: its stored arena config does not read: {err}"
+        ) from None
     records = [
         {
             **{k: row[k] for k in ("step", "sim_time_s", "kind", "team", "robot", "x", "y")},
@@ -73,8 +80,29 @@ def load_stored_match(db: Database, match_id: int, *, data_dir: Path) -> StoredM
     for r in records:  # pandas gives NaN for a missing robot
         if r["robot"] is not None and r["robot"] != r["robot"]:
             r["robot"] = None
-    file = Path(data_dir) / path
     return StoredMatch(match_id, blue, yellow, seed, cfg, trajectory, sha256, records, file)
+
+
+def _load_trajectory(match_id: int, file: Path, name: str, sha256: str | None) -> Trajectory:
+    """The trajectory in `file`, checked against the sha256 recorded with the match; errors
+    name the file as stored (relative to the data directory), not where the server keeps it."""
+    try:
+        data = file.read_bytes()
+    except FileNotFoundError:
+        raise ReplayError(f"match {match_id}: the trajectory file {name} is missing") from None
+    except OSError as err:
+        raise ReplayError(f"match {match_id}: cannot read {name}: {err.strerror}") from None
+    if sha256 is not None and hashlib.sha256(data).hexdigest() != sha256:
+        raise ReplayError(
+            f"match {match_id}: the trajectory file {name} is corrupted: it does not match its "
+            f"recorded sha256 ({len(data)} bytes)"
+        )
+    try:
+        return Trajectory.from_bytes(data)
+    except TrajectoryError as err:
+        raise ReplayError(
+            f"match {match_id}: the trajectory file {name} is corrupted: {err}"
+        ) from None
 
 
 def resimulate(cfg: ArenaConfig, seed: int, actions: np.ndarray) -> Trajectory:

@@ -1,12 +1,13 @@
 """The tournament worker: plays the tournaments that the web service (or anyone) stores.
 
 `TournamentWorker.run()` picks up tournaments with status `pending`, oldest first, and plays
-each to its end with a `TournamentRunner` on one local executor (its worker processes live as
-long as the worker, so a new tournament starts at once); when nothing is pending it polls the
-database every `poll_s` seconds. It also resumes a `running` tournament whose runner is gone:
-one with a match claimed by a dead runner (`store.claim_is_dead`, whose claims the runner
-releases), or one holding no claims at all and untouched for `orphan_after_s` (a runner that
-died before its first claim; a live one claims within the executor's start-up limit).
+each to its end with a `TournamentRunner` on one executor, local worker processes or a Ray
+cluster (it lives as long as the worker, so a new tournament starts at once); when nothing is
+pending it polls the database every `poll_s` seconds. It also resumes a `running` tournament
+whose runner is gone: one with a match claimed by a dead runner (`store.claim_is_dead`, whose
+claims the runner releases), or one holding no claims at all and untouched for
+`orphan_after_s` (a runner that died before its first claim; a live one claims within the
+executor's start-up limit).
 
 - **Cancelled** (status set by the API): the runner looks before every claim, so the worker
   stops at the next batch, keeps what was played, and moves on.
@@ -36,7 +37,13 @@ from league import store
 from league.db import Database
 from league.executors import Executor, make_executor
 from league.models import Match, Tournament
-from league.runner import DEFAULT_LEASE_S, ProgressCallback, TournamentError, TournamentRunner
+from league.runner import (
+    DEFAULT_LEASE_S,
+    ProgressCallback,
+    RunInterrupted,
+    TournamentError,
+    TournamentRunner,
+)
 
 log = logging.getLogger(__name__)
 
@@ -95,7 +102,12 @@ def _orphaned(session: Session, tournament: Tournament, lease_s: float, idle_s: 
 
 class TournamentWorker:
     """Runs stored tournaments one after another (see the module docstring); closes its
-    executor on `close()` or when used as a context manager."""
+    executor on `close()` or when used as a context manager.
+
+    It plays on `executor` if given, else on one it makes with `make_executor(executor_kind,
+    workers=workers, address=address)`: "local" worker processes, or "ray" tasks on the
+    cluster at `address` (None: a local Ray instance), `workers` batches in flight.
+    """
 
     def __init__(
         self,
@@ -104,6 +116,8 @@ class TournamentWorker:
         data_dir: Path,
         workers: int | None = None,
         executor: Executor | None = None,
+        executor_kind: str = "local",
+        address: str | None = None,
         poll_s: float = DEFAULT_POLL_S,
         batch_size: int = 10,
         lease_s: float = DEFAULT_LEASE_S,
@@ -114,9 +128,10 @@ class TournamentWorker:
     ) -> None:
         if poll_s <= 0:
             raise ValueError(f"poll_s must be positive, got {poll_s}")
+        if executor is not None and (executor_kind != "local" or address is not None):
+            raise ValueError("pass an executor, or the kind and address of one to make, not both")
         self.db = db
         self.data_dir = Path(data_dir)
-        self.executor = executor or make_executor("local", workers=workers)
         self.poll_s = poll_s
         self.batch_size = batch_size
         self.lease_s = lease_s
@@ -127,6 +142,8 @@ class TournamentWorker:
         # started by `vsss serve`: a worker whose parent is gone stops (it would serve nobody)
         self._parent = os.getppid() if exit_with_parent else None
         self._retry_at: dict[int, float] = {}
+        # made last, so that no error here leaves a pool running or a Ray connection open
+        self.executor = executor or make_executor(executor_kind, workers=workers, address=address)
 
     # --- control ---------------------------------------------------------------------------
     def stop(self) -> None:
@@ -157,7 +174,11 @@ class TournamentWorker:
         now (and any that becomes so meanwhile) once, then return. Returns what was run."""
         results: list[RunResult] = []
         tried: set[int] = set()
-        log.info("tournament worker started (%d worker processes)", self.executor.workers)
+        log.info(
+            "tournament worker started (%s, %d batches at a time)",
+            type(self.executor).__name__,
+            self.executor.workers,
+        )
         while not self.stopping:
             try:
                 tid = self._next(skip=tried if once else set())
@@ -209,6 +230,10 @@ class TournamentWorker:
         except TournamentError as err:
             log.error("tournament %d cannot be run, marked failed: %s", tournament_id, err)
             return self._mark_failed(tournament_id)
+        except RunInterrupted as err:  # a known stop (database refused, disk full): one line
+            log.error("%s; retried in %.0f s", err, self.retry_s)
+            self._retry_at[tournament_id] = time.monotonic() + self.retry_s
+            return self._requeue(tournament_id, runner.runner_id, status="error")
         except Exception:
             log.exception(
                 "tournament %d: the run broke off; back to pending, retried in %.0f s",

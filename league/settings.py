@@ -2,7 +2,8 @@
 
 - `VSSS_DATA_DIR` (default `./data`): the database file, trajectories and uploaded bundles.
 - `VSSS_DATABASE_URL` (default `sqlite:///<data dir>/league.db`): any SQLAlchemy URL;
-  PostgreSQL works with the same code (`postgresql+psycopg://user:pw@host/db`).
+  PostgreSQL works with the same code (`postgresql+psycopg://user:pw@host/db`, with the
+  `postgres` extra installed: `pip install 'vsss-league[postgres]'`).
 - `VSSS_MAX_UPLOAD_BYTES` (default 16 MiB): the largest bundle upload the web service takes.
 """
 

@@ -5,10 +5,14 @@ The invariants that make a tournament survive a killed runner:
 - A tournament's matches are rows planned up front (`pending`), unique by (tournament,
   ordinal), so a restarted runner plays what is left and can never plan a match twice.
 - A runner claims matches (`running`, with its id) in one UPDATE guarded by the status, so
-  two runners never claim the same match. Claims of a runner that died are released.
+  two runners never claim the same match. Claims of a runner that died are released, and so
+  are those of a runner of this process whose run has ended (`runner_ended`).
 - A finished match is recorded in one transaction: the match row, its events, its KPI rows
   and the tournament's counters, guarded by the claim, so it is recorded completely or not
-  at all, and never twice. Its trajectory file is written (atomically) just before.
+  at all, and never twice. Its trajectory file is written (atomically) just before; a file
+  that cannot be written (a full disk) records nothing of the match (`RecordingError`).
+- A failed match keeps its reason; `reopen_failed` puts a tournament's failed matches back
+  to pending, to be played again once their cause is fixed (a bundle restored, say).
 """
 
 from __future__ import annotations
@@ -30,6 +34,14 @@ from league.models import Agent, Event, Match, RobotKpi, TeamKpi, Tournament, To
 from league.schedule import PlannedMatch, TournamentConfig, plan
 
 _COMMON_EVENT_FIELDS = ("kind", "step", "sim_time_s", "team", "robot", "x", "y")
+# runners of this process whose run has ended: their pid is alive (it is ours), but their
+# claims are dead. Process-local knowledge, so a process-level set.
+_ENDED_RUNNERS: set[str] = set()
+
+
+class RecordingError(RuntimeError):
+    """An outcome that could not be written (its trajectory file, on a full disk, say);
+    nothing of it was recorded and its match is still claimed."""
 
 
 def utcnow() -> dt.datetime:
@@ -58,7 +70,7 @@ def create_tournament(
         raise ValueError(f"retired agents cannot enter a tournament: {', '.join(retired)}")
     labels = " vs ".join(agents[a].label for a in config.agents)
     tournament = Tournament(
-        name=name or f"{config.format} {labels}"[:200],
+        name=(name or f"{config.format} {labels}")[:200],
         format=config.format,
         config=config.to_dict(),
         seed=config.seed,
@@ -138,8 +150,11 @@ def release_dead_claims(session: Session, tournament_id: int, *, lease_s: float)
 def claim_is_dead(
     claimed_by: str | None, claimed_at: dt.datetime | None, *, lease_s: float
 ) -> bool:
-    """Whether a claim's runner is gone: on this host, a pid that no longer exists; anywhere,
-    a claim older than `lease_s` (or one without a time)."""
+    """Whether a claim's runner is gone: on this host, a pid that no longer exists, or a
+    runner of this process whose run has ended; anywhere, a claim older than `lease_s` (or
+    one without a time)."""
+    if claimed_by in _ENDED_RUNNERS:
+        return True
     claim_host, _, rest = (claimed_by or "").partition(":")
     pid = rest.partition(":")[0]
     if claim_host == socket.gethostname() and pid.isdigit() and not _pid_alive(int(pid)):
@@ -149,6 +164,59 @@ def claim_is_dead(
     if claimed_at.tzinfo is None:
         claimed_at = claimed_at.replace(tzinfo=dt.UTC)  # SQLite drops the zone
     return claimed_at < utcnow() - dt.timedelta(seconds=lease_s)
+
+
+def runner_ended(runner_id: str) -> None:
+    """Mark a runner of this process as ended, so that its claims (any left because the
+    database refused to release them) count as dead."""
+    _ENDED_RUNNERS.add(runner_id)
+
+
+def release_claims(session: Session, runner_id: str) -> int:
+    """Put the matches `runner_id` still claims back to pending; returns how many."""
+    done = session.execute(
+        update(Match)
+        .where(Match.claimed_by == runner_id, Match.status == "running")
+        .values(status="pending", claimed_by=None, claimed_at=None)
+    )
+    return done.rowcount
+
+
+def reopen_failed(session: Session, tournament_id: int) -> int:
+    """Put a tournament's failed matches back to pending (their counts taken off the
+    tournament's) and a finished tournament back to running; returns how many. A failed
+    match has no events, KPI rows or trajectory, so nothing is left to double."""
+    done = session.execute(
+        update(Match)
+        .where(Match.tournament_id == tournament_id, Match.status == "failed")
+        .values(
+            status="pending",
+            claimed_by=None,
+            claimed_at=None,
+            ended=None,
+            error=None,
+            wall_s=None,
+            cpu_s=None,
+            finished_at=None,
+        )
+    )
+    reopened = done.rowcount
+    if reopened:
+        session.execute(
+            update(Tournament)
+            .where(Tournament.id == tournament_id)
+            .values(
+                finished=Tournament.finished - reopened,
+                failed=Tournament.failed - reopened,
+                updated_at=utcnow(),
+            )
+        )
+        session.execute(
+            update(Tournament)
+            .where(Tournament.id == tournament_id, Tournament.status == "finished")
+            .values(status="running", finished_at=None)
+        )
+    return reopened
 
 
 def _pid_alive(pid: int) -> bool:
@@ -165,39 +233,56 @@ def _pid_alive(pid: int) -> bool:
 
 def claim_batch(session: Session, tournament_id: int, runner_id: str, *, size: int) -> list[Match]:
     """Claim up to `size` pending matches between the same two agents (lowest ordinals first),
-    so that a worker plays them in lockstep. Empty when nothing is pending."""
-    first = session.scalars(
-        select(Match)
-        .where(Match.tournament_id == tournament_id, Match.status == "pending")
+    so that a worker plays them in lockstep. Empty only when nothing is pending.
+
+    Another runner may claim the batch between this one's read and its update; then the
+    update claims none of it and the next pending batch is looked for (each lost race means
+    another claim succeeded, so this ends). On PostgreSQL the reads skip rows another claim
+    has locked (FOR UPDATE SKIP LOCKED), so two runners rarely even meet; SQLite has one
+    writer at a time and ignores the clause."""
+    while True:
+        ids = _pending_batch(session, tournament_id, size=size)
+        if not ids:
+            return []
+        session.execute(
+            update(Match)
+            .where(Match.id.in_(ids), Match.status == "pending")
+            .values(status="running", claimed_by=runner_id, claimed_at=utcnow())
+        )
+        claimed = list(
+            session.scalars(
+                select(Match)
+                .where(Match.id.in_(ids), Match.claimed_by == runner_id, Match.status == "running")
+                .order_by(Match.ordinal)
+            )
+        )
+        if claimed:
+            return claimed
+
+
+def _pending_batch(session: Session, tournament_id: int, *, size: int) -> list[int]:
+    pending = (Match.tournament_id == tournament_id, Match.status == "pending")
+    first = session.execute(
+        select(Match.blue_id, Match.yellow_id)
+        .where(*pending)
         .order_by(Match.ordinal)
         .limit(1)
+        .with_for_update(skip_locked=True)
     ).first()
     if first is None:
         return []
-    a, b = first.blue_id, first.yellow_id
-    ids = list(
+    a, b = first
+    return list(
         session.scalars(
             select(Match.id)
             .where(
-                Match.tournament_id == tournament_id,
-                Match.status == "pending",
+                *pending,
                 ((Match.blue_id == a) & (Match.yellow_id == b))
                 | ((Match.blue_id == b) & (Match.yellow_id == a)),
             )
             .order_by(Match.ordinal)
             .limit(size)
-        )
-    )
-    session.execute(
-        update(Match)
-        .where(Match.id.in_(ids), Match.status == "pending")
-        .values(status="running", claimed_by=runner_id, claimed_at=utcnow())
-    )
-    return list(
-        session.scalars(
-            select(Match)
-            .where(Match.id.in_(ids), Match.claimed_by == runner_id, Match.status == "running")
-            .order_by(Match.ordinal)
+            .with_for_update(skip_locked=True)
         )
     )
 
@@ -224,7 +309,12 @@ def trajectory_relpath(match: Match) -> str:
 
 
 def record_outcome(db: Database, outcome: MatchOutcome, *, runner_id: str, data_dir: Path) -> bool:
-    """Record one outcome in one transaction; False if the claim was lost (not recorded)."""
+    """Record one outcome in one transaction; False if the claim was lost (not recorded).
+
+    Raises:
+        RecordingError: The trajectory file cannot be written (nothing was recorded).
+        sqlalchemy.exc.OperationalError: The database refused (locked, unreachable, full).
+    """
     with db.session() as session:
         match = session.get(Match, outcome.match_id)
         if match is None or match.status != "running" or match.claimed_by != runner_id:
@@ -232,7 +322,8 @@ def record_outcome(db: Database, outcome: MatchOutcome, *, runner_id: str, data_
         values: dict = {
             "status": "failed" if outcome.failed else "finished",
             "ended": outcome.ended,
-            "error": outcome.error,
+            # PostgreSQL text cannot hold NUL, and an error message may quote anything
+            "error": None if outcome.error is None else outcome.error.replace("\x00", "\\0"),
             "wall_s": outcome.wall_s,
             "cpu_s": outcome.cpu_s,
             "finished_at": utcnow(),
@@ -275,8 +366,17 @@ def _result_values(outcome: MatchOutcome, match: Match, data_dir: Path) -> dict:
     if outcome.trajectory is not None:
         rel = trajectory_relpath(match)
         Trajectory.from_bytes(outcome.trajectory)  # refuse a damaged payload
+        target = data_dir / rel
+        # a runner killed while writing this match's file left its temporary file; the claim
+        # makes this runner the only one writing it now
+        for stale in target.parent.glob(f"{target.name}*.tmp"):
+            stale.unlink(missing_ok=True)
         # the worker's bytes are `to_bytes()` already: written as they are, not re-encoded
-        values["trajectory_sha256"] = write_trajectory_file(data_dir / rel, outcome.trajectory)
+        try:
+            values["trajectory_sha256"] = write_trajectory_file(target, outcome.trajectory)
+        except OSError as err:  # the transaction rolls back: the match stays claimed, unplayed
+            reason = err.strerror or str(err)
+            raise RecordingError(f"match {match.id}: cannot write {target}: {reason}") from err
         values["trajectory_path"] = rel
     return values
 

@@ -1,10 +1,12 @@
 """The worker side: turn a batch of match jobs into outcomes.
 
 `play_batch` runs in an executor's worker process (or a Ray task). It builds each agent's team
-once per process (bundles are checked against the sha256 the league stored, so a bundle
-changed on disk is refused), plays the batch's matches in lockstep, and packs each match's
-events, KPI rows and trajectory into an outcome. It never raises: a match that cannot be
-played becomes a failed outcome with the reason, and the others still play.
+once per process, but checks a bundle's files against the sha256 the league stored before
+every batch, so a bundle deleted, moved or changed on disk is refused by every worker alike
+(the result of a match never depends on which worker played it), plays the batch's matches
+in lockstep, and packs each match's events, KPI rows and trajectory into an outcome. It never
+raises: a match that cannot be played becomes a failed outcome with the reason, and the
+others still play.
 """
 
 from __future__ import annotations
@@ -68,13 +70,35 @@ class AgentLoadError(RuntimeError):
 
 
 def build_agent(spec: AgentSpec) -> Team:
-    """The team of `spec`, cached per process."""
+    """The team of `spec`, cached per process; a bundle's files are checked on every call."""
+    if spec.sha256 is not None:
+        _check_bundle(spec)
     key = (spec.source, spec.sha256)
     team = _TEAMS.get(key)
     if team is None:
         team = _build(spec)
         _TEAMS[key] = team
     return team
+
+
+def _check_bundle(spec: AgentSpec) -> None:
+    """The bundle at `spec.source` still holds the registered content (it is read and hashed
+    once per batch: 0.3 ms for the shipped MLP bundles)."""
+    from agents.bundle import content_hash, read_bundle_files
+
+    try:
+        sha256 = content_hash(read_bundle_files(spec.source))
+    except (OSError, ValueError) as err:  # ArchiveError is a ValueError
+        raise AgentLoadError(f"agent {spec.name!r}: cannot load {spec.source}: {err}") from None
+    if sha256 != spec.sha256:
+        raise AgentLoadError(_changed(spec, sha256))
+
+
+def _changed(spec: AgentSpec, sha256: str) -> str:
+    return (
+        f"agent {spec.name!r}: the bundle at {spec.source} changed since it was registered "
+        f"(sha256 {sha256[:12]}, registered {spec.sha256[:12]})"
+    )
 
 
 def _build(spec: AgentSpec) -> Team:
@@ -91,10 +115,7 @@ def _build(spec: AgentSpec) -> Team:
     except (OSError, ValueError) as err:  # BundleError is a ValueError
         raise AgentLoadError(f"agent {spec.name!r}: cannot load {spec.source}: {err}") from None
     if bundle.sha256 != spec.sha256:
-        raise AgentLoadError(
-            f"agent {spec.name!r}: the bundle at {spec.source} changed since it was registered "
-            f"(sha256 {bundle.sha256[:12]}, registered {spec.sha256[:12]})"
-        )
+        raise AgentLoadError(_changed(spec, bundle.sha256))
     try:
         return build_team(bundle)
     except ValueError as err:

@@ -16,7 +16,7 @@ from league.models import MATCH_STATUSES, TOURNAMENT_STATUSES
 from league.schedule import MAX_SEED, Format
 from web.views import MAX_EVENTS_PER_PAGE, MAX_PAGE, MAX_PER_PAGE
 
-MAX_ID = 2**62  # ids stay well inside SQLite's signed 64-bit integers
+MAX_ID = 2**31 - 1  # ids are INTEGER columns: 32 bits on PostgreSQL (SQLite has 64)
 MAX_REF_CHARS = 200  # an agent name@version: names are 64 characters, versions 32
 
 Mode = Literal["rsoccer", "match", "official"]  # arena.config.Mode's values
@@ -127,7 +127,7 @@ class TournamentCreate(BaseModel):
     mode: Mode = "match"
     steps: int | None = Field(None, ge=1, le=100_000, description="None: the mode's length")
     seed: int = Field(1, ge=0, le=MAX_SEED)
-    name: str | None = Field(None, max_length=200)
+    name: str | None = Field(None, max_length=200, pattern=r"^[^\x00]*$")
 
     @field_validator("agents")
     @classmethod

@@ -180,6 +180,8 @@ def schedule_tournament(
     name: str | None = None,
 ) -> int:
     """Store a pending tournament for the worker to run; returns its id."""
+    if name is not None and ("\x00" in name or len(name) > 200):
+        raise ServiceError(422, "name must be at most 200 characters, with no NUL character")
     if steps is not None and not 1 <= steps <= MAX_WEB_STEPS:
         raise ServiceError(422, f"steps must be between 1 and {MAX_WEB_STEPS:,}")
     if format not in FORMATS:

@@ -24,8 +24,8 @@ from league.store import count_matches, create_tournament
 
 
 @pytest.fixture
-def db(tmp_path):
-    database = open_database(f"sqlite:///{tmp_path / 'league.db'}")
+def db(database_url):
+    database = open_database(database_url)
     yield database
     database.dispose()
 
@@ -122,10 +122,11 @@ def _vsss(*args: str, env: dict) -> subprocess.Popen:
 
 
 @pytest.mark.slow
-def test_a_runner_killed_with_sigkill_resumes_to_exactly_the_planned_matches(tmp_path):
-    env = {**os.environ, "VSSS_DATA_DIR": str(tmp_path), "VSSS_DATABASE_URL": ""}
-    env["VSSS_DATABASE_URL"] = f"sqlite:///{tmp_path / 'league.db'}"
-    db = open_database(env["VSSS_DATABASE_URL"])
+def test_a_runner_killed_with_sigkill_resumes_to_exactly_the_planned_matches(
+    database_url, tmp_path
+):
+    env = {**os.environ, "VSSS_DATA_DIR": str(tmp_path), "VSSS_DATABASE_URL": database_url}
+    db = open_database(database_url)
     tid = create(db, ["random", "still", "scripted"], matches_per_pair=10, match_steps=300)
     kills = 0
     for _ in range(3):  # kill it three times, at growing progress
@@ -161,10 +162,11 @@ def test_a_runner_killed_with_sigkill_resumes_to_exactly_the_planned_matches(tmp
 
 
 @pytest.mark.slow
-def test_a_tournament_runs_on_a_local_ray_instance(db, tmp_path):
+def test_a_tournament_runs_on_a_local_ray_instance(tmp_path):
     pytest.importorskip("ray")
     from league.ray_executor import RayExecutor
 
+    db = open_database(f"sqlite:///{tmp_path / 'league.db'}")  # the executor, not the backend
     tid = create(db, ["random", "still", "scripted"], matches_per_pair=2)
     with RayExecutor(num_cpus=2) as executor:
         tournament = TournamentRunner(db, executor, data_dir=tmp_path, batch_size=2).run(tid)
@@ -172,3 +174,4 @@ def test_a_tournament_runs_on_a_local_ray_instance(db, tmp_path):
     with db.session() as session:
         assert count_matches(session, tid)["finished"] == 6
         assert session.scalar(select(func.count()).select_from(Event)) > 0
+    db.dispose()

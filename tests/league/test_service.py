@@ -207,3 +207,10 @@ def test_vsss_worker_stops_on_sigterm_and_the_next_one_finishes_the_tournament(t
         assert [m.status for m in matches] == ["finished"] * 20
         assert session.get(Tournament, tid).status == "finished"
     db.dispose()
+
+
+def test_an_executor_and_the_kind_of_one_to_make_are_not_both_taken(db, executor, tmp_path):
+    with pytest.raises(ValueError, match="pass an executor, or the kind and address"):
+        TournamentWorker(db, data_dir=tmp_path, executor=executor, executor_kind="ray")
+    with pytest.raises(ValueError, match="pass an executor, or the kind and address"):
+        TournamentWorker(db, data_dir=tmp_path, executor=executor, address="ray-head:6379")

@@ -34,8 +34,8 @@ SHORT = ArenaConfig(match_steps=40)
 
 
 @pytest.fixture
-def db(tmp_path):
-    database = open_database(f"sqlite:///{tmp_path / 'league.db'}")
+def db(database_url):
+    database = open_database(database_url)
     yield database
     database.dispose()
 
@@ -75,14 +75,16 @@ def test_migrations_build_exactly_the_models_schema(db):
     assert diff == []
 
 
-def test_sqlite_runs_in_wal_mode_with_foreign_keys(db):
+def test_sqlite_runs_in_wal_mode_with_foreign_keys(tmp_path):
+    db = open_database(f"sqlite:///{tmp_path / 'league.db'}")
     with db.engine.connect() as conn:
         assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
         assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
+    db.dispose()
 
 
-def test_reopening_migrates_nothing_and_keeps_rows(tmp_path):
-    url = f"sqlite:///{tmp_path / 'x.db'}"
+def test_reopening_migrates_nothing_and_keeps_rows(database_url):
+    url = database_url
     first = open_database(url)
     with first.session() as session:
         resolve_agent(session, "random")

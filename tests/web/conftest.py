@@ -37,12 +37,32 @@ class Web:
         return {"Authorization": f"Bearer {token}"}
 
 
+# test modules whose `web` runs on each backend (the rest, on SQLite): the API's and the pages'
+# queries; schemathesis, the browser and `vsss serve` add little to them and cost minutes
+BOTH_BACKENDS = {"test_api.py", "test_api_ids.py", "test_pages.py"}
+BACKENDS = ["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)]
+
+
+def pytest_generate_tests(metafunc):
+    if "web_backend" in metafunc.fixturenames and metafunc.definition.path.name in BOTH_BACKENDS:
+        metafunc.parametrize("web_backend", BACKENDS)  # overrides the fixture below
+
+
 @pytest.fixture
-def web(tmp_path, monkeypatch) -> Web:
-    """The whole app on an empty league in tmp_path/data, with users admin, alice and bob."""
+def web_backend() -> str:
+    return "sqlite"
+
+
+@pytest.fixture
+def web(request, tmp_path, monkeypatch, web_backend) -> Web:
+    """The whole app on an empty league in tmp_path/data, with users admin, alice and bob; its
+    database is tmp_path/data/league.db, or a fresh PostgreSQL schema (see tests/conftest.py)."""
     data_dir = tmp_path / "data"
     monkeypatch.setenv("VSSS_DATA_DIR", str(data_dir))
-    monkeypatch.delenv("VSSS_DATABASE_URL", raising=False)
+    if web_backend == "sqlite":
+        monkeypatch.delenv("VSSS_DATABASE_URL", raising=False)
+    else:
+        monkeypatch.setenv("VSSS_DATABASE_URL", request.getfixturevalue("postgres_url"))
     monkeypatch.setenv("VSSS_MAX_UPLOAD_BYTES", str(2 * 1024 * 1024))
     get_settings.cache_clear()
     db = open_database(get_settings().database)

@@ -44,12 +44,12 @@ from web.presenters import (
     when,
 )
 from web.routes.replays import viewer_fragment
+from web.schemas import MAX_ID
 from web.services import ServiceError
 
 log = logging.getLogger("vsss.web.pages")
 router = APIRouter(include_in_schema=False)
 
-MAX_ID = 2**62  # ids stay inside SQLite's signed 64-bit INTEGER
 Id = Annotated[int, Path(ge=1, le=MAX_ID, description="a record id")]
 Page = Annotated[int, Query(ge=1, le=views.MAX_PAGE)]
 DbDep = Annotated[Database, Depends(get_database)]
