@@ -13,6 +13,7 @@ not bound) are None, and an agent's `source` (a path on the server) is never sho
 from __future__ import annotations
 
 import collections
+import dataclasses
 import datetime as dt
 import math
 import threading
@@ -185,10 +186,20 @@ def _check_status(status: str, allowed: Sequence[str]) -> None:
 # --- ratings ----------------------------------------------------------------------------------
 
 
-# Leaderboards by (engine, tournament, the finished matches' fingerprint): the bootstrap
-# intervals cost about 0.3 s even for a small league, and the board only changes when a
-# match is recorded, so a page view or API call after the first is a dictionary lookup.
-_BOARDS: collections.OrderedDict[tuple, list[dict[str, Any]]] = collections.OrderedDict()
+# The latest leaderboard per (database, tournament), with the finished matches' fingerprint
+# it was computed at. The bootstrap intervals cost about 0.3 s even for a small league (more
+# under load), and the board only changes when a match is recorded, so most views are a
+# lookup. While one thread recomputes a board that a new match made stale, the others are
+# served the previous one (stale while revalidating: under 50 clients a new result must not
+# set 50 threads refitting the same model); only a board never computed is waited for.
+@dataclasses.dataclass
+class _Board:
+    lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
+    version: tuple | None = None
+    rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+
+
+_BOARDS: collections.OrderedDict[tuple, _Board] = collections.OrderedDict()
 _BOARDS_LOCK = threading.Lock()
 _BOARDS_KEPT = 64
 
@@ -196,10 +207,6 @@ _BOARDS_KEPT = 64
 def board_version(session: Session, tournament_id: int | None = None) -> tuple:
     """A value that changes whenever a match is recorded (in the tournament, if given): a
     cache key for anything drawn from the finished matches."""
-    return _board_fingerprint(session, tournament_id)
-
-
-def _board_fingerprint(session: Session, tournament_id: int | None) -> tuple:
     query = select(func.count(Match.id), func.max(Match.id), func.max(Match.finished_at)).where(
         Match.status.in_(("finished", "failed"))
     )
@@ -209,27 +216,52 @@ def _board_fingerprint(session: Session, tournament_id: int | None) -> tuple:
     return (count, last_id, None if last_at is None else str(last_at))
 
 
+def _board(session: Session, tournament_id: int | None) -> _Board:
+    bind = session.get_bind()
+    key = (str(bind.url), id(bind), tournament_id)
+    with _BOARDS_LOCK:
+        board = _BOARDS.get(key)
+        if board is None:
+            board = _BOARDS[key] = _Board()
+        _BOARDS.move_to_end(key)
+        while len(_BOARDS) > _BOARDS_KEPT:
+            _BOARDS.popitem(last=False)
+    return board
+
+
+def leaderboard_snapshot(
+    session: Session, *, tournament_id: int | None = None
+) -> tuple[tuple, list[dict[str, Any]]]:
+    """(version, rows): the leaderboard and the `board_version` it was computed at, which is
+    the current one unless another thread is recomputing it right now (then the previous
+    board, at most one recompute behind)."""
+    current = board_version(session, tournament_id)
+    board = _board(session, tournament_id)
+    if board.version == current:
+        return board.version, board.rows
+    if board.version is not None and not board.lock.acquire(blocking=False):
+        return board.version, board.rows  # someone else is recomputing: serve the last one
+    if board.version is None:
+        board.lock.acquire()  # the first board of this league: wait for whoever computes it
+    try:
+        if board.version != current:
+            frame = leaderboard(session, tournament_id=tournament_id)
+            board.rows = [{k: _plain(v) for k, v in r.items()} for r in frame.to_dict("records")]
+            board.version = current
+        return board.version, board.rows
+    finally:
+        board.lock.release()
+
+
 def leaderboard_rows(session: Session, *, tournament_id: int | None = None) -> list[dict[str, Any]]:
     """The leaderboard (league.leaderboard.COLUMNS per row, best Elo first) with agent ids.
 
     Over every finished match, or one tournament's; a tournament with no finished match yet
-    (or one that does not exist) has an empty board. Cached until a match is recorded.
+    (or one that does not exist) has an empty board. See `leaderboard_snapshot`.
     """
-    bind = session.get_bind()
-    key = (str(bind.url), id(bind), tournament_id, _board_fingerprint(session, tournament_id))
-    with _BOARDS_LOCK:
-        cached = _BOARDS.get(key)
-        if cached is not None:
-            _BOARDS.move_to_end(key)
-    if cached is None:
-        board = leaderboard(session, tournament_id=tournament_id)
-        cached = [{k: _plain(v) for k, v in r.items()} for r in board.to_dict("records")]
-        with _BOARDS_LOCK:
-            _BOARDS[key] = cached
-            while len(_BOARDS) > _BOARDS_KEPT:
-                _BOARDS.popitem(last=False)
+    _, rows = leaderboard_snapshot(session, tournament_id=tournament_id)
     ids = {a.label: a.id for a in session.scalars(select(Agent))}
-    return [{"agent_id": ids.get(r["agent"])} | dict(r) for r in cached]
+    return [{"agent_id": ids.get(r["agent"])} | dict(r) for r in rows]
 
 
 def head_to_head_view(session: Session, tournament_id: int | None = None) -> dict[str, Any]:

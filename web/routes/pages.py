@@ -143,7 +143,7 @@ def leaderboard_page(
 ) -> HTMLResponse:
     """Every agent that played, by Elo (or the column asked for)."""
     with db.session() as session:
-        version = views.board_version(session)
+        version, _ = views.leaderboard_snapshot(session)
         key = ("board-page", _db_key(db), version, sort, order, str(request.base_url))
         cached = _PAGES.get(key)
         if cached is not None:
