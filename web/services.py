@@ -65,7 +65,7 @@ def upload_agent(db: Database, settings: Settings, user: User, data: bytes) -> t
     anything is kept; a valid bundle is stored as `<bundle dir>/<sha256>.zip`. The same
     contents uploaded again give back the existing agent (created False).
     """
-    from agents.bundle import validate_bundle
+    from agents.bundle import load_bundle, validate_bundle
 
     if not data:
         raise ServiceError(400, "the uploaded bundle is empty")
@@ -90,12 +90,16 @@ def upload_agent(db: Database, settings: Settings, user: User, data: bytes) -> t
             existing = find_by_sha256(session, bundle.sha256)
             if existing is not None:
                 return existing, False
-            if not final.exists():
+            placed = not final.exists()
+            if placed:
                 os.replace(tmp, final)
-            kept = validate_bundle(final)  # the stored copy is what the league will load
+            # the stored copy (the same bytes, already smoke-tested) is what the league loads
+            kept = load_bundle(final)
             try:
                 agent = register_validated(session, kept, owner=user.name, owner_id=user.id)
             except AgentRefError as err:
+                if placed:  # no agent refers to the file: do not keep it
+                    final.unlink(missing_ok=True)
                 raise ServiceError(409, str(err)) from None
             return agent, True
     finally:

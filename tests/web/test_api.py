@@ -142,6 +142,8 @@ def test_other_contents_under_a_taken_name_and_version_are_409(web, bundle_zip, 
     response = upload(web, tmp_path / "changed.zip", web.alice)
     assert response.status_code == 409
     assert "uploaded@1.0.1 is already registered" in response.json()["detail"]
+    kept = sorted(p.name for p in (web.data_dir / "bundles").iterdir())
+    assert len(kept) == 1  # the refused upload left no file behind, only the first bundle
 
 
 def test_only_the_owner_or_an_admin_deletes_an_agent(web, bundle_zip):
