@@ -242,8 +242,10 @@ def claim_batch(session: Session, tournament_id: int, runner_id: str, *, size: i
     writer at a time and ignores the clause."""
     while True:
         ids = _pending_batch(session, tournament_id, size=size)
-        if not ids:
+        if ids is None:
             return []
+        if not ids:  # the pair's last pending matches were claimed between the two reads
+            continue
         session.execute(
             update(Match)
             .where(Match.id.in_(ids), Match.status == "pending")
@@ -260,7 +262,11 @@ def claim_batch(session: Session, tournament_id: int, runner_id: str, *, size: i
             return claimed
 
 
-def _pending_batch(session: Session, tournament_id: int, *, size: int) -> list[int]:
+def _pending_batch(session: Session, tournament_id: int, *, size: int) -> list[int] | None:
+    """Up to `size` pending match ids of the first pending pairing; None when nothing is
+    pending. The two reads are not one snapshot (SQLite's driver reads outside a
+    transaction until the first write), so the list can be empty: another runner claimed
+    that pairing's last matches in between."""
     pending = (Match.tournament_id == tournament_id, Match.status == "pending")
     first = session.execute(
         select(Match.blue_id, Match.yellow_id)
@@ -270,7 +276,7 @@ def _pending_batch(session: Session, tournament_id: int, *, size: int) -> list[i
         .with_for_update(skip_locked=True)
     ).first()
     if first is None:
-        return []
+        return None
     a, b = first
     return list(
         session.scalars(

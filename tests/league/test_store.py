@@ -205,6 +205,25 @@ def test_claims_group_one_pairing_and_never_overlap(db):
     assert not {m.id for m in first} & {m.id for m in second}
 
 
+def test_a_pairing_claimed_away_between_the_two_reads_does_not_end_the_claims(db, monkeypatch):
+    # SQLite's driver reads outside a transaction until the first write, so another runner can
+    # claim the first pending pairing's last matches between claim_batch's two reads; the
+    # empty second read must send it to the next pairing, not report "nothing pending"
+    import league.store
+
+    tid = make_tournament(db)
+    real, calls = league.store._pending_batch, []
+
+    def raced(session, tournament_id, *, size):
+        calls.append(size)
+        return [] if len(calls) == 1 else real(session, tournament_id, size=size)
+
+    monkeypatch.setattr(league.store, "_pending_batch", raced)
+    with db.session() as session:
+        claimed = claim_batch(session, tid, "host:1:a", size=2)
+    assert len(calls) == 2 and len(claimed) == 2
+
+
 def test_a_dead_runner_s_claims_are_released(db):
     tid = make_tournament(db)
     with db.session() as session:
