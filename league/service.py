@@ -266,11 +266,7 @@ class TournamentWorker:
         """Release this runner's claims and, unless another runner holds some, put a running
         tournament back to pending (a cancelled one stays cancelled)."""
         with self.db.session() as session:
-            session.execute(
-                update(Match)
-                .where(Match.claimed_by == runner_id, Match.status == "running")
-                .values(status="pending", claimed_by=None, claimed_at=None)
-            )
+            store.release_claims(session, runner_id)
             held = exists().where(Match.tournament_id == tournament_id, Match.status == "running")
             session.execute(
                 update(Tournament)

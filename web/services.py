@@ -10,7 +10,6 @@ and the worker process (`vsss worker`, started by `vsss serve`) runs it.
 from __future__ import annotations
 
 import contextlib
-import datetime as dt
 import os
 import tempfile
 from collections.abc import Sequence
@@ -244,7 +243,3 @@ def progress(tournament: Tournament) -> dict[str, Any]:
         "fraction": round(done, 4),
         "eta_s": None if eta is None else round(eta, 1),
     }
-
-
-def iso(value: dt.datetime | None) -> str | None:
-    return None if value is None else value.isoformat()
