@@ -36,6 +36,12 @@ def _train(
     threads: int,
     name: str | None,
     rerun: str | None = None,
+    actor_hidden: int = 0,
+    bc_weight: float = 0.0,
+    q_filter: bool = True,
+    demo_steps: int = 0,
+    demo_batch: int = 256,
+    demo_noise: float = 0.1,
 ) -> None:
     from agents.marl.algo import AlgoConfig
     from agents.marl.train import TrainConfig, Trainer
@@ -49,7 +55,9 @@ def _train(
             if out.exists() and any(out.iterdir()):
                 raise ValueError(f"{out} is not empty: pass --resume to continue its run")
             cfg = TrainConfig(
-                algo=AlgoConfig(algo=algo),
+                algo=AlgoConfig(
+                    algo=algo, actor_hidden=actor_hidden, bc_weight=bc_weight, q_filter=q_filter
+                ),  # fmt: skip
                 steps=steps,
                 seed=seed,
                 opponent=(opponent or Opponent.SCRIPTED).value,
@@ -58,6 +66,9 @@ def _train(
                 eval_every=eval_every,
                 eval_matches=eval_matches,
                 threads=threads,
+                demo_steps=demo_steps,
+                demo_batch=demo_batch,
+                demo_noise=demo_noise,
             )
             trainer = Trainer(cfg, out, name=name or out.name)
     except ValueError as err:
@@ -158,10 +169,28 @@ def _command(algo: str):
         rerun: Annotated[
             str | None, typer.Option(help="metrics to Rerun: spawn, a gRPC URL or a .rrd file")
         ] = None,
+        actor_hidden: Annotated[
+            int, typer.Option(help="actor hidden size (0: the critic's, 64)")
+        ] = 0,
+        bc_weight: Annotated[
+            float, typer.Option(help="behaviour-cloning weight on demonstrations (0: none)")
+        ] = 0.0,
+        q_filter: Annotated[
+            bool, typer.Option(help="clone a demonstration only where the critic prefers it")
+        ] = True,
+        demo_steps: Annotated[
+            int, typer.Option(help="scripted-team demonstration steps collected first")
+        ] = 0,
+        demo_batch: Annotated[int, typer.Option(help="demonstrations per update")] = 256,
+        demo_noise: Annotated[
+            float, typer.Option(help="noise std on the demonstrated wheel commands")
+        ] = 0.1,
     ) -> None:
         _train(algo, steps=steps, seed=seed, out=out, opponent=opponent, resume=resume,
                update_every=update_every, warmup=warmup, eval_every=eval_every,
-               eval_matches=eval_matches, threads=threads, name=name, rerun=rerun)  # fmt: skip
+               eval_matches=eval_matches, threads=threads, name=name, rerun=rerun,
+               actor_hidden=actor_hidden, bc_weight=bc_weight, q_filter=q_filter,
+               demo_steps=demo_steps, demo_batch=demo_batch, demo_noise=demo_noise)  # fmt: skip
 
     command.__doc__ = f"Train a {algo.upper()} team (three blue robots, rsoccer mode)."
     return command

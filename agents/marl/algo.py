@@ -56,6 +56,13 @@ class AlgoConfig:
     target_noise: float = 0.2  # MATD3: std of the target-policy smoothing noise
     target_noise_clip: float = 0.5
     cond_dim: int = 0  # per-robot conditioning inputs (P-HRL's subtask); 0 for none
+    actor_hidden: int = 0  # actor hidden size where it differs from the critic's (0: `hidden`)
+    # learning from demonstrations (Nair et al. 2018, "Overcoming exploration in RL with
+    # demonstrations"): the weight of a behaviour-cloning term on the demonstration samples of
+    # each update, 0 for none (the paper's setting); with `q_filter`, a demonstrated action is
+    # cloned only where the robot's critic rates it above the actor's own action
+    bc_weight: float = 0.0
+    q_filter: bool = True
 
     def __post_init__(self) -> None:
         if self.algo not in ("maddpg", "matd3"):
@@ -70,6 +77,8 @@ class AlgoConfig:
         bad = [k for k, v in positive.items() if not v > 0]
         if bad:
             raise ValueError(f"{', '.join(bad)} must be positive")
+        if self.actor_hidden < 0 or self.bc_weight < 0 or self.cond_dim < 0:
+            raise ValueError("actor_hidden, bc_weight and cond_dim must not be negative")
         if not (0 < self.gamma <= 1 and 0 < self.tau <= 1):
             raise ValueError("gamma and tau must be in (0, 1]")
         if self.noise_min < 0 or self.noise_start < self.noise_min or self.noise_decay < 0:
@@ -82,6 +91,10 @@ class AlgoConfig:
     @property
     def delay(self) -> int:
         return self.policy_delay if self.twin else 1
+
+    @property
+    def actor_width(self) -> int:
+        return self.actor_hidden or self.hidden
 
 
 # --- the update's arithmetic ----------------------------------------------------------------
@@ -113,6 +126,34 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
         t.mul_(1.0 - tau).add_(s, alpha=tau)
 
 
+def bc_loss(
+    actions: torch.Tensor,
+    demo_actions: torch.Tensor,
+    q_demo: torch.Tensor,
+    q_actor: torch.Tensor,
+    *,
+    q_filter: bool,
+) -> torch.Tensor:
+    """Behaviour cloning on demonstrations, per robot: the mean over samples of
+    ||pi(o) - a_demo||^2, counting with the Q-filter only the samples whose demonstrated
+    action the critic values above the actor's (q_demo > q_actor).
+
+    Args:
+        actions: (robots, B, 2) the actor's actions on the demonstration observations.
+        demo_actions: (robots, B, 2) the demonstrated actions.
+        q_demo, q_actor: (robots, B, 1) each robot's critic on the demonstrated joint action
+            and on the joint action with the robot's own action from its actor.
+        q_filter: Apply the Q-filter.
+
+    Returns:
+        (robots,) the loss of each robot's actor.
+    """
+    err = ((actions - demo_actions) ** 2).sum(dim=-1, keepdim=True)
+    if q_filter:
+        err = err * (q_demo > q_actor).to(err.dtype).detach()
+    return err.mean(dim=(1, 2))
+
+
 # --- the learner ------------------------------------------------------------------------------
 
 
@@ -122,10 +163,10 @@ class Learner:
     def __init__(self, cfg: AlgoConfig, *, seed: int) -> None:
         self.cfg = cfg
         self.generator = torch.Generator().manual_seed(seed)
-        h, obs_in = cfg.hidden, OBS_SIZE + cfg.cond_dim
+        h, ha, obs_in = cfg.hidden, cfg.actor_width, OBS_SIZE + cfg.cond_dim
         critic_in = N_ROBOTS * (obs_in + N_ACTIONS)
         self.n_critics = N_ROBOTS * (2 if cfg.twin else 1)
-        self.actor = BatchedMLP(N_ROBOTS, [obs_in, h, h, N_ACTIONS], tanh_out=True,
+        self.actor = BatchedMLP(N_ROBOTS, [obs_in, ha, ha, N_ACTIONS], tanh_out=True,
                                 generator=self.generator)  # fmt: skip
         self.critic = BatchedMLP(self.n_critics, [critic_in, h, h, 1], tanh_out=False,
                                  generator=self.generator)  # fmt: skip
@@ -156,9 +197,19 @@ class Learner:
             return np.ascontiguousarray(obs, dtype=np.float32)
         return np.concatenate([obs, cond], axis=-1).astype(np.float32)
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
-        """One critic step (and, every `delay` updates, an actor step and the target update)."""
+    def update(
+        self, batch: dict[str, torch.Tensor], demo: dict[str, torch.Tensor] | None = None
+    ) -> dict[str, float]:
+        """One critic step (and, every `delay` updates, an actor step and the target update).
+
+        `demo`, a minibatch of demonstrations with the same keys, joins the batch for the
+        critic and the actor; its samples also carry the behaviour-cloning term (`bc_weight`).
+        """
         cfg = self.cfg
+        n_demo = 0
+        if demo is not None:
+            n_demo = int(demo["obs"].shape[0])
+            batch = {k: torch.cat([v, demo[k]]) for k, v in batch.items()}
         obs = self._robot_major(batch["obs"], batch.get("cond"))  # (3, B, obs_in)
         next_obs = self._robot_major(batch["next_obs"], batch.get("next_cond"))
         actions = batch["actions"].permute(1, 0, 2)  # (3, B, 2)
@@ -185,13 +236,20 @@ class Learner:
         self.critic_opt.step()
         out = {"critic_loss": critic_loss.item() / self.n_critics}
         if self.updates % cfg.delay == 0:
-            out["actor_loss"] = self._actor_step(obs, actions)
+            actor_loss, bc = self._actor_step(obs, actions, n_demo)
+            out["actor_loss"] = actor_loss
+            if n_demo:
+                out["bc_loss"] = bc
             soft_update(self.actor_target, self.actor, cfg.tau)
             soft_update(self.critic_target, self.critic, cfg.tau)
         self.updates += 1
         return out
 
-    def _actor_step(self, obs: torch.Tensor, actions: torch.Tensor) -> float:
+    def _actor_step(
+        self, obs: torch.Tensor, actions: torch.Tensor, n_demo: int = 0
+    ) -> tuple[float, float]:
+        """Ascend each robot's critic; the last `n_demo` samples are demonstrations, which
+        also carry the behaviour-cloning term. Returns (actor loss, bc loss) per robot."""
         pre = self.actor.pre_activation(obs)
         mine = torch.tanh(pre)  # (3, B, 2)
         batch = obs.shape[1]
@@ -204,11 +262,26 @@ class Learner:
         q = self._critic_q1(torch.cat([flat_obs, flat_act], dim=-1))
         actor_loss = -q.mean(dim=(1, 2)).sum()
         loss = actor_loss + self.cfg.action_reg * (pre**2).mean(dim=(1, 2)).sum()
+        bc = torch.zeros(())
+        if n_demo and self.cfg.bc_weight > 0:
+            demos = slice(batch - n_demo, batch)
+            demo_actions = actions[:, demos]
+            with torch.no_grad():
+                demo_joint = demo_actions.permute(1, 0, 2).reshape(1, n_demo, -1)
+                demo_joint = torch.cat(
+                    [flat_obs[:, demos], demo_joint.expand(N_ROBOTS, -1, -1)], dim=-1
+                )
+                q_demo = self._critic_q1(demo_joint)
+            bc = bc_loss(
+                mine[:, demos], demo_actions, q_demo, q[:, demos].detach(),
+                q_filter=self.cfg.q_filter,
+            ).sum()  # fmt: skip
+            loss = loss + self.cfg.bc_weight * bc
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
         self.actor_opt.step()
-        return actor_loss.item() / N_ROBOTS
+        return actor_loss.item() / N_ROBOTS, bc.item() / N_ROBOTS
 
     def _critic_q1(self, joint: torch.Tensor) -> torch.Tensor:
         """The first critic of each robot on (3, B, in): with twins, only Q1 drives actors."""

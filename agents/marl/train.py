@@ -40,7 +40,7 @@ from arena.env import VsssParallelEnv
 BLUE = ("blue_0", "blue_1", "blue_2")
 OPPONENTS = ("scripted", "random", "still", "mixed")
 METRICS = ("step", "episodes", "return", "goals_for", "goals_against", "noise", "critic_loss",
-           "actor_loss", "updates", "steps_per_s")  # fmt: skip
+           "actor_loss", "bc_loss", "updates", "steps_per_s")  # fmt: skip
 EVAL_FIELDS = ("step", "opponent", "matches", "wins", "draws", "losses", "goals_for",
                "goals_against")  # fmt: skip
 EVAL_OPPONENTS = ("scripted", "random")
@@ -62,6 +62,12 @@ class TrainConfig:
     eval_matches: int = 20
     checkpoint_every: int = 50_000
     threads: int = 1  # torch threads for the updates
+    # demonstrations (used with `algo.bc_weight`): env steps of the scripted team driving blue
+    # against the training opponent, collected into a separate buffer before the run (and
+    # again, identically, on resume), and the demonstration samples added to each update
+    demo_steps: int = 0
+    demo_batch: int = 256
+    demo_noise: float = 0.1  # Gaussian noise on the demonstrated wheel commands
 
     def __post_init__(self) -> None:
         if self.opponent not in OPPONENTS:
@@ -69,7 +75,12 @@ class TrainConfig:
         for name in ("steps", "update_every", "buffer_size", "log_every", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1")
-        for name in ("warmup_steps", "eval_every", "eval_matches", "checkpoint_every", "seed"):
+        if self.demo_noise < 0:
+            raise ValueError("demo_noise must not be negative")
+        if self.demo_steps and self.demo_batch < 1:
+            raise ValueError("demo_batch must be at least 1 when demo_steps is set")
+        for name in ("warmup_steps", "eval_every", "eval_matches", "checkpoint_every", "seed",
+                     "demo_steps"):  # fmt: skip
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must not be negative")
 
@@ -80,6 +91,13 @@ class TrainConfig:
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         return cls(**{**data, "algo": AlgoConfig(**data["algo"])})
 
+
+# TrainConfig / AlgoConfig fields that are `vsss train` options, by option name
+_RUN_FLAGS = {"update_every": "update-every", "warmup_steps": "warmup", "threads": "threads",
+              "demo_steps": "demo-steps", "demo_batch": "demo-batch",
+              "demo_noise": "demo-noise"}  # fmt: skip
+_ALGO_FLAGS = {"actor_hidden": "actor-hidden", "bc_weight": "bc-weight",
+               "q_filter": "q-filter"}  # fmt: skip
 
 ProgressCallback = Callable[[dict[str, float]], None]
 
@@ -147,6 +165,7 @@ class Trainer:
         self.rng = np.random.default_rng(cfg.seed)
         self.learner = Learner(cfg.algo, seed=cfg.seed)
         self.buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps))
+        self.demos: ReplayBuffer | None = None
         self.env = VsssParallelEnv(
             cfg=ArenaConfig(mode=Mode.RSOCCER),
             controlled=BLUE,
@@ -164,7 +183,7 @@ class Trainer:
 
     def _stage(self, start: int) -> dict[str, Any]:
         return {"from_step": start, "to_step": self.cfg.steps, "opponent": self.cfg.opponent,
-                "command": self.command()}  # fmt: skip
+                "command": self.command(resume=start > 0)}  # fmt: skip
 
     # --- records ---------------------------------------------------------------------------
     @property
@@ -191,12 +210,15 @@ class Trainer:
             "env_steps": self.step,
             "episodes": self.episodes,
             "wall_s": round(self.wall_s, 1),
-            "command": self.command(),
+            "command": self.stages[0]["command"],
             "stages": self.stages,
             **dataclasses.asdict(self.cfg.algo),
             "opponent": self.cfg.opponent,
             "update_every": self.cfg.update_every,
             "warmup_steps": self.cfg.warmup_steps,
+            "demo_steps": self.cfg.demo_steps,
+            "demo_batch": self.cfg.demo_batch,
+            "demo_noise": self.cfg.demo_noise,
             "seed": self.cfg.seed,
         }
         export_mlp_bundle(
@@ -205,7 +227,8 @@ class Trainer:
             name=self.name,
             version=self.version,
             author="vsss-league",
-            description=f"{self.cfg.algo.algo.upper()} team trained with `{self.command()}`",
+            description=f"{self.cfg.algo.algo.upper()} team trained with "
+            f"`{self.stages[0]['command']}`",
             training=training,
             overwrite=True,
         )
@@ -229,12 +252,24 @@ class Trainer:
         changed the run, and so on (a league never sees two weights under one version)."""
         return f"1.{len(self.stages) - 1}.0"
 
-    def command(self) -> str:
+    def command(self, *, resume: bool = False) -> str:
+        """The `vsss train` command of this run (with `resume`, of a stage that continues it)."""
         c = self.cfg
-        resume = " --resume" if getattr(self, "stages", None) else ""
+        suffix = " --resume" if resume else ""
+        # the options that differ from their defaults, so that the command reproduces the run
+        extra = ""
+        base, base_algo = TrainConfig(), AlgoConfig()
+        for key, flag in _RUN_FLAGS.items():
+            if getattr(c, key) != getattr(base, key):
+                extra += f" --{flag} {getattr(c, key)}"
+        for key, flag in _ALGO_FLAGS.items():
+            value = getattr(c.algo, key)
+            if value != getattr(base_algo, key):
+                extra += f" --{flag}" if value is True else (
+                    f" --no-{flag}" if value is False else f" --{flag} {value}")  # fmt: skip
         return (
-            f"vsss train {c.algo.algo} --steps {c.steps} --seed {c.seed} --opponent {c.opponent} "
-            f"--out {self.out.name}{resume}"
+            f"vsss train {c.algo.algo} --steps {c.steps} --seed {c.seed} --opponent {c.opponent}"
+            f"{extra} --out {self.out.name}{suffix}"
         )
 
     @classmethod
@@ -282,6 +317,8 @@ class Trainer:
         torch.set_num_threads(cfg.threads)
         self.records.mkdir(parents=True, exist_ok=True)
         refill_until = self.step + cfg.warmup_steps if self.step else cfg.warmup_steps
+        if cfg.demo_steps and self.demos is None:
+            self.demos = self._collect_demos()
         obs = self._reset()
         ep_return, started, last_log = 0.0, time.perf_counter(), self.step
         log_clock = started
@@ -306,8 +343,9 @@ class Trainer:
                 obs = next_obs
             learning = self.step >= refill_until and len(self.buffer) >= cfg.algo.batch_size
             if learning and self.step % cfg.update_every == 0:
+                demo = None if self.demos is None else self.demos.sample(cfg.demo_batch, self.rng)
                 self._losses = self.learner.update(
-                    self.buffer.sample(cfg.algo.batch_size, self.rng)
+                    self.buffer.sample(cfg.algo.batch_size, self.rng), demo
                 )
             if self.step % cfg.log_every == 0 or self.step == cfg.steps:
                 now = time.perf_counter()
@@ -322,6 +360,28 @@ class Trainer:
         if cfg.eval_every and self.step % cfg.eval_every != 0:
             self._evaluate()
         return self.checkpoint()
+
+    def _collect_demos(self) -> ReplayBuffer:
+        """`demo_steps` transitions of the scripted team driving blue (its wheel commands plus
+        N(0, demo_noise)) against the training opponent, from an RNG of their own, so that a
+        resumed run collects the same demonstrations without moving the run's RNG."""
+        cfg = self.cfg
+        rng = np.random.default_rng([cfg.seed, 1])
+        guide = TeamOpponent(make_builtin("scripted"))
+        buffer = ReplayBuffer(cfg.demo_steps)
+        while len(buffer) < cfg.demo_steps:
+            observations, _ = self.env.reset(seed=int(rng.integers(2**31)))
+            guide.reset(int(rng.integers(2**31)))
+            obs, done = np.stack([observations[a] for a in BLUE]), False
+            while not done and len(buffer) < cfg.demo_steps:
+                actions = np.asarray(guide("blue", obs, self.env.match.state), dtype=np.float32)
+                if cfg.demo_noise > 0:
+                    actions = actions + rng.normal(0.0, cfg.demo_noise, actions.shape)
+                actions = np.clip(actions, -1.0, 1.0).astype(np.float32)
+                next_obs, rewards, done, terminal, _ = self._env_step(actions)
+                buffer.add(obs, actions, rewards, next_obs, terminal)
+                obs = next_obs
+        return buffer
 
     def _reset(self) -> np.ndarray:
         observations, _ = self.env.reset(seed=int(self.rng.integers(2**31)))
@@ -351,6 +411,7 @@ class Trainer:
             "noise": noise,
             "critic_loss": self._losses.get("critic_loss", float("nan")),
             "actor_loss": self._losses.get("actor_loss", float("nan")),
+            "bc_loss": self._losses.get("bc_loss", float("nan")),
             "updates": self.learner.updates,
             "steps_per_s": rate,
         }

@@ -12,6 +12,7 @@ from agents.bundle import validate_bundle
 from agents.marl.algo import (
     AlgoConfig,
     Learner,
+    bc_loss,
     noise_std,
     smooth_target_actions,
     soft_update,
@@ -220,7 +221,11 @@ def test_a_short_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_path):
     # the curriculum is on record: each stage with its range, opponent and command
     stages = [(s["from_step"], s["to_step"], s["opponent"]) for s in training["stages"]]
     assert stages == [(0, 600, "mixed"), (600, 800, "random")]
-    assert training["stages"][1]["command"].endswith("--opponent random --out smoke --resume")
+    assert training["stages"][1]["command"] == (
+        "vsss train matd3 --steps 800 --seed 0 --opponent random --warmup 200 --out smoke --resume"
+    )
+    assert training["command"] == training["stages"][0]["command"]
+    assert "--resume" not in training["command"]
     assert validate_bundle(out).manifest.version == "1.1.0"  # new weights, new version
     with pytest.raises(ValueError, match="already at step 800"):
         Trainer.resume(out, steps=700)
@@ -252,3 +257,73 @@ def test_the_action_regulariser_alone_pulls_the_actor_out_of_saturation():
         after = learner.actor.pre_activation(obs).abs().mean().item()
         assert (after < before) is shrinks
         assert _same(params, _params(learner.actor)) is not shrinks  # no gradient without it
+
+
+def test_behaviour_cloning_counts_only_demonstrations_the_critic_prefers():
+    actions = torch.tensor([[[0.5, 0.0], [0.0, 0.0]]])  # one robot, two samples
+    demo = torch.tensor([[[0.0, 0.0], [1.0, -1.0]]])
+    q_demo = torch.tensor([[[2.0], [0.0]]])
+    q_actor = torch.tensor([[[1.0], [1.0]]])
+    # without the filter: mean of 0.25 and 2.0
+    torch.testing.assert_close(bc_loss(actions, demo, q_demo, q_actor, q_filter=False),
+                               torch.tensor([1.125]))  # fmt: skip
+    # with it, only the first sample (Q 2 > 1) counts, over both samples: 0.25 / 2
+    torch.testing.assert_close(bc_loss(actions, demo, q_demo, q_actor, q_filter=True),
+                               torch.tensor([0.125]))  # fmt: skip
+
+
+def test_demonstrations_join_the_critic_batch_and_pull_the_actor_toward_them():
+    cfg = AlgoConfig(algo="maddpg", actor_lr=1e-2, bc_weight=1.0, q_filter=False)
+    learner = Learner(cfg, seed=5)
+    _constant_critics(learner, 0.0, [2.0, 2.0, 2.0])
+    demo = _batch(8, reward=3.0)
+    demo["actions"] = torch.full((8, 3, 2), 0.5)
+    out = learner.update(_batch(8), demo)
+    # half the samples have r = 1, half r = 3, all with target Q' = 2 and Q = 0
+    expected = ((1.0 + 0.95 * 2.0) ** 2 + (3.0 + 0.95 * 2.0) ** 2) / 2
+    assert out["critic_loss"] == pytest.approx(expected, rel=1e-6)
+    assert out["bc_loss"] > 0
+    obs = demo["obs"].permute(1, 0, 2)
+    gap = lambda: (learner.actor(obs) - 0.5).pow(2).mean().item()  # noqa: E731
+    before = gap()
+    for _ in range(30):
+        learner.update(_batch(8), demo)
+    assert gap() < before / 2
+    # without demonstrations there is no bc term at all
+    assert "bc_loss" not in Learner(cfg, seed=5).update(_batch(8))
+
+
+def test_the_actor_may_be_wider_than_the_critic():
+    learner = Learner(AlgoConfig(hidden=16, actor_hidden=32), seed=0)
+    assert learner.actor.sizes == [40, 32, 32, 2] and learner.critic.sizes == [126, 16, 16, 1]
+    with pytest.raises(ValueError, match="must not be negative"):
+        AlgoConfig(bc_weight=-1.0)
+    with pytest.raises(ValueError, match="demo_batch"):
+        TrainConfig(demo_steps=10, demo_batch=0)
+
+
+def test_demonstrations_are_the_scripted_team_and_the_same_on_every_collection(tmp_path):
+    cfg = TrainConfig(steps=100, seed=3, demo_steps=150, demo_noise=0.0, opponent="random")
+    first = Trainer(cfg, tmp_path / "a", name="a")
+    rng_state = first.rng.bit_generator.state
+    demos = first._collect_demos()
+    assert len(demos) == 150 and first.rng.bit_generator.state == rng_state
+    again = Trainer(cfg, tmp_path / "b", name="b")._collect_demos()
+    assert np.array_equal(demos.obs, again.obs) and np.array_equal(demos.actions, again.actions)
+    # with no noise the stored actions are the scripted team's own commands
+    from agents.base import TeamOpponent
+    from agents.registry import make_builtin
+
+    rng = np.random.default_rng([3, 1])
+    observations, _ = first.env.reset(seed=int(rng.integers(2**31)))
+    guide = TeamOpponent(make_builtin("scripted"))
+    guide.reset(int(rng.integers(2**31)))
+    obs = np.stack([observations[a] for a in ("blue_0", "blue_1", "blue_2")])
+    assert np.array_equal(demos.obs[0], obs)
+    expected = np.clip(guide("blue", obs, first.env.match.state), -1, 1).astype(np.float32)
+    assert np.array_equal(demos.actions[0], expected) and np.abs(expected).max() > 0.1
+    # the run's command names every option that differs from its default
+    assert first.command() == (
+        "vsss train maddpg --steps 100 --seed 3 --opponent random --demo-steps 150 "
+        "--demo-noise 0.0 --out a"
+    )
