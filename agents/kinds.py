@@ -367,20 +367,18 @@ class ScriptedHandler:
 
 
 class PhrlHandler:
-    """kind = "phrl": P-HRL's coach and controllers in safetensors. The slot exists so that
-    the P-HRL issue fills in `check` and `build` here without touching the other kinds."""
+    """kind = "phrl": P-HRL's coach and subtask-conditioned controllers in safetensors
+    (`agents.phrl.bundle` has the layout and the checks)."""
 
     kind = "phrl"
 
     def check(self, manifest: Manifest, files: Mapping[str, bytes]) -> None:
-        raise UnsupportedKindError(
-            "phrl bundles (P-HRL coach + controllers) are not loadable yet: their architecture "
-            "arrives with the P-HRL issue"
-        )
+        self.build(manifest, files)
 
     def build(self, manifest: Manifest, files: Mapping[str, bytes]) -> Team:
-        self.check(manifest, files)
-        raise AssertionError("unreachable")  # pragma: no cover
+        from agents.phrl.bundle import load_team
+
+        return load_team(manifest, files)
 
 
 HANDLERS: dict[str, KindHandler] = {

@@ -79,9 +79,11 @@ def load_tensors(
     return arrays
 
 
-def mlp_tensor_shapes(hidden: Sequence[int], prefix: str = "") -> dict[str, tuple[int, ...]]:
-    """Tensor names and (out, in) shapes of an actor obs (40) -> hidden -> 2."""
-    sizes = [OBS_SIZE, *hidden, N_ACTIONS]
+def mlp_tensor_shapes(
+    hidden: Sequence[int], prefix: str = "", in_size: int = OBS_SIZE
+) -> dict[str, tuple[int, ...]]:
+    """Tensor names and (out, in) shapes of an actor obs (`in_size`, 40) -> hidden -> 2."""
+    sizes = [in_size, *hidden, N_ACTIONS]
     shapes: dict[str, tuple[int, ...]] = {}
     for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
         shapes[f"{prefix}layers.{i}.weight"] = (n_out, n_in)

@@ -11,7 +11,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 console = Console()
-train_app = typer.Typer(help="Train learning teams (MADDPG, MATD3).", no_args_is_help=True)
+train_app = typer.Typer(help="Train learning teams (MADDPG, MATD3, P-HRL).", no_args_is_help=True)
 
 
 class Opponent(enum.StrEnum):
@@ -46,9 +46,14 @@ def _train(
     from agents.marl.algo import AlgoConfig
     from agents.marl.train import TrainConfig, Trainer
 
+    trainer_cls = Trainer
+    if algo == "phrl":  # P-HRL: the coach on a MADDPG learner
+        from agents.phrl.train import PhrlTrainer
+
+        trainer_cls = PhrlTrainer
     try:
         if resume:
-            trainer = Trainer.resume(
+            trainer = trainer_cls.resume(
                 out, steps=steps, opponent=None if opponent is None else opponent.value
             )
         else:
@@ -56,8 +61,11 @@ def _train(
                 raise ValueError(f"{out} is not empty: pass --resume to continue its run")
             cfg = TrainConfig(
                 algo=AlgoConfig(
-                    algo=algo, actor_hidden=actor_hidden, bc_weight=bc_weight, q_filter=q_filter
-                ),  # fmt: skip
+                    algo="maddpg" if algo == "phrl" else algo,
+                    actor_hidden=actor_hidden,
+                    bc_weight=bc_weight,
+                    q_filter=q_filter,
+                ),
                 steps=steps,
                 seed=seed,
                 opponent=(opponent or Opponent.SCRIPTED).value,
@@ -70,7 +78,7 @@ def _train(
                 demo_batch=demo_batch,
                 demo_noise=demo_noise,
             )
-            trainer = Trainer(cfg, out, name=name or out.name)
+            trainer = trainer_cls(cfg, out, name=name or out.name)
     except ValueError as err:
         console.print(f"[red]{err}[/]", soft_wrap=True)
         raise typer.Exit(2) from None
@@ -193,11 +201,17 @@ def _command(algo: str):
                demo_steps=demo_steps, demo_batch=demo_batch, demo_noise=demo_noise)  # fmt: skip
 
     command.__doc__ = f"Train a {algo.upper()} team (three blue robots, rsoccer mode)."
+    if algo == "phrl":
+        command.__doc__ = (
+            "Train a P-HRL team (paper Algorithm 1): the SPPN coach and the subtask-conditioned "
+            "MADDPG controllers of the three blue robots in parallel, rsoccer mode."
+        )
     return command
 
 
 train_app.command("maddpg")(_command("maddpg"))
 train_app.command("matd3")(_command("matd3"))
+train_app.command("phrl")(_command("phrl"))
 
 
 class TableFormat(enum.StrEnum):

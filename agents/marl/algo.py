@@ -185,8 +185,9 @@ class Learner:
         rng: np.random.Generator,
         cond: np.ndarray | None = None,
     ) -> np.ndarray:
-        """(3, 2) actions for (3, 40) observations, plus N(0, noise) exploration, clipped."""
-        x = torch.from_numpy(self._inputs(obs[:, None, :], cond))
+        """(3, 2) actions for (3, 40) observations (and (3, cond_dim) conditions), plus
+        N(0, noise) exploration, clipped."""
+        x = torch.from_numpy(self._inputs(obs[:, None, :], None if cond is None else cond[:, None]))
         out = self.actor(x)[:, 0, :].numpy()
         if noise > 0:
             out = out + rng.normal(0.0, noise, size=out.shape).astype(np.float32)
@@ -314,12 +315,7 @@ class Learner:
             for key, value in getattr(self, name).state_dict().items():
                 tensors[f"{name}.{key}"] = value.detach().clone().contiguous()
         for name in ("actor_opt", "critic_opt"):
-            sd = getattr(self, name).state_dict()
-            meta[name] = {"param_groups": sd["param_groups"], "steps": {}}
-            for idx, slot in sd["state"].items():
-                meta[name]["steps"][str(idx)] = float(slot["step"])
-                for key in ("exp_avg", "exp_avg_sq"):
-                    tensors[f"{name}.{idx}.{key}"] = slot[key].contiguous()
+            meta[name] = save_adam(getattr(self, name), name, tensors)
         return tensors, meta
 
     def load_state(self, tensors: dict[str, torch.Tensor], meta: dict) -> None:
@@ -329,17 +325,33 @@ class Learner:
             sd = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
             module.load_state_dict(sd)
         for name in ("actor_opt", "critic_opt"):
-            saved = meta[name]
-            state = {
-                int(idx): {
-                    "step": torch.tensor(step),
-                    "exp_avg": tensors[f"{name}.{idx}.exp_avg"],
-                    "exp_avg_sq": tensors[f"{name}.{idx}.exp_avg_sq"],
-                }
-                for idx, step in saved["steps"].items()
-            }
-            getattr(self, name).load_state_dict(
-                {"state": state, "param_groups": saved["param_groups"]}
-            )
+            load_adam(getattr(self, name), name, tensors, meta[name])
         self.updates = int(meta["updates"])
         self.generator.set_state(torch.tensor(meta["generator"], dtype=torch.uint8))
+
+
+def save_adam(opt: torch.optim.Adam, name: str, tensors: dict[str, torch.Tensor]) -> dict:
+    """An Adam optimizer's moments into `tensors` (as name.i.exp_avg / exp_avg_sq); returns
+    the JSON-able rest (param groups, step counts)."""
+    sd = opt.state_dict()
+    meta: dict = {"param_groups": sd["param_groups"], "steps": {}}
+    for idx, slot in sd["state"].items():
+        meta["steps"][str(idx)] = float(slot["step"])
+        for key in ("exp_avg", "exp_avg_sq"):
+            tensors[f"{name}.{idx}.{key}"] = slot[key].contiguous()
+    return meta
+
+
+def load_adam(
+    opt: torch.optim.Adam, name: str, tensors: dict[str, torch.Tensor], meta: dict
+) -> None:
+    """Restore what `save_adam` saved."""
+    state = {
+        int(idx): {
+            "step": torch.tensor(step),
+            "exp_avg": tensors[f"{name}.{idx}.exp_avg"],
+            "exp_avg_sq": tensors[f"{name}.{idx}.exp_avg_sq"],
+        }
+        for idx, step in meta["steps"].items()
+    }
+    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})

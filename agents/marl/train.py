@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from agents.base import TeamOpponent
+from agents.base import Team, TeamOpponent
 from agents.export import export_mlp_bundle
 from agents.kinds import MlpTeam
 from agents.marl.algo import AlgoConfig, Learner, noise_std
@@ -36,6 +36,7 @@ from agents.play import Fixture, play_matches
 from agents.registry import make_builtin
 from arena.config import ArenaConfig, Mode
 from arena.env import VsssParallelEnv
+from arena.rewards import RewardTerm
 
 BLUE = ("blue_0", "blue_1", "blue_2")
 OPPONENTS = ("scripted", "random", "still", "mixed")
@@ -129,12 +130,9 @@ def make_opponent(name: str) -> TeamOpponent | MixedOpponent:
     return TeamOpponent(make_builtin(name))
 
 
-def evaluate(
-    learner: Learner, *, matches: int, opponent: str = "scripted", name: str = "learner"
-) -> dict[str, int]:
-    """`matches` 2000-step `match`-mode games against a built-in team, colours alternating,
-    on fixed seeds (so evaluations along a run are comparable)."""
-    team = MlpTeam(name, learner.actor.numpy_layers(), "relu", shared=False)
+def evaluate(team: Team, *, matches: int, opponent: str = "scripted") -> dict[str, int]:
+    """`matches` 2000-step `match`-mode games of `team` against a built-in team, colours
+    alternating, on fixed seeds (so evaluations along a run are comparable)."""
     fixtures = [Fixture(i % 2, 1 - i % 2, 10_000 + i // 2) for i in range(matches)]
     reports = play_matches([team, make_builtin(opponent)], fixtures, cfg=ArenaConfig())
     out = dict.fromkeys(EVAL_FIELDS[2:], 0)
@@ -164,12 +162,13 @@ class Trainer:
         self.progress = progress
         self.rng = np.random.default_rng(cfg.seed)
         self.learner = Learner(cfg.algo, seed=cfg.seed)
-        self.buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps))
+        self.buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps), extra=self.buffer_extras())
         self.demos: ReplayBuffer | None = None
         self.env = VsssParallelEnv(
             cfg=ArenaConfig(mode=Mode.RSOCCER),
             controlled=BLUE,
             opponent=make_opponent(cfg.opponent),
+            reward_terms=self.reward_terms(),
         )
         self.step = 0
         self.episodes = 0
@@ -184,6 +183,66 @@ class Trainer:
     def _stage(self, start: int) -> dict[str, Any]:
         return {"from_step": start, "to_step": self.cfg.steps, "opponent": self.cfg.opponent,
                 "command": self.command(resume=start > 0)}  # fmt: skip
+
+    # --- what a trainer built on this one changes (P-HRL's coach) ---------------------------
+    metric_fields: tuple[str, ...] = METRICS
+
+    @property
+    def method(self) -> str:
+        """The method's name in `vsss train METHOD` and in the bundle's records."""
+        return self.cfg.algo.algo
+
+    def buffer_extras(self) -> dict[str, tuple[int, ...]]:
+        """Per-transition extras stored with each transition (and each demonstration)."""
+        return {}
+
+    def reward_terms(self) -> tuple[RewardTerm, ...] | None:
+        """The env's reward terms (None: rSoccer's)."""
+        return None
+
+    def begin_episode(self, obs: np.ndarray) -> None:
+        """Called with the first observation of each episode (demonstrations included)."""
+
+    def policy(self, obs: np.ndarray, noise: float) -> np.ndarray:
+        """The learner's (3, 2) exploring actions for `obs`."""
+        return self.learner.act(obs, noise=noise, rng=self.rng)
+
+    def extras(self, next_obs: np.ndarray, done: bool, *, demo: bool) -> dict[str, np.ndarray]:
+        """The extras of the transition that just ended in `next_obs` (see buffer_extras)."""
+        return {}
+
+    def update(self, demo: dict[str, Any] | None) -> dict[str, float]:
+        """One learning step."""
+        return self.learner.update(self.buffer.sample(self.cfg.algo.batch_size, self.rng), demo)
+
+    def eval_team(self) -> Team:
+        """The current policy as a team, for the periodic evaluation."""
+        return MlpTeam("learner", self.learner.actor.numpy_layers(), "relu", shared=False)
+
+    def export(self, training: dict[str, Any]) -> None:
+        """Write the bundle of the current policy into `out`."""
+        actors = [self.learner.actor.sequential(k) for k in range(3)]
+        export_mlp_bundle(
+            actors,
+            self.out,
+            name=self.name,
+            version=self.version,
+            author="vsss-league",
+            description=f"{self.method.upper()} team trained with `{self.stages[0]['command']}`",
+            training=training,
+            overwrite=True,
+        )
+
+    def extra_state(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Tensors and JSON-able state beyond the learner's, for checkpoints."""
+        return {}, {}
+
+    def load_extra_state(self, tensors: dict[str, Any], meta: dict[str, Any]) -> None:
+        """Restore what `extra_state` saved."""
+
+    def extra_metrics(self) -> dict[str, float]:
+        """Extra columns of the metrics row (named in metric_fields)."""
+        return {}
 
     # --- records ---------------------------------------------------------------------------
     @property
@@ -204,9 +263,8 @@ class Trainer:
     def checkpoint(self) -> Path:
         """Write the bundle (valid at every checkpoint) and the resumable state."""
         self.records.mkdir(parents=True, exist_ok=True)
-        actors = [self.learner.actor.sequential(k) for k in range(3)]
         training = {
-            "method": self.cfg.algo.algo,
+            "method": self.method,
             "env_steps": self.step,
             "episodes": self.episodes,
             "wall_s": round(self.wall_s, 1),
@@ -221,18 +279,11 @@ class Trainer:
             "demo_noise": self.cfg.demo_noise,
             "seed": self.cfg.seed,
         }
-        export_mlp_bundle(
-            actors,
-            self.out,
-            name=self.name,
-            version=self.version,
-            author="vsss-league",
-            description=f"{self.cfg.algo.algo.upper()} team trained with "
-            f"`{self.stages[0]['command']}`",
-            training=training,
-            overwrite=True,
-        )
+        self.export(training)
         tensors, meta = self.learner.state()
+        more_tensors, more_meta = self.extra_state()
+        tensors |= more_tensors
+        meta |= {"extra": more_meta}
         meta |= {
             "config": self.cfg.to_dict(),
             "step": self.step,
@@ -268,7 +319,7 @@ class Trainer:
                 extra += f" --{flag}" if value is True else (
                     f" --no-{flag}" if value is False else f" --{flag} {value}")  # fmt: skip
         return (
-            f"vsss train {c.algo.algo} --steps {c.steps} --seed {c.seed} --opponent {c.opponent}"
+            f"vsss train {self.method} --steps {c.steps} --seed {c.seed} --opponent {c.opponent}"
             f"{extra} --out {self.out.name}{suffix}"
         )
 
@@ -296,6 +347,7 @@ class Trainer:
             cfg = dataclasses.replace(cfg, opponent=opponent)
         trainer = cls(cfg, Path(out), name=meta["name"], progress=progress)
         trainer.learner.load_state(tensors, meta)
+        trainer.load_extra_state(tensors, meta.get("extra", {}))
         trainer.step, trainer.episodes = int(meta["step"]), int(meta["episodes"])
         if trainer.step > cfg.steps:
             raise ValueError(f"{out} is already at step {trainer.step}, past --steps {cfg.steps}")
@@ -328,9 +380,10 @@ class Trainer:
             if self.step < cfg.warmup_steps:
                 actions = self.rng.uniform(-1.0, 1.0, size=(3, 2)).astype(np.float32)
             else:
-                actions = self.learner.act(obs, noise=noise, rng=self.rng)
+                actions = self.policy(obs, noise)
             next_obs, rewards, done, terminal, goal = self._env_step(actions)
-            self.buffer.add(obs, actions, rewards, next_obs, terminal)
+            extras = self.extras(next_obs, done, demo=False)
+            self.buffer.add(obs, actions, rewards, next_obs, terminal, **extras)
             ep_return += float(rewards.mean())
             self.step += 1
             if done:
@@ -344,9 +397,7 @@ class Trainer:
             learning = self.step >= refill_until and len(self.buffer) >= cfg.algo.batch_size
             if learning and self.step % cfg.update_every == 0:
                 demo = None if self.demos is None else self.demos.sample(cfg.demo_batch, self.rng)
-                self._losses = self.learner.update(
-                    self.buffer.sample(cfg.algo.batch_size, self.rng), demo
-                )
+                self._losses = self.update(demo)
             if self.step % cfg.log_every == 0 or self.step == cfg.steps:
                 now = time.perf_counter()
                 self.wall_s += now - log_clock
@@ -368,24 +419,28 @@ class Trainer:
         cfg = self.cfg
         rng = np.random.default_rng([cfg.seed, 1])
         guide = TeamOpponent(make_builtin("scripted"))
-        buffer = ReplayBuffer(cfg.demo_steps)
+        buffer = ReplayBuffer(cfg.demo_steps, extra=self.buffer_extras())
         while len(buffer) < cfg.demo_steps:
             observations, _ = self.env.reset(seed=int(rng.integers(2**31)))
             guide.reset(int(rng.integers(2**31)))
             obs, done = np.stack([observations[a] for a in BLUE]), False
+            self.begin_episode(obs)
             while not done and len(buffer) < cfg.demo_steps:
                 actions = np.asarray(guide("blue", obs, self.env.match.state), dtype=np.float32)
                 if cfg.demo_noise > 0:
                     actions = actions + rng.normal(0.0, cfg.demo_noise, actions.shape)
                 actions = np.clip(actions, -1.0, 1.0).astype(np.float32)
                 next_obs, rewards, done, terminal, _ = self._env_step(actions)
-                buffer.add(obs, actions, rewards, next_obs, terminal)
+                extras = self.extras(next_obs, done, demo=True)
+                buffer.add(obs, actions, rewards, next_obs, terminal, **extras)
                 obs = next_obs
         return buffer
 
     def _reset(self) -> np.ndarray:
         observations, _ = self.env.reset(seed=int(self.rng.integers(2**31)))
-        return np.stack([observations[a] for a in BLUE])
+        obs = np.stack([observations[a] for a in BLUE])
+        self.begin_episode(obs)
+        return obs
 
     def _env_step(
         self, actions: np.ndarray
@@ -414,8 +469,9 @@ class Trainer:
             "bc_loss": self._losses.get("bc_loss", float("nan")),
             "updates": self.learner.updates,
             "steps_per_s": rate,
+            **self.extra_metrics(),
         }
-        self._append("metrics.csv", METRICS, row)
+        self._append("metrics.csv", self.metric_fields, row)
         if self.progress is not None:
             self.progress(row)
 
@@ -423,7 +479,7 @@ class Trainer:
         if not self.cfg.eval_matches:
             return
         for opponent in EVAL_OPPONENTS:
-            result = evaluate(self.learner, matches=self.cfg.eval_matches, opponent=opponent)
+            result = evaluate(self.eval_team(), matches=self.cfg.eval_matches, opponent=opponent)
             row = {"step": self.step, "opponent": opponent, **result}
             self._append("eval.csv", EVAL_FIELDS, row)
             if self.progress is not None:

@@ -354,9 +354,9 @@ def test_scripted_bad_params() -> None:
         get_handler("scripted").check(manifest("scripted", team="still", params=[1]), {})
 
 
-def test_phrl_is_not_loadable_yet() -> None:
+def test_phrl_without_its_architecture_is_a_clear_error() -> None:
     for call in (get_handler("phrl").check, get_handler("phrl").build):
-        with pytest.raises(UnsupportedKindError, match="phrl bundles .* not loadable yet"):
+        with pytest.raises(ManifestError, match="architecture.hidden must be a list"):
             call(manifest("phrl"), {})
 
 

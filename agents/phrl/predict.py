@@ -1,0 +1,176 @@
+"""The P-HRL coach's zone predictors at play time, without torch: the networks' layout, the
+numpy forward passes of SPPN and NN on a bundle's weights, the RN ablation, and zone labels.
+
+The layout (Eq. 2, section III; see `agents.phrl.sppn` for the torch models and the choices
+the paper leaves open) lives here once, for the torch models, the numpy passes and the bundle
+checks. The numpy passes run in float64 on weights read from safetensors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from arena.config import ArenaConfig
+from arena.observe import OBS_SIZE, POS_NORM_M
+from arena.zones import N_ZONES, ZONES_X, ZONES_Y, zone_index
+
+BALL = slice(0, 4)
+
+
+HOME = slice(4, 25)
+
+
+AWAY = slice(25, 40)
+
+
+HIDDEN = 128
+
+
+KINDS = ("sppn", "nn")
+
+
+# Eq. 2's experts in order (home team, away team, ball) and the part of o each one reads
+EXPERTS = {"home": HOME, "away": AWAY, "ball": BALL}
+
+
+def layer_specs(kind: str) -> dict[str, tuple[tuple[int, ...], bool]]:
+    """Sub-network name -> (layer sizes, ReLU after the last layer) for "sppn" or "nn"."""
+    expert = (HIDDEN, HIDDEN, HIDDEN)
+    if kind == "sppn":
+        specs = {name: ((part.stop - part.start, *expert), True) for name, part in EXPERTS.items()}
+        specs["gate"] = ((OBS_SIZE, HIDDEN, len(EXPERTS)), False)
+    elif kind == "nn":
+        specs = {"expert": ((OBS_SIZE, *expert), True)}
+    else:
+        raise ValueError(f"unknown predictor kind {kind!r}: expected one of {', '.join(KINDS)}")
+    specs["fusion"] = ((HIDDEN, HIDDEN, HIDDEN, N_ZONES), False)
+    return specs
+
+
+def predictor_shapes(kind: str) -> dict[str, tuple[int, ...]]:
+    """Tensor name -> shape of a predictor's state (weights (out, in), as nn.Linear keeps
+    them), for checking a bundle with `agents.nets.load_tensors`."""
+    shapes: dict[str, tuple[int, ...]] = {}
+    for name, (sizes, _) in layer_specs(kind).items():
+        for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            shapes[f"{name}.layers.{i}.weight"] = (n_out, n_in)
+            shapes[f"{name}.layers.{i}.bias"] = (n_out,)
+    return shapes
+
+
+def zone_label(obs_or_ball_xy: np.ndarray, cfg: ArenaConfig) -> np.ndarray:
+    """Zone index of the ball, from observations (..., 40) (normalised positions) or from
+    team-frame ball positions (..., 2) in metres. A D2 label is this applied to the
+    observation T_p steps after the one it is paired with."""
+    arr = np.asarray(obs_or_ball_xy, dtype=np.float64)
+    if arr.shape[-1:] == (OBS_SIZE,):
+        xy = arr[..., 0:2] * POS_NORM_M
+    elif arr.shape[-1:] == (2,):
+        xy = arr
+    else:
+        raise ValueError(f"expected obs (..., {OBS_SIZE}) or ball x, y (..., 2), got {arr.shape}")
+    return zone_index(xy[..., 0], xy[..., 1], cfg)
+
+
+def adjacent_zones(index: int) -> np.ndarray:
+    """The zones around `index` (8-neighbourhood inside the 6 x 6 grid, itself excluded),
+    ascending: 3 for a corner zone, 5 on an edge, 8 inside."""
+    index = int(index)
+    if not 0 <= index < N_ZONES:
+        raise ValueError(f"zone index must be 0..{N_ZONES - 1}, got {index}")
+    col, row = divmod(index, ZONES_Y)
+    out = [
+        c * ZONES_Y + r
+        for c in range(max(col - 1, 0), min(col + 2, ZONES_X))
+        for r in range(max(row - 1, 0), min(row + 2, ZONES_Y))
+        if (c, r) != (col, row)
+    ]
+    return np.array(out, dtype=np.int64)
+
+
+class RandomNearest:
+    """The paper's RN ablation coach: two random zones adjacent to the ball's current zone.
+
+    `ranked` shuffles all the adjacent zones; top-1 is its first entry and top-2 its first
+    two. `probs` puts 1/2 on each of the first two (every zone has at least 3 neighbours);
+    as they tie, a top-1 read from `probs` picks one by index, while `ranked` keeps it random.
+    """
+
+    def __init__(self, cfg: ArenaConfig) -> None:
+        self.cfg = cfg
+
+    def ranked(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The zones adjacent to the ball's zone in one observation (40,), in random order."""
+        obs = np.asarray(obs)
+        if obs.shape != (OBS_SIZE,):
+            raise ValueError(f"expected one observation of shape ({OBS_SIZE},), got {obs.shape}")
+        return rng.permutation(adjacent_zones(int(zone_label(obs, self.cfg))))
+
+    def probs(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Zone distribution (36,) for one observation (40,)."""
+        out = np.zeros(N_ZONES)
+        out[self.ranked(obs, rng)[:2]] = 0.5
+        return out
+
+
+def _check_state(state: dict[str, np.ndarray], kind: str) -> None:
+    """ValueError unless `state` holds exactly the tensors of `kind`, in the right shapes."""
+    expected = predictor_shapes(kind)
+    missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    if missing or extra:
+        raise ValueError(f"{kind} predictor state: missing {missing}, unexpected {extra}")
+    for name, shape in expected.items():
+        if np.shape(state[name]) != shape:
+            raise ValueError(
+                f"{kind} predictor state: {name} must have shape {shape}, "
+                f"got {np.shape(state[name])}"
+            )
+
+
+def _numpy_mlp(state: dict[str, np.ndarray], name: str, kind: str, x: np.ndarray) -> np.ndarray:
+    sizes, relu_out = layer_specs(kind)[name]
+    last = len(sizes) - 2
+    for i in range(last + 1):
+        w = np.asarray(state[f"{name}.layers.{i}.weight"], dtype=np.float64)
+        b = np.asarray(state[f"{name}.layers.{i}.bias"], dtype=np.float64)
+        x = x @ w.T + b
+        if i < last or relu_out:
+            x = np.maximum(x, 0.0)
+    return x
+
+
+def _softmax(x: np.ndarray) -> np.ndarray:
+    e = np.exp(x - x.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
+
+
+def _numpy_input(state: dict[str, np.ndarray], obs: np.ndarray, kind: str) -> np.ndarray:
+    _check_state(state, kind)
+    x = np.asarray(obs, dtype=np.float64)
+    if x.ndim not in (1, 2) or x.shape[-1] != OBS_SIZE:
+        raise ValueError(f"obs must have shape ({OBS_SIZE},) or (B, {OBS_SIZE}), got {x.shape}")
+    return x
+
+
+def numpy_gates(state: dict[str, np.ndarray], obs: np.ndarray, kind: str) -> np.ndarray:
+    """Gating weights in float64: (..., 3) for "sppn" (home, away, ball), ones (..., 1)
+    for "nn"; obs is (40,) or (B, 40)."""
+    x = _numpy_input(state, obs, kind)
+    if kind == "nn":
+        return np.ones((*x.shape[:-1], 1))
+    return _softmax(_numpy_mlp(state, "gate", kind, x))
+
+
+def numpy_probs(state: dict[str, np.ndarray], obs: np.ndarray, kind: str) -> np.ndarray:
+    """Zone probabilities in float64, the torch model's `probs` without torch: obs (40,)
+    -> (36,), (B, 40) -> (B, 36)."""
+    x = _numpy_input(state, obs, kind)
+    if kind == "nn":
+        feats = _numpy_mlp(state, "expert", kind, x)
+    else:
+        g = _softmax(_numpy_mlp(state, "gate", kind, x))
+        feats = sum(
+            g[..., k : k + 1] * _numpy_mlp(state, name, kind, x[..., part])
+            for k, (name, part) in enumerate(EXPERTS.items())
+        )
+    return _softmax(_numpy_mlp(state, "fusion", kind, feats))

@@ -1,0 +1,243 @@
+"""The P-HRL coach's ball-position predictors (SPPN and its NN and RN ablations) and their data.
+
+The coach predicts which of the 36 zones (`arena.zones`, team frame) the ball will be in T_p
+steps later (paper II.C, Eq. 2): pos_z = h(sum_k g(o)_k f_k(o^k)), g = softmax, with o^1, o^2,
+o^3 the home, away and ball parts. Each expert f_k and the fusion net h have three fully
+connected layers of 128 (section III). Ours, as the paper leaves them open: ReLU after every
+expert layer (the gate mixes hidden features); the gate is 40 -> 128 -> 3, ReLU between; h is
+128 -> 128 -> 128 -> 36, ReLU between, ending in logits; nn.Linear's default init, drawn from
+an explicit generator. Bundles run without torch: `numpy_probs` and `numpy_gates` repeat the
+forward pass in float64 on weights read from safetensors.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from agents.phrl.predict import EXPERTS, layer_specs
+from arena.observe import OBS_SIZE
+from arena.zones import N_ZONES
+
+
+class _MLP(nn.Module):
+    """Linear layers with ReLU between them (and after the last one when `relu_out`)."""
+
+    def __init__(
+        self, sizes: tuple[int, ...], *, relu_out: bool, generator: torch.Generator
+    ) -> None:
+        super().__init__()
+        self.relu_out = relu_out
+        self.layers = nn.ModuleList()
+        for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+            # skip_init leaves the global RNG alone; the values are drawn below
+            layer = nn.utils.skip_init(nn.Linear, n_in, n_out)
+            bound = 1.0 / math.sqrt(n_in)  # nn.Linear's default range for weight and bias
+            with torch.no_grad():
+                layer.weight.uniform_(-bound, bound, generator=generator)
+                layer.bias.uniform_(-bound, bound, generator=generator)
+            self.layers.append(layer)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            x = layer(x)
+            if i < last or self.relu_out:
+                x = torch.relu(x)
+        return x
+
+
+class _Predictor(nn.Module):
+    """What both networks share: sub-networks built from `layer_specs`, checks, `probs`."""
+
+    kind: str
+    fusion: _MLP
+
+    def __init__(self, seed: int | torch.Generator = 0) -> None:
+        """Initialise deterministically from a seed or an explicit torch.Generator."""
+        super().__init__()
+        gen = seed if isinstance(seed, torch.Generator) else torch.Generator().manual_seed(seed)
+        for name, (sizes, relu_out) in layer_specs(self.kind).items():
+            self.add_module(name, _MLP(sizes, relu_out=relu_out, generator=gen))
+
+    @staticmethod
+    def _check(obs: torch.Tensor) -> None:
+        if obs.shape[-1:] != (OBS_SIZE,):
+            raise ValueError(f"observations must be (..., {OBS_SIZE}), got {tuple(obs.shape)}")
+
+    def probs(self, obs: torch.Tensor) -> torch.Tensor:
+        """Zone probabilities, (..., 40) -> (..., 36)."""
+        return torch.softmax(self(obs), dim=-1)
+
+
+class SPPN(_Predictor):
+    """Soccer position prediction network: three experts (home, away, ball), a softmax gate
+    over them, and a fusion net giving logits over the 36 zones."""
+
+    kind = "sppn"
+    gate: _MLP
+
+    def gates(self, obs: torch.Tensor) -> torch.Tensor:
+        """Gating weights g(o), shape (..., 3), in the order home, away, ball."""
+        self._check(obs)
+        return torch.softmax(self.gate(obs), dim=-1)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Zone logits, (..., 40) -> (..., 36)."""
+        g = self.gates(obs)
+        feats = [self.get_submodule(name)(obs[..., part]) for name, part in EXPERTS.items()]
+        return self.fusion(sum(g[..., k : k + 1] * f for k, f in enumerate(feats)))
+
+
+class NNPredictor(_Predictor):
+    """The paper's NN ablation: one expert over the whole, unsplit observation, no gate
+    (its weight is fixed at 1), the same fusion net as SPPN."""
+
+    kind = "nn"
+    expert: _MLP
+
+    def gates(self, obs: torch.Tensor) -> torch.Tensor:
+        """The single expert's weight, always 1: shape (..., 1)."""
+        self._check(obs)
+        return obs.new_ones((*obs.shape[:-1], 1))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Zone logits, (..., 40) -> (..., 36)."""
+        self._check(obs)
+        return self.fusion(self.expert(obs))
+
+
+class PredictionBuffer:
+    """Replay buffer D2 of (observation, zone label) pairs, with a held-out split.
+
+    Of the pairs added, every `holdout_every`-th (the 10th, 20th, ... by default) goes to
+    the held-out part and the rest to the training part, so the split depends only on the
+    order of additions. The training part holds `capacity` pairs and the held-out part
+    `max(1, capacity // holdout_every)`; each overwrites its oldest pair when full.
+    """
+
+    def __init__(self, capacity: int, *, holdout_every: int = 10) -> None:
+        if capacity < 1 or holdout_every < 2:
+            raise ValueError("capacity must be >= 1 and holdout_every >= 2")
+        self.holdout_every = holdout_every
+        self.n_added = 0
+        self._train = _Ring(capacity)
+        self._held = _Ring(max(1, capacity // holdout_every))
+
+    def __len__(self) -> int:
+        """Training pairs stored."""
+        return self._train.size
+
+    @property
+    def n_held_out(self) -> int:
+        return self._held.size
+
+    def add(self, obs: np.ndarray, label: int | np.ndarray) -> None:
+        """Store one pair (obs (40,), label) or a batch (obs (B, 40), labels (B,))."""
+        obs = np.asarray(obs, dtype=np.float32)
+        labels = np.asarray(label)
+        if obs.ndim == 1:
+            obs, labels = obs[None], labels.reshape(1)
+        if obs.ndim != 2 or obs.shape[1] != OBS_SIZE or labels.shape != (len(obs),):
+            raise ValueError(
+                f"expected obs (B, {OBS_SIZE}) and labels (B,), got {obs.shape} and {labels.shape}"
+            )
+        if labels.dtype.kind not in "iu" or np.any((labels < 0) | (labels >= N_ZONES)):
+            raise ValueError(f"labels must be integer zone indices 0..{N_ZONES - 1}")
+        order = self.n_added + np.arange(len(obs))
+        held = (order + 1) % self.holdout_every == 0
+        self._train.extend(obs[~held], labels[~held])
+        self._held.extend(obs[held], labels[held])
+        self.n_added += len(obs)
+
+    def sample(self, batch: int, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """`batch` training pairs drawn uniformly with replacement: (obs float32, labels
+        int64) tensors."""
+        if self._train.size == 0:
+            raise ValueError("the buffer holds no training pairs yet")
+        idx = rng.integers(0, self._train.size, size=batch)
+        return torch.from_numpy(self._train.obs[idx]), torch.from_numpy(self._train.labels[idx])
+
+    def held_out(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """All held-out pairs (copies, in slot order)."""
+        n = self._held.size
+        return torch.tensor(self._held.obs[:n]), torch.tensor(self._held.labels[:n])
+
+
+class _Ring:
+    """Preallocated (obs, label) arrays written round-robin."""
+
+    def __init__(self, capacity: int) -> None:
+        self.obs = np.zeros((capacity, OBS_SIZE), dtype=np.float32)
+        self.labels = np.zeros(capacity, dtype=np.int64)
+        self.next = 0
+        self.size = 0
+
+    def extend(self, obs: np.ndarray, labels: np.ndarray) -> None:
+        cap = len(self.labels)
+        n = len(obs)
+        # only the last `cap` of a long batch survive; drop the rest so no slot is written twice
+        skip = max(n - cap, 0)
+        idx = (self.next + skip + np.arange(n - skip)) % cap
+        self.obs[idx] = obs[skip:]
+        self.labels[idx] = labels[skip:]
+        self.next = (self.next + n) % cap
+        self.size = min(self.size + n, cap)
+
+
+def cross_entropy_step(
+    model: nn.Module, optimizer: torch.optim.Optimizer, obs: torch.Tensor, labels: torch.Tensor
+) -> float:
+    """One gradient step on the cross-entropy between the zone logits and the labels;
+    returns the loss before the step."""
+    model.train()
+    loss = F.cross_entropy(model(obs), labels)
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+    return float(loss.item())
+
+
+def topk_accuracy(
+    scores: torch.Tensor | np.ndarray, labels: torch.Tensor | np.ndarray, k: int
+) -> float:
+    """Fraction of rows whose label is among the `k` highest scores (logits or probs)."""
+    scores, labels = torch.as_tensor(scores), torch.as_tensor(labels)
+    if scores.ndim != 2 or labels.shape != scores.shape[:1] or len(labels) == 0:
+        raise ValueError(
+            f"expected scores (B, Z) and labels (B,), B > 0, got "
+            f"{tuple(scores.shape)} and {tuple(labels.shape)}"
+        )
+    if not 1 <= k <= scores.shape[1]:
+        raise ValueError(f"k must be 1..{scores.shape[1]}, got {k}")
+    top = scores.topk(k, dim=1).indices
+    return float((top == labels[:, None]).any(dim=1).double().mean().item())
+
+
+def evaluate_predictor(
+    model: nn.Module, obs: torch.Tensor, labels: torch.Tensor
+) -> dict[str, float]:
+    """Cross-entropy loss and top-1 / top-2 accuracy on (obs, labels), without gradients."""
+    was_training = model.training
+    model.eval()
+    with torch.no_grad():
+        logits = model(obs)
+        loss = float(F.cross_entropy(logits, labels).item())
+    model.train(was_training)
+    return {
+        "loss": loss,
+        "top1": topk_accuracy(logits, labels, 1),
+        "top2": topk_accuracy(logits, labels, 2),
+    }
+
+
+def predictor_state(model: SPPN | NNPredictor) -> dict[str, np.ndarray]:
+    """The weights as a flat name -> float32 array dict (for safetensors.numpy.save_file)."""
+    return {
+        name: t.detach().cpu().numpy().astype(np.float32, copy=True)
+        for name, t in model.state_dict().items()
+    }

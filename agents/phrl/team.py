@@ -1,0 +1,92 @@
+"""A P-HRL team at play time: the coach (possession, subtasks, a zone predictor) and the three
+subtask-conditioned robot controllers, run in numpy from a bundle's weights.
+
+Each step the coach decides from the team's observation (`agents.phrl.coach.Coach`), and
+robot k's controller maps (o_k, g_k) to its two wheel commands. The last decision is kept in
+`coach_state` (subtask per robot, the predicted zone distribution, the targets), so that a
+match loop or a replay can show what the coach decided.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from agents.base import BaseTeam, TeamObservation
+from agents.nets import mlp_forward
+from agents.phrl.coach import EPSILON_M, T_P, Coach, CoachState, Predictor
+from agents.phrl.predict import RandomNearest, numpy_probs
+from arena.config import ArenaConfig
+
+COACHES = ("sppn", "nn", "rn")
+
+
+def make_predictor(
+    coach: str, state: dict[str, np.ndarray] | None, rng: np.random.Generator
+) -> Predictor:
+    """The zone predictor of a coach kind: a trained SPPN or NN (numpy weights), or RN."""
+    if coach == "rn":
+        rn = RandomNearest(ArenaConfig())
+        return lambda row: rn.probs(row, rng)
+    if coach not in COACHES:
+        raise ValueError(f"unknown coach {coach!r}: expected one of {', '.join(COACHES)}")
+    if state is None:
+        raise ValueError(f"a {coach} coach needs its predictor weights")
+    return lambda row: numpy_probs(state, row, coach)
+
+
+class PhrlTeam(BaseTeam):
+    """P-HRL's coach and controllers (see the module docstring)."""
+
+    def __init__(
+        self,
+        name: str,
+        layers: Sequence[tuple[np.ndarray, np.ndarray]],
+        *,
+        coach: str = "sppn",
+        predictor_state: dict[str, np.ndarray] | None = None,
+        activation: str = "relu",
+        epsilon_m: float = EPSILON_M,
+        t_p: int = T_P,
+    ) -> None:
+        self.name = name
+        self.coach_kind = coach
+        self.activation = activation
+        self._layers = [(np.asarray(w, np.float64), np.asarray(b, np.float64)) for w, b in layers]
+        self._predictor_state = predictor_state
+        self._epsilon_m, self._t_p = epsilon_m, t_p
+        self._rng = np.random.default_rng()
+        self.coach = Coach(
+            make_predictor(coach, predictor_state, self._rng), epsilon_m=epsilon_m, t_p=t_p
+        )
+
+    @property
+    def coach_state(self) -> CoachState | None:
+        """The coach's decision at the last step (None before the first)."""
+        return self.coach.state
+
+    def reset(self, seed: int | None = None) -> None:
+        """A new match: the coach forgets its subtask; RN's choices follow `seed`."""
+        self._rng = np.random.default_rng(seed)
+        self.coach = Coach(
+            make_predictor(self.coach_kind, self._predictor_state, self._rng),
+            epsilon_m=self._epsilon_m,
+            t_p=self._t_p,
+        )
+
+    def act(self, observation: TeamObservation) -> np.ndarray:
+        obs = np.asarray(observation.obs, dtype=np.float64)
+        decision = self.coach.step(obs)
+        return controller_actions(self._layers, obs, decision.cond, self.activation)
+
+
+def controller_actions(
+    layers: Sequence[tuple[np.ndarray, np.ndarray]],
+    obs: np.ndarray,
+    cond: np.ndarray,
+    activation: str = "relu",
+) -> np.ndarray:
+    """(3, 2) float32 wheel actions of the three controllers on (o_k, g_k)."""
+    x = np.concatenate([obs, cond], axis=-1).astype(np.float64)[:, None, :]  # (3, 1, in)
+    return mlp_forward(x, layers, activation)[:, 0, :].astype(np.float32)

@@ -1,0 +1,190 @@
+"""Training P-HRL (paper Algorithm 1): the coach's SPPN and the robot controllers in parallel.
+
+`PhrlTrainer` is the MADDPG trainer (`agents.marl.train.Trainer`) with the coach plugged into
+its hooks, so the loop, records, evaluation, checkpoints and resume are the same code:
+
+- Each step the coach decides from the team's observation (`agents.phrl.coach.Coach`, with
+  the live SPPN as its predictor); the controllers act on (o_k, g_k) (Eq. 5).
+- The env's reward gets Eq. 1's subtask reward as an extra term (`SubtaskReward`), so each
+  transition's reward is r + r^g, the target of Eq. 4; D1 (the replay buffer) stores g and
+  the next step's g' with each transition.
+- Every T_p steps of an episode the observation goes to D2 (`PredictionBuffer`), labelled
+  with the zone the ball is in T_p steps later; with every controller update the SPPN takes
+  one cross-entropy step on a D2 minibatch. Every tenth pair is held out; the metrics record
+  the SPPN's loss and top-1 / top-2 accuracy on them.
+
+What is not in a checkpoint, as for the controllers' replay buffer: D2 (refilled after a
+resume). The SPPN's weights and its Adam state are.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from agents.base import Team
+from agents.marl.algo import load_adam, save_adam
+from agents.marl.train import METRICS, ProgressCallback, TrainConfig, Trainer
+from agents.phrl.bundle import export_phrl_bundle
+from agents.phrl.coach import COND_DIM, EPSILON_M, T_P, Coach, CoachState, SubtaskReward
+from agents.phrl.predict import zone_label
+from agents.phrl.sppn import SPPN, PredictionBuffer, cross_entropy_step, evaluate_predictor
+from agents.phrl.sppn import predictor_state as sppn_state
+from agents.phrl.team import PhrlTeam
+from arena.config import ArenaConfig
+from arena.rewards import DEFAULT_TERMS, RewardTerm
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class PhrlConfig:
+    """The coach's settings; the paper's where it gives them (T_p, the zones, the SPPN's size)."""
+
+    t_p: int = T_P
+    epsilon_m: float = EPSILON_M
+    subtask_weight: float = 1.0  # Eq. 4 adds r^g to r unweighted
+    sppn_lr: float = 1e-3  # ours: the paper gives none for the SPPN
+    sppn_batch: int = 256  # ours
+    d2_capacity: int = 200_000
+
+    def __post_init__(self) -> None:
+        if self.t_p < 1 or not self.epsilon_m > 0 or self.sppn_batch < 1 or self.d2_capacity < 1:
+            raise ValueError("t_p, epsilon_m, sppn_batch and d2_capacity must be positive")
+        if self.subtask_weight < 0 or not self.sppn_lr > 0:
+            raise ValueError("subtask_weight must not be negative and sppn_lr must be positive")
+
+
+class PhrlTrainer(Trainer):
+    """Algorithm 1 on the MADDPG trainer's loop (see the module docstring)."""
+
+    metric_fields = (*METRICS, "sppn_loss", "sppn_top1", "sppn_top2", "d2_pairs")
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        out: Path,
+        *,
+        name: str,
+        progress: ProgressCallback | None = None,
+        phrl: PhrlConfig | None = None,
+    ) -> None:
+        if cfg.algo.algo != "maddpg":
+            raise ValueError("P-HRL's controllers are MADDPG (paper II.D)")
+        cfg = dataclasses.replace(cfg, algo=dataclasses.replace(cfg.algo, cond_dim=COND_DIM))
+        self.phrl = phrl or PhrlConfig()
+        self.subtask_term = SubtaskReward(team="blue", weight=self.phrl.subtask_weight)
+        self.sppn = SPPN(seed=cfg.seed)
+        self.sppn_opt = torch.optim.Adam(self.sppn.parameters(), lr=self.phrl.sppn_lr)
+        self.d2 = PredictionBuffer(self.phrl.d2_capacity)
+        self.arena = ArenaConfig()
+        self.coach = self._coach()
+        self.decision: CoachState | None = None
+        self._sppn_loss = float("nan")
+        self._episode_t = 0
+        self._pending: np.ndarray | None = None  # the last D2 observation awaiting its label
+        super().__init__(cfg, out, name=name, progress=progress)
+
+    def _coach(self) -> Coach:
+        return Coach(self._predict, epsilon_m=self.phrl.epsilon_m, t_p=self.phrl.t_p,
+                     cfg=self.arena)  # fmt: skip
+
+    @torch.no_grad()
+    def _predict(self, row: np.ndarray) -> np.ndarray:
+        x = torch.from_numpy(np.asarray(row, dtype=np.float32)[None])
+        return self.sppn.probs(x)[0].double().numpy()
+
+    # --- the hooks ---------------------------------------------------------------------------
+    @property
+    def method(self) -> str:
+        return "phrl"
+
+    def buffer_extras(self) -> dict[str, tuple[int, ...]]:
+        return {"cond": (3, COND_DIM), "next_cond": (3, COND_DIM)}
+
+    def reward_terms(self) -> tuple[RewardTerm, ...]:
+        return (*DEFAULT_TERMS, self.subtask_term)
+
+    def begin_episode(self, obs: np.ndarray) -> None:
+        self.coach.reset()
+        self._decide(obs)
+        self._episode_t = 0
+        self._pending = np.array(obs[0], dtype=np.float32)
+
+    def _decide(self, obs: np.ndarray) -> CoachState:
+        self.decision = self.coach.step(obs)
+        self.subtask_term.targets = self.decision.targets  # r^g of the coming step
+        return self.decision
+
+    def policy(self, obs: np.ndarray, noise: float) -> np.ndarray:
+        assert self.decision is not None
+        return self.learner.act(obs, noise=noise, rng=self.rng, cond=self.decision.cond)
+
+    def extras(self, next_obs: np.ndarray, done: bool, *, demo: bool) -> dict[str, np.ndarray]:
+        assert self.decision is not None
+        cond = self.decision.cond
+        nxt = self._decide(next_obs)
+        self._episode_t += 1
+        if not demo and self._episode_t % self.phrl.t_p == 0:
+            if self._pending is not None:  # label: the ball's zone T_p steps after it
+                self.d2.add(self._pending, int(zone_label(next_obs[0], self.arena)))
+            self._pending = np.array(next_obs[0], dtype=np.float32)
+        return {"cond": cond, "next_cond": nxt.cond}
+
+    def update(self, demo: dict[str, Any] | None) -> dict[str, float]:
+        losses = super().update(demo)
+        if len(self.d2) >= self.phrl.sppn_batch:
+            obs, labels = self.d2.sample(self.phrl.sppn_batch, self.rng)
+            self._sppn_loss = cross_entropy_step(self.sppn, self.sppn_opt, obs, labels)
+        return losses
+
+    def extra_metrics(self) -> dict[str, float]:
+        nan = float("nan")
+        out = {"sppn_loss": self._sppn_loss, "sppn_top1": nan, "sppn_top2": nan,
+               "d2_pairs": len(self.d2) + self.d2.n_held_out}  # fmt: skip
+        if self.d2.n_held_out:
+            held = evaluate_predictor(self.sppn, *self.d2.held_out())
+            out |= {"sppn_top1": held["top1"], "sppn_top2": held["top2"]}
+        return out
+
+    def eval_team(self) -> Team:
+        return PhrlTeam("learner", self.learner.actor.numpy_layers(), coach="sppn",
+                        predictor_state=sppn_state(self.sppn), epsilon_m=self.phrl.epsilon_m,
+                        t_p=self.phrl.t_p)  # fmt: skip
+
+    def export(self, training: dict[str, Any]) -> None:
+        training = {**training, "coach": "sppn", **dataclasses.asdict(self.phrl)}
+        export_phrl_bundle(
+            self.out,
+            self.learner.actor.numpy_layers(),
+            coach="sppn",
+            predictor_state=sppn_state(self.sppn),
+            name=self.name,
+            version=self.version,
+            description=f"P-HRL team (SPPN coach) trained with `{self.stages[0]['command']}`",
+            training=training,
+            epsilon_m=self.phrl.epsilon_m,
+            t_p=self.phrl.t_p,
+            overwrite=True,
+        )
+
+    def extra_state(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        tensors = {f"sppn.{k}": v.detach().clone().contiguous()
+                   for k, v in self.sppn.state_dict().items()}  # fmt: skip
+        meta = {"phrl": dataclasses.asdict(self.phrl),
+                "sppn_opt": save_adam(self.sppn_opt, "sppn_opt", tensors)}  # fmt: skip
+        return tensors, meta
+
+    def load_extra_state(self, tensors: dict[str, Any], meta: dict[str, Any]) -> None:
+        if "phrl" not in meta:
+            raise ValueError("this run's state holds no P-HRL coach: resume it with its method")
+        self.phrl = PhrlConfig(**meta["phrl"])
+        self.subtask_term.weight = self.phrl.subtask_weight
+        self.sppn.load_state_dict(
+            {k[len("sppn.") :]: v for k, v in tensors.items() if k.startswith("sppn.")}
+        )
+        self.sppn_opt = torch.optim.Adam(self.sppn.parameters(), lr=self.phrl.sppn_lr)
+        load_adam(self.sppn_opt, "sppn_opt", tensors, meta["sppn_opt"])
+        self.coach = self._coach()
