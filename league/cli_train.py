@@ -214,6 +214,58 @@ train_app.command("matd3")(_command("matd3"))
 train_app.command("phrl")(_command("phrl"))
 
 
+class CoachKind(enum.StrEnum):
+    SPPN = "sppn"
+    NN = "nn"
+    RN = "rn"
+
+
+@train_app.command("phrl-adapt")
+def phrl_adapt(
+    source: Annotated[Path, typer.Option("--from", help="the P-HRL bundle to start from")],
+    opponent: Annotated[
+        str, typer.Option(help="opponent(s) to adapt to: comma-separated agents or bundles")
+    ],
+    matches: Annotated[int, typer.Option(help="matches of 2000 steps to learn from")] = 10,
+    out: Annotated[Path | None, typer.Option(help="bundle to write (default FROM-adapted)")] = (
+        None
+    ),
+    coach: Annotated[
+        CoachKind | None,
+        typer.Option(
+            help="coach kind (default the source's; nn and rn are the paper's ablations)"
+        ),  # fmt: skip
+    ] = None,
+    epochs: Annotated[int, typer.Option(help="passes over the collected pairs")] = 30,
+    seed: Annotated[int, typer.Option(help="seed of the matches and the training")] = 0,
+    name: Annotated[str | None, typer.Option(help="bundle name (default: --out's)")] = None,
+) -> None:
+    """Train only the coach of a P-HRL team, its controllers frozen (the paper's RQ2): play
+    MATCHES games against the opponent, then fit the coach's zone predictor to them."""
+    from agents.manifest import BundleError
+    from agents.phrl.adapt import AdaptConfig, adapt_coach
+
+    target = out or source.with_name(f"{source.name}-adapted")
+    opponents = [o.strip() for o in opponent.split(",") if o.strip()]
+    try:
+        if target.exists() and any(target.iterdir()):
+            raise ValueError(f"{target} is not empty: choose another --out")
+        path, record = adapt_coach(
+            source, target, opponents=opponents, matches=matches,
+            coach=None if coach is None else coach.value, name=name,
+            adapt=AdaptConfig(epochs=epochs, seed=seed),
+        )  # fmt: skip
+    except (ValueError, BundleError, OSError) as err:
+        console.print(str(err), style="red", soft_wrap=True, markup=False)
+        raise typer.Exit(2) from None
+    held = ""
+    if "after_top1" in record:
+        held = (f", held-out top-1 {record['before_top1']:.2f} -> {record['after_top1']:.2f}, "
+                f"top-2 {record['before_top2']:.2f} -> {record['after_top2']:.2f}")  # fmt: skip
+    console.print(f"bundle written: {path} ({record['coach']} coach, {matches} matches{held})",
+                  soft_wrap=True, markup=False)  # fmt: skip
+
+
 class TableFormat(enum.StrEnum):
     MARKDOWN = "markdown"
     CSV = "csv"

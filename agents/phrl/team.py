@@ -62,6 +62,16 @@ class PhrlTeam(BaseTeam):
         )
 
     @property
+    def layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The controllers' batched (W^T, b) layers, float64."""
+        return self._layers
+
+    @property
+    def predictor_state(self) -> dict[str, np.ndarray] | None:
+        """The zone predictor's weights (None for RN)."""
+        return self._predictor_state
+
+    @property
     def coach_state(self) -> CoachState | None:
         """The coach's decision at the last step (None before the first)."""
         return self.coach.state

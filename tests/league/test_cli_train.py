@@ -75,3 +75,24 @@ def test_the_matchup_table_counts_both_colours_with_intervals():
     assert table.loc["b", "win_low"] < 0.5 < table.loc["b", "win_high"]
     with pytest.raises(ValueError, match="no finished games"):
         matchup_table(games, "z")
+
+
+@pytest.mark.slow
+def test_train_phrl_then_adapt_its_coach(league_env, tmp_path):
+    out = tmp_path / "phrl"
+    args = ["--steps", "400", "--warmup", "300", "--eval-every", "0", "--out", str(out)]
+    result = vsss("train", "phrl", *args, "--opponent", "random")
+    assert result.exit_code == 0, result.output
+    assert validate_bundle(out).manifest.kind == "phrl"
+    adapted = tmp_path / "phrl-nn"
+    flags = ["--matches", "1", "--coach", "nn", "--epochs", "1", "--out", str(adapted)]
+    result = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "scripted", *flags)
+    assert result.exit_code == 0, result.output
+    assert "nn coach, 1 matches, held-out top-1" in result.output
+    assert validate_bundle(adapted).manifest.architecture["coach"] == "nn"
+    again = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "scripted",
+                 "--out", str(adapted))  # fmt: skip
+    assert again.exit_code == 2 and "is not empty" in again.output
+    bad = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "nobody",
+               "--out", str(tmp_path / "z"))  # fmt: skip
+    assert bad.exit_code == 2 and "neither a built-in team" in bad.output

@@ -1,0 +1,66 @@
+"""Coach-only training: the collected pairs, frozen controllers, and the ablation coaches."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.bundle import load_bundle, validate_bundle
+from agents.marl.algo import AlgoConfig, Learner
+from agents.phrl.adapt import AdaptConfig, adapt_coach, collect_pairs
+from agents.phrl.bundle import export_phrl_bundle
+from agents.phrl.coach import COND_DIM
+from agents.phrl.predict import zone_label
+from agents.phrl.sppn import SPPN, predictor_state
+from arena.config import ArenaConfig
+
+SHORT = ArenaConfig(match_steps=300)
+
+
+@pytest.fixture
+def phrl_bundle(tmp_path):
+    layers = Learner(AlgoConfig(hidden=16, cond_dim=COND_DIM), seed=2).actor.numpy_layers()
+    return export_phrl_bundle(tmp_path / "src", layers, coach="sppn",
+                              predictor_state=predictor_state(SPPN(4)), name="src",
+                              version="1.0.0", description="test")  # fmt: skip
+
+
+def test_pairs_are_every_t_p_steps_labelled_with_the_next_ball_zone(phrl_bundle):
+    data = collect_pairs(phrl_bundle, ["random"], 2, cfg=SHORT)
+    # 300 steps: observations at steps 0, 30, ..., 300, i.e. 10 labelled pairs per match
+    # (fewer only if a goal cut a window)
+    total = len(data) + data.n_held_out
+    assert 14 <= total <= 20 and data.n_held_out == total // 10
+    obs, labels = data.sample(64, np.random.default_rng(0))
+    assert obs.shape == (64, 40) and int(labels.min()) >= 0 and int(labels.max()) < 36
+    # the stored observations are real ones: not all the ball in one zone
+    assert len(np.unique(zone_label(obs.numpy(), SHORT))) > 1
+
+
+@pytest.mark.parametrize("coach", ["sppn", "nn", "rn"])
+def test_a_coach_trains_on_frozen_controllers(phrl_bundle, tmp_path, coach):
+    out, record = adapt_coach(phrl_bundle, tmp_path / coach, opponents=["random", "still"],
+                              matches=2, coach=coach, adapt=AdaptConfig(epochs=3),
+                              cfg=SHORT)  # fmt: skip
+    new, old = validate_bundle(out), load_bundle(phrl_bundle)
+    assert new.manifest.architecture["coach"] == coach
+    assert new.files["controller.safetensors"] == old.files["controller.safetensors"]
+    assert new.manifest.training["from_sha256"] == old.sha256
+    if coach == "rn":
+        assert "coach.safetensors" not in new.files and "pairs" not in record
+    else:
+        assert record["pairs"] > 0 and 0 <= record["after_top1"] <= record["after_top2"] <= 1
+        assert new.files["coach.safetensors"] != old.files["coach.safetensors"]
+
+
+def test_adapting_needs_a_phrl_bundle_and_a_known_coach(phrl_bundle, tmp_path):
+    from agents.registry import shipped_bundles
+
+    mlp = next(p for p in shipped_bundles() if p.name.startswith("maddpg"))
+    with pytest.raises(ValueError, match="is a mlp bundle, not a P-HRL"):
+        adapt_coach(mlp, tmp_path / "x", opponents=["random"], matches=1)
+    with pytest.raises(ValueError, match="unknown coach 'oracle'"):
+        adapt_coach(phrl_bundle, tmp_path / "y", opponents=["random"], matches=1,
+                    coach="oracle")  # fmt: skip
+    with pytest.raises(ValueError, match="at least one match"):
+        collect_pairs(phrl_bundle, ["random"], 0)
