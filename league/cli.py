@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from arena.config import ArenaConfig, Mode
+from league.cli_experiment import experiment_app
 from league.cli_league import leaderboard_command, report_app, tournament_app
 from league.cli_replay import replay_command
 from league.cli_train import evaluate_command, train_app
@@ -31,6 +32,7 @@ app.add_typer(tournament_app, name="tournament")
 app.add_typer(report_app, name="report")
 app.command("leaderboard")(leaderboard_command)
 app.add_typer(train_app, name="train")
+app.add_typer(experiment_app, name="experiment")
 app.command("evaluate")(evaluate_command)
 app.command("replay")(replay_command)
 app.add_typer(users_app, name="users")

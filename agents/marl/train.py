@@ -33,7 +33,7 @@ from agents.kinds import MlpTeam
 from agents.marl.algo import AlgoConfig, Learner, noise_std
 from agents.marl.buffer import ReplayBuffer
 from agents.play import Fixture, play_matches
-from agents.registry import make_builtin
+from agents.registry import make_builtin, make_team
 from arena.config import ArenaConfig, Mode
 from arena.env import VsssParallelEnv
 from arena.rewards import RewardTerm
@@ -71,8 +71,11 @@ class TrainConfig:
     demo_noise: float = 0.1  # Gaussian noise on the demonstrated wheel commands
 
     def __post_init__(self) -> None:
-        if self.opponent not in OPPONENTS:
-            raise ValueError(f"unknown opponent {self.opponent!r}: expected one of {OPPONENTS}")
+        if self.opponent not in OPPONENTS and not Path(self.opponent).exists():
+            raise ValueError(
+                f"unknown opponent {self.opponent!r}: expected one of {', '.join(OPPONENTS)} "
+                "or a bundle path"
+            )
         for name in ("steps", "update_every", "buffer_size", "log_every", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1")
@@ -124,10 +127,13 @@ class MixedOpponent:
 
 
 def make_opponent(name: str) -> TeamOpponent | MixedOpponent:
-    """The training opponent by name: a built-in team, or "mixed" (scripted or random)."""
+    """The training opponent by name: a built-in team, "mixed" (scripted or random), or a
+    bundle path (fine-tuning against a learned team)."""
     if name == "mixed":
         return MixedOpponent()
-    return TeamOpponent(make_builtin(name))
+    if name in OPPONENTS:
+        return TeamOpponent(make_builtin(name))
+    return TeamOpponent(make_team(name))
 
 
 def evaluate(team: Team, *, matches: int, opponent: str = "scripted") -> dict[str, int]:

@@ -167,6 +167,16 @@ class PredictionBuffer:
         n = self._held.size
         return torch.tensor(self._held.obs[:n]), torch.tensor(self._held.labels[:n])
 
+    def training(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """All training pairs (copies, in slot order)."""
+        n = self._train.size
+        return torch.tensor(self._train.obs[:n]), torch.tensor(self._train.labels[:n])
+
+    def all_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every pair stored, training and held-out together, as numpy arrays."""
+        obs, labels = zip(self.training(), self.held_out(), strict=True)
+        return torch.cat(obs).numpy(), torch.cat(labels).numpy()
+
 
 class _Ring:
     """Preallocated (obs, label) arrays written round-robin."""

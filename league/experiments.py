@@ -1,0 +1,183 @@
+"""The paper's experiments on our arena (`vsss experiment paper`), as league tournaments.
+
+Each comparison is a gauntlet tournament recorded in the league database (colour-swapped
+pairs of 2000-step `match`-mode games), read back through `league.queries` and summarised by
+`analytics`: W/D/L with Wilson intervals, per-match means with bootstrap intervals.
+
+- RQ1: P-HRL against MATD3: W/D/L, goals, possession, passes, interceptions.
+- RQ2: adaptation to a new opponent, MADDPG: P-HRL trains only its coach
+  (`agents.phrl.adapt`) and MATD3 its whole network (its training run resumed against the
+  MADDPG bundle, a match's length of env steps per match), checkpoints after 0, 5 and 10
+  matches, each evaluated over `matches` games: the goal-difference distribution.
+- RQ3 (Table II): the SPPN, NN and RN coaches on the same controllers against MATD3: score
+  and the coach's top-1 / top-2 accuracy on the zone the ball is in T_p steps later,
+  measured on a separate set of matches against MATD3 (one pass of `collect_pairs` per coach).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analytics.kpis import bootstrap_mean
+from analytics.matchups import matchup_table
+from analytics.stats import wilson_interval
+
+BUNDLES = Path(__file__).resolve().parent.parent / "agents" / "bundles"
+RQ2_CHECKPOINTS = (0, 5, 10)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class PaperSetup:
+    """Which bundles play which part, and how many matches."""
+
+    phrl: Path = BUNDLES / "phrl-v1"
+    phrl_nn: Path = BUNDLES / "phrl-nn-v1"
+    phrl_rn: Path = BUNDLES / "phrl-rn-v1"
+    matd3: Path = BUNDLES / "matd3-v1"
+    maddpg: Path = BUNDLES / "maddpg-v1"
+    matches: int = 50
+    seed: int = 1
+    workers: int | None = None
+    match_steps: int | None = None  # None: the mode's 2000
+
+    @property
+    def arena(self):
+        from arena.config import ArenaConfig
+
+        return ArenaConfig(match_steps=self.match_steps)
+
+
+@dataclasses.dataclass(slots=True)
+class Gauntlet:
+    """One agent's games against one opponent, from the league database."""
+
+    label: str
+    opponent: str
+    table: pd.Series  # analytics.matchups.matchup_table's row
+    kpis: pd.DataFrame  # team KPI rows of the agent, one per match
+    opponent_kpis: pd.DataFrame
+    goal_diff: np.ndarray  # per match, the agent's goals minus the opponent's
+
+
+def gauntlet(agent: Path | str, opponent: Path | str, setup: PaperSetup, name: str) -> Gauntlet:
+    """Play and record `setup.matches` games of `agent` against `opponent`."""
+    from league.cli_league import _open, create_tournament_from_refs, run_tournament
+    from league.models import Agent, TournamentEntry
+    from league.queries import games_frame, team_kpi_frame
+
+    tid, _ = create_tournament_from_refs(
+        [str(agent), str(opponent)], name=name, format="gauntlet",
+        matches_per_pair=setup.matches, seed=setup.seed, match_steps=setup.match_steps,
+    )  # fmt: skip
+    run_tournament(tid, workers=setup.workers, show_progress=False)
+    db = _open()
+    try:
+        with db.session() as session:
+            labels = {}
+            for seat in (0, 1):
+                entry = session.query(TournamentEntry).filter_by(tournament_id=tid, seat=seat)
+                labels[seat] = session.get(Agent, entry.one().agent_id).label
+            games = games_frame(session, tournament_id=tid)
+            kpis = team_kpi_frame(session, tournament_id=tid)
+    finally:
+        db.dispose()
+    me, them = labels[0], labels[1]
+    table = matchup_table(games, me).set_index("opponent").loc[them]
+    blue = games["blue"] == me
+    diff = np.where(blue, games["goals_blue"] - games["goals_yellow"],
+                    games["goals_yellow"] - games["goals_blue"])  # fmt: skip
+    return Gauntlet(me, them, table, kpis[kpis["agent"] == me], kpis[kpis["agent"] == them],
+                    diff.astype(np.float64))  # fmt: skip
+
+
+def mean_ci(values: np.ndarray | pd.Series, seed: int = 0) -> tuple[float, float, float]:
+    """Mean with its 95 % bootstrap interval."""
+    return bootstrap_mean(np.asarray(values, dtype=np.float64), rng=np.random.default_rng(seed))
+
+
+def rq1(setup: PaperSetup) -> Gauntlet:
+    return gauntlet(setup.phrl, setup.matd3, setup, "paper RQ1: P-HRL vs MATD3")
+
+
+def rq2(setup: PaperSetup, workdir: Path) -> dict[str, dict[int, Gauntlet]]:
+    """Both methods' checkpoints after 0, 5 and 10 matches against MADDPG, each evaluated."""
+    from agents.marl.train import Trainer
+    from agents.phrl.adapt import AdaptConfig, adapt_coach
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    out: dict[str, dict[int, Gauntlet]] = {"P-HRL (coach adapted)": {},
+                                            "MATD3 (fine-tuned)": {}}  # fmt: skip
+    run = workdir / "matd3-finetune"
+    shutil.rmtree(run, ignore_errors=True)
+    shutil.copytree(setup.matd3, run)
+    start = Trainer.resume(run).step
+    for n in RQ2_CHECKPOINTS:
+        phrl = setup.phrl
+        matd3 = setup.matd3
+        if n:
+            phrl, _ = adapt_coach(
+                setup.phrl, workdir / f"phrl-adapted-{n}", opponents=[str(setup.maddpg)],
+                matches=n, name=f"phrl-adapted-{n}", adapt=AdaptConfig(seed=setup.seed),
+                cfg=setup.arena,
+            )  # fmt: skip
+            per_match = setup.arena.steps_per_match
+            trainer = Trainer.resume(run, steps=start + n * per_match,
+                                     opponent=str(setup.maddpg))  # fmt: skip
+            trainer.run()
+            matd3 = workdir / f"matd3-finetuned-{n}"
+            shutil.rmtree(matd3, ignore_errors=True)
+            shutil.copytree(run, matd3, ignore=shutil.ignore_patterns("state.*"))
+            _rename(matd3, f"matd3-finetuned-{n}")
+        for method, bundle in (("P-HRL (coach adapted)", phrl), ("MATD3 (fine-tuned)", matd3)):
+            title = f"paper RQ2: {method.split()[0]} after {n} matches"
+            out[method][n] = gauntlet(bundle, setup.maddpg, setup, title)
+    return out
+
+
+def _rename(bundle: Path, name: str) -> None:
+    """Give a copied bundle its own name, so the league keeps it apart from its source."""
+    toml = bundle / "agent.toml"
+    lines = toml.read_text().splitlines()
+    lines = [f'name = "{name}"' if ln.startswith("name = ") else ln for ln in lines]
+    toml.write_text("\n".join(lines) + "\n")
+
+
+def rq3(setup: PaperSetup) -> dict[str, dict[str, Any]]:
+    """Table II: each coach's games against MATD3 and its prediction accuracy."""
+    from agents.phrl.adapt import collect_pairs
+    from agents.phrl.predict import RandomNearest, numpy_probs
+    from agents.registry import make_team
+    from arena.config import ArenaConfig
+
+    out = {}
+    for coach, bundle in (("SPPN", setup.phrl), ("NN", setup.phrl_nn), ("RN", setup.phrl_rn)):
+        games = gauntlet(bundle, setup.matd3, setup, f"paper RQ3: {coach} coach vs MATD3")
+        data = collect_pairs(bundle, [str(setup.matd3)], setup.matches, seed=setup.seed + 7,
+                             cfg=setup.arena)  # fmt: skip
+        obs, labels = data.all_pairs()
+        team = make_team(bundle)
+        if coach == "RN":
+            rn, rng = RandomNearest(ArenaConfig()), np.random.default_rng(setup.seed)
+            ranked = np.stack([rn.ranked(o, rng)[:2] for o in obs])
+        else:
+            probs = numpy_probs(team.predictor_state, obs, coach.lower())
+            ranked = np.argsort(-probs, axis=1)[:, :2]
+        top1 = ranked[:, 0] == labels
+        top2 = (ranked == labels[:, None]).any(axis=1)
+        out[coach] = {"games": games, "top1": top1, "top2": top2, "pairs": len(labels)}
+    return out
+
+
+def wdl_cells(table: pd.Series) -> str:
+    n = int(table["wins"] + table["draws"] + table["losses"])
+    cells = []
+    for key in ("wins", "draws", "losses"):
+        lo, hi = wilson_interval(float(table[key]), n)
+        cells.append(f"{int(table[key])} ({table[key] / n:.0%} [{lo:.0%}, {hi:.0%}])")
+    return " / ".join(cells)
