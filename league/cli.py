@@ -104,7 +104,7 @@ def match_command(
             console.print(f"[red]cannot load {side} team {spec!r}:[/] {err}")
             raise typer.Exit(2) from None
     cfg = ArenaConfig(mode=mode, match_steps=steps)
-    on_step = _live_viewer(rerun, cfg, f"{blue}-vs-{yellow}-{seed}") if rerun else None
+    on_step = _live_viewer(rerun, cfg, f"{blue}-vs-{yellow}-{seed}", teams) if rerun else None
     try:
         report = play_match(
             teams["blue"],
@@ -133,8 +133,19 @@ def match_command(
     console.print(table)
 
 
-def _live_viewer(target: str, cfg: ArenaConfig, recording_id: str):
-    """An on_step hook that logs every step of the match to a Rerun recording."""
+def coach_view(teams: dict) -> dict:
+    """{side: {"subtasks", "zones"}} for the teams that expose a coach's last decision."""
+    out = {}
+    for side, team in teams.items():
+        state = getattr(team, "coach_state", None)
+        if state is not None:
+            out[side] = {"subtasks": state.subtasks, "zones": state.zone_probs}
+    return out
+
+
+def _live_viewer(target: str, cfg: ArenaConfig, recording_id: str, teams: dict | None = None):
+    """An on_step hook that logs every step of the match to a Rerun recording, with the
+    coach's decisions of a team that has one (P-HRL's `coach_state`)."""
     from arena.replay import ReplayLogger, open_recording
 
     try:
@@ -153,6 +164,7 @@ def _live_viewer(target: str, cfg: ArenaConfig, recording_id: str):
             robots=state.robots[:, :3],
             score=state.score,
             events=result.events,
+            coach=coach_view(teams or {}),
         )
 
     on_step.recording = recording

@@ -56,10 +56,8 @@ class PhrlTeam(BaseTeam):
         self._layers = [(np.asarray(w, np.float64), np.asarray(b, np.float64)) for w, b in layers]
         self._predictor_state = predictor_state
         self._epsilon_m, self._t_p = epsilon_m, t_p
-        self._rng = np.random.default_rng()
-        self.coach = Coach(
-            make_predictor(coach, predictor_state, self._rng), epsilon_m=epsilon_m, t_p=t_p
-        )
+        self._batch: list[Coach] = []
+        self.coach = self._new_coach(None)
 
     @property
     def layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -73,22 +71,49 @@ class PhrlTeam(BaseTeam):
 
     @property
     def coach_state(self) -> CoachState | None:
-        """The coach's decision at the last step (None before the first)."""
+        """The coach's decision at the last step (None before the first); in lockstep play,
+        that of the batch's first match (`coach_states` has them all)."""
+        if self._batch:
+            return self._batch[0].state
         return self.coach.state
+
+    @property
+    def coach_states(self) -> list[CoachState | None]:
+        """Each lockstep match's last decision (one entry, `coach_state`, outside a batch)."""
+        return [c.state for c in self._batch] if self._batch else [self.coach.state]
+
+    def _new_coach(self, seed: int | None) -> Coach:
+        rng = np.random.default_rng(seed)
+        predictor = make_predictor(self.coach_kind, self._predictor_state, rng)
+        return Coach(predictor, epsilon_m=self._epsilon_m, t_p=self._t_p)
 
     def reset(self, seed: int | None = None) -> None:
         """A new match: the coach forgets its subtask; RN's choices follow `seed`."""
-        self._rng = np.random.default_rng(seed)
-        self.coach = Coach(
-            make_predictor(self.coach_kind, self._predictor_state, self._rng),
-            epsilon_m=self._epsilon_m,
-            t_p=self._t_p,
-        )
+        self.coach = self._new_coach(seed)
+        self._batch = []
 
     def act(self, observation: TeamObservation) -> np.ndarray:
         obs = np.asarray(observation.obs, dtype=np.float64)
         decision = self.coach.step(obs)
         return controller_actions(self._layers, obs, decision.cond, self.activation)
+
+    def reset_batch(self, seeds: Sequence[int | None]) -> None:
+        """One coach per lockstep match; the controllers run once for the whole batch."""
+        self._batch = [self._new_coach(seed) for seed in seeds]
+
+    def act_batch(self, observations: Sequence[TeamObservation]) -> np.ndarray:
+        if len(observations) != len(self._batch):
+            raise RuntimeError(
+                f"act_batch got {len(observations)} observations: call reset_batch with one "
+                "seed per match first"
+            )
+        if not observations:
+            return np.zeros((0, 3, 2), dtype=np.float32)
+        obs = np.stack([np.asarray(o.obs, dtype=np.float64) for o in observations])  # (n, 3, 40)
+        cond = np.stack([c.step(o).cond for c, o in zip(self._batch, obs, strict=True)])
+        x = np.concatenate([obs, cond], axis=-1).transpose(1, 0, 2)  # (3, n, 45)
+        out = mlp_forward(x, self._layers, self.activation)
+        return np.ascontiguousarray(out.transpose(1, 0, 2), dtype=np.float32)
 
 
 def controller_actions(

@@ -83,3 +83,17 @@ def test_bad_phrl_bundles_say_what_is_wrong(tmp_path):
     with pytest.raises(ValueError, match="needs its predictor"):
         export_phrl_bundle(tmp_path / "x", _controllers(), coach="nn", predictor_state=None,
                            name="x", version="1.0.0", description="test")  # fmt: skip
+
+
+def test_lockstep_play_is_the_same_as_alone(tmp_path):
+    from agents.play import Fixture, play_matches
+
+    out = _export(tmp_path, "rn")  # RN: the seeded randomness must follow each match too
+    team = make_team(out)
+    fixtures = [Fixture(0, 1, seed) for seed in (3, 4)]
+    batch = play_matches([team, make_team("random")], fixtures, cfg=ArenaConfig(match_steps=150))
+    for f, report in zip(fixtures, batch, strict=True):
+        alone = play_match(make_team(out), make_team("random"), cfg=ArenaConfig(match_steps=150),
+                           seed=f.seed)  # fmt: skip
+        assert report.events == alone.events and report.score == alone.score
+    assert len(team.coach_states) == 2 and all(s is not None for s in team.coach_states)

@@ -134,3 +134,24 @@ def test_a_match_streams_live_to_a_recording(league_env, tmp_path):
             rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
     assert rows["/ball"] == 61  # the kickoff state and 60 steps
     assert "/events" in rows and "/stats/ball_speed" in rows
+
+
+def test_a_phrl_team_streams_its_coach_live(league_env, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from agents.marl.algo import AlgoConfig, Learner
+    from agents.phrl.bundle import export_phrl_bundle
+    from agents.phrl.coach import COND_DIM
+    from agents.phrl.sppn import SPPN, predictor_state
+
+    layers = Learner(AlgoConfig(hidden=8, cond_dim=COND_DIM), seed=0).actor.numpy_layers()
+    bundle = export_phrl_bundle(tmp_path / "p", layers, coach="sppn",
+                                predictor_state=predictor_state(SPPN(0)), name="p",
+                                version="1.0.0", description="test")  # fmt: skip
+    out = tmp_path / "live.rrd"
+    args = ["match", str(bundle), "scripted", "--steps", "80", "--rerun", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    paths = {c.entity_path for c in RrdReader(out).stream().to_chunks() if not c.is_static}
+    assert {"/coach/blue/0/subtask", "/coach/blue/2/subtask"} <= paths
+    assert not any(p.startswith("/coach/yellow") for p in paths)  # scripted has no coach
