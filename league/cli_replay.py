@@ -51,7 +51,9 @@ def replay_command(
 
 def _send(stored, *, out: Path | None, spawn: bool, connect: str | None) -> None:
     from arena.replay import open_recording, record_trajectory, write_rrd
+    from league.replays import coach_track
 
+    coach = coach_track(stored)
     recording_id = f"match-{stored.match_id}"
     if spawn or connect:
         try:
@@ -59,12 +61,13 @@ def _send(stored, *, out: Path | None, spawn: bool, connect: str | None) -> None
         except (ImportError, RuntimeError, ValueError) as err:
             console.print(f"[red]cannot reach a Rerun viewer: {err}[/]")
             raise typer.Exit(2) from None
-        record_trajectory(recording, stored.trajectory, stored.events, stored.cfg)
+        record_trajectory(recording, stored.trajectory, stored.events, stored.cfg, coach=coach)
         recording.flush()
         console.print(f"match {stored.match_id} sent to the viewer")
         return
     path = out or Path(f"match-{stored.match_id}.rrd")
-    write_rrd(path, stored.trajectory, stored.events, stored.cfg, recording_id=recording_id)
+    write_rrd(path, stored.trajectory, stored.events, stored.cfg, recording_id=recording_id,
+              coach=coach)  # fmt: skip
     console.print(
         f"match {stored.match_id} ({stored.blue} vs {stored.yellow}, {stored.trajectory.steps} "
         f"steps) -> {path} ({path.stat().st_size / 1e6:.2f} MB); open it with: rerun {path}",

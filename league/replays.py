@@ -42,6 +42,8 @@ class StoredMatch:
     sha256: str
     events: list[dict]
     trajectory_file: Path
+    # side -> bundle source of a P-HRL team, whose coach a replay can re-run (`coach_track`)
+    coach_sources: dict[str, str] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -62,6 +64,8 @@ def load_stored_match(db: Database, match_id: int, *, data_dir: Path) -> StoredM
         events = events_frame(session, match_id)
         blue, yellow = m.blue.label, m.yellow.label
         path, sha256, seed, arena = m.trajectory_path, m.trajectory_sha256, m.seed, m.arena
+        coaches = {side: a.source for side, a in (("blue", m.blue), ("yellow", m.yellow))
+                   if a.kind == "phrl"}  # fmt: skip
     file = Path(data_dir) / path
     trajectory = _load_trajectory(match_id, file, path, sha256)
     try:
@@ -80,7 +84,44 @@ def load_stored_match(db: Database, match_id: int, *, data_dir: Path) -> StoredM
     for r in records:  # pandas gives NaN for a missing robot
         if r["robot"] is not None and r["robot"] != r["robot"]:
             r["robot"] = None
-    return StoredMatch(match_id, blue, yellow, seed, cfg, trajectory, sha256, records, file)
+    return StoredMatch(match_id, blue, yellow, seed, cfg, trajectory, sha256, records, file,
+                       coaches)  # fmt: skip
+
+
+def coach_track(stored: StoredMatch) -> list[dict | None] | None:
+    """What the P-HRL coaches of a stored match decided, re-run from its observations.
+
+    The match is re-simulated from its seed and stored actions; each P-HRL side's team (from
+    its bundle, seeded as in play: blue on the match seed, yellow on seed + 1) sees every
+    observation, and its coach's decision is kept. Returns one entry per trajectory row (the
+    decision made from that row's observation; None for the last), or None when the match has
+    no P-HRL side or its bundle no longer loads.
+    """
+    from agents.base import observe_team
+    from agents.manifest import BundleError
+    from agents.registry import make_team
+
+    if not stored.coach_sources:
+        return None
+    try:
+        teams = {side: make_team(src) for side, src in stored.coach_sources.items()}
+    except (BundleError, ValueError, OSError):
+        return None
+    for side, team in teams.items():
+        team.reset(stored.seed + (0 if side == "blue" else 1))
+    match = ArenaMatch(stored.cfg)
+    result = match.reset(seed=stored.seed)
+    track: list[dict | None] = []
+    for step_actions in stored.trajectory.actions:
+        row = {}
+        for side, team in teams.items():
+            team.act(observe_team(result, side, privileged=False))
+            decision = team.coach_state
+            row[side] = {"subtasks": decision.subtasks, "zones": decision.zone_probs}
+        track.append(row)
+        result = match.step(step_actions[:3], step_actions[3:])
+    track.append(None)
+    return track
 
 
 def _load_trajectory(match_id: int, file: Path, name: str, sha256: str | None) -> Trajectory:
@@ -158,6 +199,11 @@ def replay_file(db: Database, match_id: int, data_dir: Path) -> Path:
     if not target.is_file() or target.stat().st_mtime < newest:
         target.parent.mkdir(parents=True, exist_ok=True)
         write_rrd(
-            target, stored.trajectory, stored.events, stored.cfg, recording_id=f"match-{match_id}"
+            target,
+            stored.trajectory,
+            stored.events,
+            stored.cfg,
+            recording_id=f"match-{match_id}",
+            coach=coach_track(stored),
         )  # fmt: skip (written atomically)
     return target

@@ -11,7 +11,12 @@ def _read(path: Path) -> dict[str, list[float]]:
         rows = list(csv.DictReader(f))
     if not rows:
         return {}
-    return {k: [float(r[k]) for r in rows] for k in rows[0]}
+    return {k: [_number(r[k]) for r in rows] for k in rows[0]}
+
+
+def _number(text: str | None) -> float:
+    """A CSV cell as a float; a cell left empty (a column added later) is NaN."""
+    return float(text) if text not in (None, "") else float("nan")
 
 
 def _read_evals(path: Path) -> dict[str, dict[str, list[float]]]:
@@ -34,7 +39,7 @@ def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
 
     Top: mean episode return and goals per episode (last 100 episodes) against env steps.
     Bottom: the periodic evaluations (wins and losses per match against each evaluation
-    opponent).
+    opponent). A P-HRL run gets a third panel: its SPPN's held-out top-1 and top-2 accuracy.
     """
     import matplotlib
 
@@ -46,7 +51,9 @@ def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
     if not metrics:
         raise ValueError(f"{records / 'metrics.csv'} has no rows: nothing to plot")
     evals = _read_evals(records / "eval.csv")
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    coach = "sppn_top1" in metrics
+    fig, axes = plt.subplots(3 if coach else 2, 1, figsize=(8, 9 if coach else 6.5), sharex=True)
+    top, bottom = axes[0], axes[1]
     steps = metrics["step"]
     top.plot(steps, metrics["return"], color="tab:blue", label="episode return")
     top.set_ylabel("mean return (last 100 episodes)")
@@ -70,7 +77,15 @@ def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
         bottom.set_ylim(-0.02, 1.02)
         bottom.legend(fontsize=8)
         bottom.set_title("evaluation: 2000-step matches in match mode", fontsize=10)
-    bottom.set_xlabel("env steps")
+    if coach:
+        acc = axes[2]
+        for key, label in (("sppn_top1", "top-1"), ("sppn_top2", "top-2")):
+            acc.plot(steps, metrics[key], label=f"SPPN {label} (held-out D2)")
+        acc.set_ylabel("accuracy")
+        acc.set_ylim(-0.02, 1.02)
+        acc.legend(fontsize=8)
+        acc.set_title("the coach's zone prediction, T_p = 30 steps ahead", fontsize=10)
+    axes[-1].set_xlabel("env steps")
     fig.tight_layout()
     path = Path(out) if out is not None else records / "curve.png"
     fig.savefig(path, dpi=90)

@@ -136,22 +136,64 @@ def test_a_match_streams_live_to_a_recording(league_env, tmp_path):
     assert "/events" in rows and "/stats/ball_speed" in rows
 
 
-def test_a_phrl_team_streams_its_coach_live(league_env, tmp_path):
-    from rerun.chunk import RrdReader
-
+def _phrl_bundle(tmp_path):
     from agents.marl.algo import AlgoConfig, Learner
     from agents.phrl.bundle import export_phrl_bundle
     from agents.phrl.coach import COND_DIM
     from agents.phrl.sppn import SPPN, predictor_state
 
     layers = Learner(AlgoConfig(hidden=8, cond_dim=COND_DIM), seed=0).actor.numpy_layers()
-    bundle = export_phrl_bundle(tmp_path / "p", layers, coach="sppn",
-                                predictor_state=predictor_state(SPPN(0)), name="p",
-                                version="1.0.0", description="test")  # fmt: skip
+    return export_phrl_bundle(tmp_path / "p", layers, coach="sppn",
+                              predictor_state=predictor_state(SPPN(0)), name="p",
+                              version="1.0.0", description="test")  # fmt: skip
+
+
+def _entity_paths(rrd) -> set[str]:
+    from rerun.chunk import RrdReader
+
+    return {c.entity_path for c in RrdReader(rrd).stream().to_chunks() if not c.is_static}
+
+
+def test_a_phrl_team_streams_its_coach_live(league_env, tmp_path):
     out = tmp_path / "live.rrd"
-    args = ["match", str(bundle), "scripted", "--steps", "80", "--rerun", str(out)]
+    args = ["match", str(_phrl_bundle(tmp_path)), "scripted", "--steps", "80", "--rerun", str(out)]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
-    paths = {c.entity_path for c in RrdReader(out).stream().to_chunks() if not c.is_static}
+    paths = _entity_paths(out)
     assert {"/coach/blue/0/subtask", "/coach/blue/2/subtask"} <= paths
     assert not any(p.startswith("/coach/yellow") for p in paths)  # scripted has no coach
+
+
+def test_a_stored_phrl_match_replays_with_its_coach_re_run(league_env, tmp_path):
+    from agents.base import TeamObservation
+    from agents.registry import make_team
+    from league.replays import coach_track
+
+    bundle = _phrl_bundle(tmp_path)
+    db = open_database(get_settings().database)
+    with db.session() as session:
+        agents = resolve_participants(session, ["scripted", str(bundle)])
+        config = TournamentConfig(format="round-robin", agents=(agents[0].id, agents[1].id),
+                                  matches_per_pair=2, match_steps=90)  # fmt: skip
+        tid = create_tournament(session, config).id
+        jobs = [job_for(m) for m in claim_batch(session, tid, "r", size=2)]
+    for outcome in play_batch(jobs):
+        assert record_outcome(db, outcome, runner_id="r", data_dir=league_env)
+    stored = load_stored_match(db, 1, data_dir=league_env)
+    side = next(iter(stored.coach_sources))
+    track = coach_track(stored)
+    assert track is not None and len(track) == 91 and track[-1] is None
+    assert set(track[0]) == {side} and len(track[0][side]["subtasks"]) == 3
+    # the first decision is the coach's on the stored match's first observation
+    team = make_team(bundle)
+    team.reset(stored.seed + (0 if side == "blue" else 1))
+    from arena.match import Match as ArenaMatch
+
+    first = ArenaMatch(stored.cfg).reset(seed=stored.seed)
+    team.act(TeamObservation(side=side, step=0, obs=first.obs(side)))
+    assert track[0][side]["subtasks"] == team.coach_state.subtasks
+    out = tmp_path / "m1.rrd"
+    result = CliRunner().invoke(app, ["replay", "1", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert f"/coach/{side}/0/subtask" in _entity_paths(out)
+    db.dispose()
