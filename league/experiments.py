@@ -39,8 +39,8 @@ class PaperSetup:
     phrl: Path = BUNDLES / "phrl-v1"
     phrl_nn: Path = BUNDLES / "phrl-nn-v1"
     phrl_rn: Path = BUNDLES / "phrl-rn-v1"
-    matd3: Path = BUNDLES / "matd3-v1"
-    maddpg: Path = BUNDLES / "maddpg-v1"
+    matd3: Path = BUNDLES / "matd3-v3"
+    maddpg: Path = BUNDLES / "maddpg-v3"
     matches: int = 50
     seed: int = 1
     workers: int | None = None
