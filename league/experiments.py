@@ -151,7 +151,7 @@ def _rename(bundle: Path, name: str) -> None:
 def rq3(setup: PaperSetup) -> dict[str, dict[str, Any]]:
     """Table II: each coach's games against MATD3 and its prediction accuracy."""
     from agents.phrl.adapt import collect_pairs
-    from agents.phrl.predict import RandomNearest, numpy_probs
+    from agents.phrl.predict import RandomNearest, numpy_probs, zone_label
     from agents.registry import make_team
     from arena.config import ArenaConfig
 
@@ -170,7 +170,10 @@ def rq3(setup: PaperSetup) -> dict[str, dict[str, Any]]:
             ranked = np.argsort(-probs, axis=1)[:, :2]
         top1 = ranked[:, 0] == labels
         top2 = (ranked == labels[:, None]).any(axis=1)
-        out[coach] = {"games": games, "top1": top1, "top2": top2, "pairs": len(labels)}
+        # the baseline any predictor must beat: the ball is still in its zone T_p steps later
+        stay = zone_label(obs, setup.arena) == labels
+        out[coach] = {"games": games, "top1": top1, "top2": top2, "pairs": len(labels),
+                      "stay": stay}  # fmt: skip
     return out
 
 

@@ -142,6 +142,9 @@ def write_report(
         paper = PAPER_RQ3[coach]
         lines.append(f"| {coach} | {score} | {_rate(r['top1'])} | {_rate(r['top2'])} | "
                      f"{r['pairs']} | {paper[0]} | {paper[1]} | {paper[2]} |")  # fmt: skip
+    stay = np.concatenate([r["stay"] for r in rq3.values()])
+    lines += ["", f"For scale: on the same pairs, predicting that the ball is still in its current "
+              f"zone 30 steps later is right {_rate(stay)} of the time (top-1)."]  # fmt: skip
     if notes:
         lines += ["", "## Where our arena differs, and why we think it does", "", notes.strip()]
     out.parent.mkdir(parents=True, exist_ok=True)
