@@ -374,7 +374,9 @@ class Trainer:
         cfg = self.cfg
         torch.set_num_threads(cfg.threads)
         self.records.mkdir(parents=True, exist_ok=True)
-        refill_until = self.step + cfg.warmup_steps if self.step else cfg.warmup_steps
+        # a resumed run refills its replay buffer (not stored) with the policy's own actions
+        # and learns again once it holds one batch (a fine-tuning stage may be short)
+        refill_until = self.step + cfg.algo.batch_size if self.step else cfg.warmup_steps
         if cfg.demo_steps and self.demos is None:
             self.demos = self._collect_demos()
         obs = self._reset()
