@@ -122,14 +122,8 @@ class MlpTeam(BaseTeam):
         return np.ascontiguousarray(out.transpose(1, 0, 2), dtype=np.float32)
 
 
-def _mlp_arch(manifest: Manifest) -> tuple[list[int], str, bool, str]:
-    arch = _arch(manifest, ("hidden", "activation", "shared", "weights"))
-    if "hidden" not in arch:
-        raise ManifestError(
-            "architecture.hidden is required for kind 'mlp': the hidden layer sizes, "
-            f"a list of 1 to {MLP_MAX_LAYERS} integers such as [256, 256]"
-        )
-    hidden = arch["hidden"]
+def check_hidden(hidden: Any, what: str = "") -> list[int]:
+    """architecture.hidden: 1 to MLP_MAX_LAYERS hidden sizes, each 1 to MLP_MAX_WIDTH."""
     if (
         not isinstance(hidden, list)
         or not 1 <= len(hidden) <= MLP_MAX_LAYERS
@@ -137,8 +131,19 @@ def _mlp_arch(manifest: Manifest) -> tuple[list[int], str, bool, str]:
     ):
         raise ManifestError(
             f"architecture.hidden must be a list of 1 to {MLP_MAX_LAYERS} integers, each 1 to "
-            f"{MLP_MAX_WIDTH}, got {hidden!r}"
+            f"{MLP_MAX_WIDTH}{what}, got {hidden!r}"
         )
+    return hidden
+
+
+def _mlp_arch(manifest: Manifest) -> tuple[list[int], str, bool, str]:
+    arch = _arch(manifest, ("hidden", "activation", "shared", "weights"))
+    if "hidden" not in arch:
+        raise ManifestError(
+            "architecture.hidden is required for kind 'mlp': the hidden layer sizes, "
+            f"a list of 1 to {MLP_MAX_LAYERS} integers such as [256, 256]"
+        )
+    hidden = check_hidden(arch["hidden"])
     activation = arch.get("activation", "relu")
     if activation not in ACTIVATIONS:
         raise ManifestError(

@@ -33,23 +33,14 @@ N_ROBOTS = ACTION_SHAPE[0]
 CONTROLLER = "controller.safetensors"
 PREDICTOR = "coach.safetensors"
 ARCH_KEYS = ("hidden", "activation", "coach", "epsilon_m", "t_p", "controller", "predictor")
-MAX_WIDTH, MAX_LAYERS = 1024, 4
 
 
 def _arch(manifest: Manifest) -> dict[str, Any]:
     from agents.kinds import _arch as checked_arch
+    from agents.kinds import check_hidden
 
     arch = checked_arch(manifest, ARCH_KEYS)
-    hidden = arch.get("hidden")
-    if (
-        not isinstance(hidden, list)
-        or not 1 <= len(hidden) <= MAX_LAYERS
-        or not all(type(h) is int and 1 <= h <= MAX_WIDTH for h in hidden)
-    ):
-        raise ManifestError(
-            f"architecture.hidden must be a list of 1 to {MAX_LAYERS} integers, each 1 to "
-            f"{MAX_WIDTH} (the controllers' hidden sizes), got {hidden!r}"
-        )
+    check_hidden(arch.get("hidden"), " (the controllers' hidden sizes)")
     if arch.get("activation", "relu") not in ("relu", "tanh"):
         raise ManifestError(f"architecture.activation must be relu or tanh, got "
                             f"{arch.get('activation')!r}")  # fmt: skip
