@@ -17,6 +17,7 @@ pairs of 2000-step `match`-mode games), read back through `league.queries` and s
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 from pathlib import Path
 from typing import Any
@@ -116,7 +117,8 @@ def rq2(setup: PaperSetup, workdir: Path) -> dict[str, dict[int, Gauntlet]]:
     run = workdir / "matd3-finetune"
     shutil.rmtree(run, ignore_errors=True)
     shutil.copytree(setup.matd3, run)
-    start = Trainer.resume(run).step
+    # where the run stands, read from its state rather than by building a whole trainer
+    start = int(json.loads((run / "training" / "state.json").read_text())["step"])
     for n in RQ2_CHECKPOINTS:
         phrl = setup.phrl
         matd3 = setup.matd3
