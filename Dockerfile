@@ -26,6 +26,7 @@ COPY agents agents
 COPY analytics analytics
 COPY league league
 COPY web web
+COPY cli cli
 # the smoke test: the command line runs, and the shipped bundles and migrations came along
 RUN pip install '.[ray,postgres]' \
     && vsss --help > /dev/null \

@@ -23,8 +23,7 @@ import numpy as np
 from arena.match import StepResult
 from arena.observe import ACTION_SHAPE
 from arena.opponent import OrnsteinUhlenbeck
-from arena.state import Team as Side
-from arena.state import WorldState
+from arena.state import Side, WorldState
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -4,14 +4,15 @@ Every name is checked (no absolute paths, `..`, backslashes, drive letters, link
 case-insensitive duplicates) and the file count, uncompressed size and compression ratio are
 capped while the bytes are read, so a zip bomb stops within MAX_TOTAL_BYTES. The files land in
 memory as {posix path: bytes}; nothing from a bundle is ever executed or unpickled. The kind's
-handler (`agents.kinds`) checks the weights and builds the Team; `smoke_test` plays it briefly.
+handler (`agents.kind_registry`) checks the weights and builds the Team; `smoke_test` plays it
+briefly. This module imports every kind's module, which registers the kind's handler, so that
+any bundle it is given finds its kind.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib
 import os
 import re
 import stat
@@ -25,7 +26,10 @@ from typing import Any
 
 import numpy as np
 
+import agents.kinds  # noqa: F401  (registers mlp, onnx and scripted)
+import agents.phrl.bundle  # noqa: F401  (registers phrl)
 from agents.base import StillTeam, Team, TeamObservation, observe_team
+from agents.kind_registry import get_handler
 from agents.manifest import (
     MANIFEST_NAME,
     ArchiveError,
@@ -38,7 +42,7 @@ from agents.manifest import (
 from arena.config import ArenaConfig
 from arena.match import Match
 from arena.observe import ACTION_SHAPE
-from arena.state import Team as Side
+from arena.state import Side
 
 MAX_FILES = 64  # files in a bundle (zip directory entries and directories not counted)
 MAX_DIRS = 64  # directories in a directory bundle, directory entries in a zip
@@ -250,11 +254,6 @@ def _read_member(source: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, budge
     return b"".join(chunks)
 
 
-def _handler(kind: str) -> Any:
-    # looked up at call time: agents.kinds imports the teams, and tests may swap it
-    return importlib.import_module("agents.kinds").get_handler(kind)
-
-
 def load_bundle(path: str | os.PathLike[str]) -> Bundle:
     """Read a bundle safely, parse agent.toml and run the kind's checks.
 
@@ -268,14 +267,14 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
         raise ManifestError(f"{path}: no {MANIFEST_NAME} at the top of the bundle{hint}")
     manifest = parse_manifest(files[MANIFEST_NAME])
     view = MappingProxyType(files)
-    _handler(manifest.kind).check(manifest, view)
+    get_handler(manifest.kind).check(manifest, view)
     return Bundle(manifest, view, content_hash(files), Path(path).absolute())
 
 
 def build_team(bundle: Bundle) -> Team:
     """The bundle's Team, named after its manifest."""
     manifest = bundle.manifest
-    team = _handler(manifest.kind).build(manifest, bundle.files)
+    team = get_handler(manifest.kind).build(manifest, bundle.files)
     if not isinstance(team, Team):
         raise BundleError(f"the {manifest.kind} handler built {type(team).__name__}, not a Team")
     # only our own built-in code (kind "scripted") may read the world state; a network or

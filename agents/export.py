@@ -1,8 +1,9 @@
 """Export helpers for the trainers: a torch actor to an `mlp` or an `onnx` bundle.
 
 torch is imported inside the functions, so that loading bundles never needs it. Each export
-writes the weights and agent.toml, then runs the kind's own check on what it wrote, so that a
-bundle that exports is a bundle that loads.
+runs the kind's own check on the weights and agent.toml before writing them, so that a bundle
+that exports is a bundle that loads. `check_out_dir`, `build_manifest` and `write_bundle` are
+the steps every kind's exporter shares (`agents.phrl.bundle` writes phrl bundles with them).
 """
 
 from __future__ import annotations
@@ -14,16 +15,22 @@ from typing import Any
 
 import numpy as np
 
+from agents.kind_registry import get_handler
+from agents.kinds import MLP_WEIGHTS, ONNX_MODEL  # importing it registers mlp and onnx
 from agents.manifest import MANIFEST_NAME, Manifest
 from agents.nets import mlp_tensor_shapes
 from arena.observe import ACTION_SHAPE, OBS_SIZE
 
 N_ROBOTS, N_ACTIONS = ACTION_SHAPE
-MLP_WEIGHTS = "actor.safetensors"
-ONNX_MODEL = "policy.onnx"
 
 
-def _refuse_non_empty(out_dir: str | Path, overwrite: bool) -> Path:
+def check_out_dir(out_dir: str | Path, *, overwrite: bool) -> Path:
+    """`out_dir` as a Path, if a bundle may be written there: it is missing, an empty
+    directory, or a directory and `overwrite` is set (then only the bundle's files change).
+
+    Raises:
+        FileExistsError: It is a file, or a non-empty directory and `overwrite` is False.
+    """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"{out} exists and is not a directory")
@@ -32,7 +39,7 @@ def _refuse_non_empty(out_dir: str | Path, overwrite: bool) -> Path:
     return out
 
 
-def _manifest(
+def build_manifest(
     kind: str,
     architecture: dict[str, Any],
     *,
@@ -42,7 +49,11 @@ def _manifest(
     description: str,
     training: Mapping[str, Any] | None,
 ) -> Manifest:
-    """The validated manifest (pydantic's ValidationError is a ValueError)."""
+    """A new bundle's manifest, validated.
+
+    Raises:
+        ValueError: A field breaks the schema (pydantic's ValidationError is a ValueError).
+    """
     return Manifest(
         name=name,
         version=version,
@@ -54,11 +65,17 @@ def _manifest(
     )
 
 
-def _write_bundle(out: Path, manifest: Manifest, files: dict[str, bytes]) -> Path:
-    """Write agent.toml and the files, then check them with the kind's handler."""
-    import tomli_w
+def write_bundle(out: Path, manifest: Manifest, files: dict[str, bytes]) -> Path:
+    """Check `files` with the kind's handler, then write them and agent.toml into `out`.
 
-    from agents.kinds import get_handler
+    The kind must be registered (`agents.kind_registry`): its exporter's module registers it.
+    Returns `out`.
+
+    Raises:
+        ValueError: `manifest.training` is not TOML-serialisable.
+        BundleError: The kind's check rejects the files (nothing is written).
+    """
+    import tomli_w
 
     try:
         toml = tomli_w.dumps(manifest.model_dump(mode="json")).encode("utf-8")
@@ -190,7 +207,7 @@ def export_mlp_bundle(
         "shared": shared,
         "weights": MLP_WEIGHTS,
     }
-    manifest = _manifest(
+    manifest = build_manifest(
         "mlp",
         architecture,
         name=name,
@@ -199,8 +216,8 @@ def export_mlp_bundle(
         description=description,
         training=training,
     )
-    out = _refuse_non_empty(out_dir, overwrite)
-    return _write_bundle(out, manifest, {MLP_WEIGHTS: save(tensors)})
+    out = check_out_dir(out_dir, overwrite=overwrite)
+    return write_bundle(out, manifest, {MLP_WEIGHTS: save(tensors)})
 
 
 # --- onnx ----------------------------------------------------------------------------------
@@ -229,7 +246,7 @@ def export_onnx_bundle(
 
     import torch
 
-    manifest = _manifest(
+    manifest = build_manifest(
         "onnx",
         {"model": ONNX_MODEL},
         name=name,
@@ -238,7 +255,7 @@ def export_onnx_bundle(
         description=description,
         training=training,
     )
-    out = _refuse_non_empty(out_dir, overwrite)
+    out = check_out_dir(out_dir, overwrite=overwrite)
     buf = io.BytesIO()
     was_training = getattr(actor, "training", False)
     actor.eval()
@@ -257,4 +274,4 @@ def export_onnx_bundle(
             )
     finally:
         actor.train(was_training)
-    return _write_bundle(out, manifest, {ONNX_MODEL: buf.getvalue()})
+    return write_bundle(out, manifest, {ONNX_MODEL: buf.getvalue()})

@@ -1,28 +1,24 @@
-"""Per-kind checks and teams for agent bundles: mlp, onnx, scripted and the phrl slot.
+"""The built-in bundle kinds, mlp, onnx and scripted, and the checks every kind shares.
 
-`agents.bundle` reads a bundle's files safely and hands them here as a mapping of relative
-posix paths to bytes; `get_handler(kind)` returns the kind's handler, whose `check` raises a
-`BundleError` subclass that says what to fix and whose `build` returns a ready Team. Nothing
-from a bundle is ever executed or unpickled: weights are safetensors parsed with numpy, ONNX
-graphs are restricted to standard operators and run by onnxruntime on the CPU.
+`agents.bundle` reads a bundle's files safely and hands them to the kind's handler as a
+mapping of relative posix paths to bytes; the handler's `check` raises a `BundleError` subclass
+that says what to fix and its `build` returns a ready Team. Importing this module registers the
+three handlers (`agents.kind_registry`); the phrl kind registers itself in `agents.phrl.bundle`.
+Nothing from a bundle is ever executed or unpickled: weights are safetensors parsed with numpy,
+ONNX graphs are restricted to standard operators and run by onnxruntime on the CPU.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from agents.base import BaseTeam, Team, TeamObservation
-from agents.manifest import (
-    KINDS,
-    Manifest,
-    ManifestError,
-    OnnxModelError,
-    UnsupportedKindError,
-    WeightsError,
-)
+from agents.builtin_teams import BUILTINS, make_builtin
+from agents.kind_registry import register_kind
+from agents.manifest import Manifest, ManifestError, OnnxModelError, WeightsError
 from agents.nets import load_tensors, mlp_forward, mlp_tensor_shapes
 from arena.observe import ACTION_SHAPE, OBS_SIZE
 
@@ -30,27 +26,19 @@ N_ROBOTS, N_ACTIONS = ACTION_SHAPE
 MLP_MAX_LAYERS = 4
 MLP_MAX_WIDTH = 1024
 ACTIVATIONS = ("relu", "tanh")
+MLP_WEIGHTS = "actor.safetensors"  # the default file names, which the exporters write
+ONNX_MODEL = "policy.onnx"
 
 
-class KindHandler(Protocol):
-    """Validates and loads the bundles of one kind."""
-
-    kind: str
-
-    def check(self, manifest: Manifest, files: Mapping[str, bytes]) -> None:
-        """Raise a BundleError subclass unless the files hold a loadable team of this kind."""
-        ...
-
-    def build(self, manifest: Manifest, files: Mapping[str, bytes]) -> Team:
-        """The team the files describe (checking them again on the way)."""
-        ...
+# --- shared by the kinds' handlers -----------------------------------------------------
 
 
-# --- architecture tables ---------------------------------------------------------------
+def checked_architecture(manifest: Manifest, allowed: Sequence[str]) -> dict[str, Any]:
+    """A copy of manifest.architecture, whose keys must all be in `allowed`.
 
-
-def _arch(manifest: Manifest, allowed: Sequence[str]) -> dict[str, Any]:
-    """manifest.architecture, with unknown keys rejected."""
+    Raises:
+        ManifestError: Naming the unknown keys and the allowed ones.
+    """
     arch = dict(manifest.architecture)
     unknown = sorted(set(arch) - set(allowed))
     if unknown:
@@ -68,7 +56,14 @@ def _file_name(arch: dict[str, Any], key: str, default: str) -> str:
     return value
 
 
-def _file(files: Mapping[str, bytes], name: str, error: type[Exception], what: str) -> bytes:
+def bundle_file(
+    files: Mapping[str, bytes], name: str, *, error: type[Exception], what: str
+) -> bytes:
+    """The bytes of the bundle file `name`, which the manifest names as its `what`.
+
+    Raises:
+        error: The file is missing (the message lists the files there are).
+    """
     try:
         return files[name]
     except KeyError:
@@ -137,7 +132,7 @@ def check_hidden(hidden: Any, what: str = "") -> list[int]:
 
 
 def _mlp_arch(manifest: Manifest) -> tuple[list[int], str, bool, str]:
-    arch = _arch(manifest, ("hidden", "activation", "shared", "weights"))
+    arch = checked_architecture(manifest, ("hidden", "activation", "shared", "weights"))
     if "hidden" not in arch:
         raise ManifestError(
             "architecture.hidden is required for kind 'mlp': the hidden layer sizes, "
@@ -152,7 +147,7 @@ def _mlp_arch(manifest: Manifest) -> tuple[list[int], str, bool, str]:
     shared = arch.get("shared", True)
     if not isinstance(shared, bool):
         raise ManifestError(f"architecture.shared must be true or false, got {shared!r}")
-    return hidden, activation, shared, _file_name(arch, "weights", "actor.safetensors")
+    return hidden, activation, shared, _file_name(arch, "weights", MLP_WEIGHTS)
 
 
 class MlpHandler:
@@ -172,7 +167,7 @@ class MlpHandler:
         expected: dict[str, tuple[int, ...]] = {}
         for prefix in prefixes:
             expected |= mlp_tensor_shapes(hidden, prefix)
-        data = _file(files, weights, WeightsError, "weights")
+        data = bundle_file(files, weights, error=WeightsError, what="weights")
         arrays = load_tensors(data, weights, expected)
         layers = []
         for i in range(len(hidden) + 1):
@@ -240,8 +235,8 @@ def _onnx_session(manifest: Manifest, files: Mapping[str, bytes]) -> tuple[Any, 
     import onnx
     import onnxruntime as ort
 
-    path = _file_name(_arch(manifest, ("model",)), "model", "policy.onnx")
-    data = _file(files, path, OnnxModelError, "ONNX model")
+    path = _file_name(checked_architecture(manifest, ("model",)), "model", ONNX_MODEL)
+    data = bundle_file(files, path, error=OnnxModelError, what="ONNX model")
     try:
         model = onnx.load_model_from_string(data)
     except Exception as err:  # protobuf raises DecodeError and friends
@@ -341,7 +336,7 @@ class OnnxHandler:
         return OnnxTeam(manifest.name, *_onnx_session(manifest, files))
 
 
-# --- scripted and phrl ---------------------------------------------------------------------
+# --- scripted ------------------------------------------------------------------------------
 
 
 class ScriptedHandler:
@@ -354,9 +349,7 @@ class ScriptedHandler:
         self.build(manifest, files)
 
     def build(self, manifest: Manifest, files: Mapping[str, bytes]) -> Team:
-        from agents.registry import BUILTINS, make_builtin
-
-        arch = _arch(manifest, ("team", "params"))
+        arch = checked_architecture(manifest, ("team", "params"))
         team, params = arch.get("team"), arch.get("params", {})
         if not isinstance(team, str) or team not in BUILTINS:
             raise ManifestError(
@@ -371,33 +364,6 @@ class ScriptedHandler:
             raise ManifestError(f"architecture.params: {err}") from None
 
 
-class PhrlHandler:
-    """kind = "phrl": P-HRL's coach and subtask-conditioned controllers in safetensors
-    (`agents.phrl.bundle` has the layout and the checks)."""
-
-    kind = "phrl"
-
-    def check(self, manifest: Manifest, files: Mapping[str, bytes]) -> None:
-        self.build(manifest, files)
-
-    def build(self, manifest: Manifest, files: Mapping[str, bytes]) -> Team:
-        from agents.phrl.bundle import load_team
-
-        return load_team(manifest, files)
-
-
-HANDLERS: dict[str, KindHandler] = {
-    h.kind: h for h in (MlpHandler(), OnnxHandler(), ScriptedHandler(), PhrlHandler())
-}
-
-
-def get_handler(kind: str) -> KindHandler:
-    """The handler of a bundle kind."""
-    try:
-        return HANDLERS[kind]
-    except KeyError:
-        if kind in KINDS:
-            raise UnsupportedKindError(f"kind {kind!r} cannot be loaded by this version") from None
-        raise ManifestError(
-            f"unknown bundle kind {kind!r}: expected one of {', '.join(KINDS)}"
-        ) from None
+register_kind("mlp", MlpHandler())
+register_kind("onnx", OnnxHandler())
+register_kind("scripted", ScriptedHandler())

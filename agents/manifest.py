@@ -1,7 +1,7 @@
 """The bundle manifest (`agent.toml`) and the errors bundle loading raises.
 
 A manifest is validated with pydantic at the edge; the kind-specific `architecture` table is
-checked by the kind's handler (`agents.kinds`). Every failure is a `BundleError` subclass
+checked by the kind's handler (`agents.kind_registry`). Every failure is a `BundleError` subclass
 whose message says what to fix.
 """
 

@@ -28,8 +28,7 @@ from arena.config import ArenaConfig
 from arena.events import AgentError, Event, Forfeit, Timeout
 from arena.match import Match, StepResult
 from arena.observe import ACTION_SHAPE
-from arena.state import TEAMS
-from arena.state import Team as Side
+from arena.state import TEAMS, Side
 from arena.trajectory import Trajectory, TrajectoryRecorder
 
 DEFAULT_STEP_BUDGET_S = 0.025

@@ -1,40 +1,18 @@
-"""Built-in teams by name, and `make_team` that turns a name or a bundle path into a Team."""
+"""Built-in teams by name, and `make_team` that turns a name or a bundle path into a Team.
+
+`BUILTINS` and `make_builtin` live in `agents.builtin_teams` (the scripted bundle kind needs
+them below the bundle loader) and are re-exported here, where callers look for them.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
-from agents.base import RandomTeam, StillTeam, Team
+from agents.base import Team
+from agents.builtin_teams import BUILTINS, make_builtin
+from agents.bundle import load_team
 
-
-def _scripted(**params: Any) -> Team:
-    from agents.scripted import ScriptedTeam
-
-    return ScriptedTeam(**params)
-
-
-# name -> (factory taking the manifest's params, one-line description)
-BUILTINS: dict[str, tuple[Callable[..., Team], str]] = {
-    "still": (lambda **params: StillTeam(**params), "never moves"),
-    "random": (lambda **params: RandomTeam(**params), "rSoccer's Ornstein-Uhlenbeck noise"),
-    "scripted": (_scripted, "rule-based: keeper, defender, attacker"),
-}
-
-
-def make_builtin(name: str, params: dict[str, Any] | None = None) -> Team:
-    """A built-in team by name; `params` are its keyword arguments."""
-    try:
-        factory, _ = BUILTINS[name]
-    except KeyError:
-        known = ", ".join(sorted(BUILTINS))
-        raise ValueError(f"unknown built-in team {name!r}: expected one of {known}") from None
-    try:
-        return factory(**(params or {}))
-    except TypeError as err:
-        raise ValueError(f"bad parameters for built-in team {name!r}: {err}") from None
-
+__all__ = ["BUILTINS", "SHIPPED_DIR", "make_builtin", "make_team", "shipped_bundles"]
 
 SHIPPED_DIR = Path(__file__).parent / "bundles"
 
@@ -58,6 +36,4 @@ def make_team(spec: str | Path) -> Team:
     if not path.exists():
         known = ", ".join(sorted(BUILTINS))
         raise ValueError(f"{spec!s} is neither a built-in team ({known}) nor a bundle path")
-    from agents.bundle import load_team
-
     return load_team(path)

@@ -43,7 +43,7 @@ from arena.match import Match, StepResult
 from arena.observe import ACTION_SHAPE, NORM_BOUND, OBS_SIZE
 from arena.opponent import Opponent, OUOpponent
 from arena.rewards import DEFAULT_TERMS, RewardTerm, compute_rewards
-from arena.state import ROBOTS_PER_TEAM, TEAMS, Team, WorldState
+from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
 
 ENV_NAME = "vsss_3v3_v0"
 TEAM_ENV_ID = "vsss/VsssTeam-v0"
@@ -63,7 +63,7 @@ class _Runner:
         cfg: ArenaConfig,
         opponent: Opponent | None,
         terms: Sequence[RewardTerm] | None,
-        free_rows: dict[Team, list[int]],
+        free_rows: dict[Side, list[int]],
     ) -> None:
         self.match = Match(cfg)
         self.opponent = OUOpponent() if opponent is None else opponent
@@ -363,17 +363,17 @@ class VsssTeamEnv(_RunnerAccess, gymnasium.Env[np.ndarray, np.ndarray]):
         self,
         *,
         cfg: ArenaConfig | None = None,
-        team: Team = "blue",
+        team: Side = "blue",
         opponent: Opponent | None = None,
         reward_terms: Sequence[RewardTerm] | None = None,
     ) -> None:
         if team not in TEAMS:
             raise ValueError(f"unknown team {team!r}: expected 'blue' or 'yellow'")
         self.cfg = cfg if cfg is not None else ArenaConfig(mode=Mode.RSOCCER)
-        self.team: Team = team
+        self.team: Side = team
         self._t = TEAMS.index(team)
         rows = list(range(ROBOTS_PER_TEAM))
-        free: dict[Team, list[int]] = {tm: ([] if tm == team else rows) for tm in TEAMS}
+        free: dict[Side, list[int]] = {tm: ([] if tm == team else rows) for tm in TEAMS}
         self._runner = _Runner(self.cfg, opponent, reward_terms, free)
         self.action_space = spaces.Box(-1.0, 1.0, ACTION_SHAPE, np.float32)
         self.observation_space = spaces.Box(

@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from arena.config import ArenaConfig
-from arena.state import ROBOTS_PER_TEAM, TEAMS, Team, WorldState
+from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
@@ -39,7 +39,7 @@ class Event:
     kind: ClassVar[str] = "event"
     step: int
     sim_time_s: float
-    team: Team | None = None
+    team: Side | None = None
     robot: int | None = None
     x: float = 0.0
     y: float = 0.0
@@ -65,7 +65,7 @@ class Possession(Event):
     """`team`/`robot` gained control; `from_team`/`from_robot` had it (None at the start)."""
 
     kind: ClassVar[str] = "possession"
-    from_team: Team | None = None
+    from_team: Side | None = None
     from_robot: int | None = None
 
 
@@ -195,7 +195,7 @@ EVENT_TYPES: dict[str, type[Event]] = {
 }
 
 
-def robot_label(index: int) -> tuple[Team, int]:
+def robot_label(index: int) -> tuple[Side, int]:
     """World robot row (0..5) to (team, robot id)."""
     return TEAMS[index // ROBOTS_PER_TEAM], index % ROBOTS_PER_TEAM
 

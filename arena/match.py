@@ -32,7 +32,7 @@ from arena.events import (
 )
 from arena.observe import action_to_wheels, observations, validate_actions
 from arena.physics import Physics
-from arena.state import TEAMS, Team, WorldState, other_team
+from arena.state import TEAMS, Side, WorldState, other_team
 
 _BALL_COLUMNS = np.array([0, 1, 3, 4])  # x, y, vx, vy of the ball's row
 
@@ -53,7 +53,7 @@ class StepResult:
     obs_yellow: np.ndarray
     events: tuple[Event, ...]
     wheel_mps: np.ndarray
-    goal: Team | None = None
+    goal: Side | None = None
     terminated: bool = False
     truncated: bool = False
 
@@ -65,7 +65,7 @@ class StepResult:
     def done(self) -> bool:
         return self.terminated or self.truncated
 
-    def obs(self, team: Team) -> np.ndarray:
+    def obs(self, team: Side) -> np.ndarray:
         """The (3, 40) observations of `team`."""
         return self.obs_blue if team == "blue" else self.obs_yellow
 
@@ -112,13 +112,13 @@ class Match:
         self._half = 1
         self._swapped = False
         self._stuck_steps = 0
-        self._area_steps: dict[Team, int] = {}  # consecutive steps the ball is in a team's area
+        self._area_steps: dict[Side, int] = {}  # consecutive steps the ball is in a team's area
         self._step = 0
         events: list[Event] = []
         if self.cfg.mode is Mode.RSOCCER:
             self._place(rules.random_placement(self._rng, self.cfg))
         else:
-            self._first_kicker: Team = TEAMS[int(self._rng.integers(2))]
+            self._first_kicker: Side = TEAMS[int(self._rng.integers(2))]
             self._kickoff(self._first_kicker, events)
         self._state = self._snapshot(self._physics.read(), moving=False)
         blue, yellow = observations(self._state)
@@ -167,14 +167,10 @@ class Match:
             state, obs_blue, obs_yellow, tuple(events), wheels, goal, terminated, truncated
         )
 
-    def report_agent_error(self, team: Team, message: str, robot: int | None = None) -> None:
-        """Record that `team`'s agent failed; the event is emitted with the next step."""
-        self.report_fault(AgentError, team, message, robot=robot)
-
     def report_fault(
         self,
         kind: type[AgentError | Timeout | Forfeit],
-        team: Team,
+        team: Side,
         message: str,
         *,
         robot: int | None = None,
@@ -250,7 +246,7 @@ class Match:
             "y": float(state.ball[1]),
         }
 
-    def _kickoff(self, team: Team, events: list[Event]) -> None:
+    def _kickoff(self, team: Side, events: list[Event]) -> None:
         self._place(rules.kickoff_placement(team, self.cfg, attack_sign=self._attack_sign()))
         events.append(Kickoff(step=self._step, sim_time_s=self._step * self.cfg.dt_s, team=team))
 
@@ -265,7 +261,7 @@ class Match:
             )
         return events
 
-    def _apply_rules(self, state: WorldState, events: list[Event]) -> Team | None:
+    def _apply_rules(self, state: WorldState, events: list[Event]) -> Side | None:
         """Goals, restarts and halves; returns the team that scored this step, if any."""
         cfg = self.cfg
         sign = self._attack_sign()
@@ -295,7 +291,7 @@ class Match:
             self._place(rules.free_ball_placement(state.ball[:2], cfg, attack_sign=sign))
         return None
 
-    def _score_goal(self, scorer: Team, state: WorldState, events: list[Event]) -> None:
+    def _score_goal(self, scorer: Side, state: WorldState, events: list[Event]) -> None:
         index = TEAMS.index(scorer)
         self._score[index] += 1
         toucher = self.detector.last_toucher

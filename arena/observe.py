@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from arena.config import ArenaConfig
-from arena.state import ROBOTS_PER_TEAM, Team, WorldState, team_offset
+from arena.state import ROBOTS_PER_TEAM, Side, WorldState, team_offset
 
 OBS_SIZE = 40
 POS_NORM_M = 0.9
@@ -51,7 +51,7 @@ def _robot_cols(row: int) -> tuple[list[int], list[bool]]:
     return idx, [True, False, False, True, True, False, True]
 
 
-def _build_index(team: Team, mirrored: bool) -> np.ndarray:
+def _build_index(team: Side, mirrored: bool) -> np.ndarray:
     """(3, 40) gather indices into [features, -features] for one team."""
     own = team_offset(team)
     opp = ROBOTS_PER_TEAM - own
@@ -108,7 +108,7 @@ def _features(state: WorldState, max_speed_mps: float) -> np.ndarray:
 
 
 def observation(
-    state: WorldState, team: Team, *, max_speed_mps: float = DEFAULT_MAX_SPEED_MPS
+    state: WorldState, team: Side, *, max_speed_mps: float = DEFAULT_MAX_SPEED_MPS
 ) -> np.ndarray:
     """The (3, 40) float32 observation of one team's robots, in the team's own frame.
 
@@ -140,7 +140,7 @@ def observations(
     return both[:ROBOTS_PER_TEAM], both[ROBOTS_PER_TEAM:]
 
 
-def validate_actions(actions: object, team: Team) -> np.ndarray:
+def validate_actions(actions: object, team: Side) -> np.ndarray:
     """Check a team's actions and return them as a fresh float64 (3, 2) array.
 
     Args:

@@ -8,7 +8,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from arena.state import TEAMS, Team, WorldState
+from arena.state import TEAMS, Side, WorldState
 
 
 @dataclasses.dataclass(slots=True)
@@ -49,7 +49,7 @@ class OrnsteinUhlenbeck:
 class Opponent(Protocol):
     """A policy for the robots nobody controls; may also define `reset(seed: int) -> None`."""
 
-    def __call__(self, team: Team, obs: np.ndarray, state: WorldState) -> np.ndarray:
+    def __call__(self, team: Side, obs: np.ndarray, state: WorldState) -> np.ndarray:
         """The (3, 2) [left, right] wheel actions of `team`'s robots, in the team's frame.
 
         Args:
@@ -79,5 +79,5 @@ class OUOpponent:
             for team, child in zip(TEAMS, children, strict=True)
         }
 
-    def __call__(self, team: Team, obs: np.ndarray, state: WorldState) -> np.ndarray:
+    def __call__(self, team: Side, obs: np.ndarray, state: WorldState) -> np.ndarray:
         return self._noise[team].sample()

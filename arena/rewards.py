@@ -15,7 +15,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from arena.state import ROBOTS_PER_TEAM, Team, WorldState
+from arena.state import ROBOTS_PER_TEAM, Side, WorldState
 
 GOAL_REWARD = 10.0
 
@@ -33,7 +33,7 @@ class RewardTerm(Protocol):
         ...
 
     def __call__(
-        self, prev: WorldState | None, state: WorldState, team: Team, wheel_mps: np.ndarray
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
         """The already-weighted (3,) contribution per robot of `team`.
 
@@ -66,7 +66,7 @@ def ball_potential(ball_x_m: float, ball_y_m: float) -> float:
     return ((-math.sqrt(dx_a * dx_a + dy2) + math.sqrt(dx_d * dx_d + dy2)) / 150.0 - 1.0) / 2.0
 
 
-def team_ball_potential(state: WorldState, team: Team) -> float:
+def team_ball_potential(state: WorldState, team: Side) -> float:
     """The ball potential φ of `state` seen from `team`'s frame (see `ball_potential`)."""
     bx, by = state.ball[:2].tolist()
     return ball_potential(state.attack_sign(team) * bx, by)
@@ -81,7 +81,7 @@ class BallGradient:
     name: str = "ball_grad"
 
     def __call__(
-        self, prev: WorldState | None, state: WorldState, team: Team, wheel_mps: np.ndarray
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
         if prev is None:  # no previous potential right after a reset
             return np.zeros(ROBOTS_PER_TEAM)
@@ -102,7 +102,7 @@ class Move:
     name: str = "move"
 
     def __call__(
-        self, prev: WorldState | None, state: WorldState, team: Team, wheel_mps: np.ndarray
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
         # Plain float arithmetic over the three rows: about 2 µs, where the same in numpy
         # ufuncs on (3,) arrays costs about 6 µs in call overhead.
@@ -126,7 +126,7 @@ class Energy:
     name: str = "energy"
 
     def __call__(
-        self, prev: WorldState | None, state: WorldState, team: Team, wheel_mps: np.ndarray
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
         w = np.asarray(wheel_mps, dtype=np.float64)
         return (np.abs(w[:, 0]) + np.abs(w[:, 1])) * (-self.weight / self.wheel_radius_m)
@@ -138,11 +138,11 @@ DEFAULT_TERMS: tuple[RewardTerm, ...] = (BallGradient(), Move(), Energy())
 def compute_rewards(
     prev: WorldState | None,
     state: WorldState,
-    team: Team,
+    team: Side,
     wheel_mps: np.ndarray,
     *,
     terms: tuple[RewardTerm, ...] | list[RewardTerm] = DEFAULT_TERMS,
-    goal: Team | None = None,
+    goal: Side | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Per-robot reward of one team for one step, and its breakdown by term.
 

@@ -23,7 +23,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from arena.config import ArenaConfig
-from arena.state import ROBOTS_PER_TEAM, TEAMS, Team, other_team, team_offset
+from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, other_team, team_offset
 
 # rSoccer spawns every object at least this far from all earlier ones (§6)
 SPAWN_MIN_DIST_M = 0.1
@@ -61,19 +61,19 @@ class Placement:
         object.__setattr__(self, "robots", robots)
 
 
-def _attack_dir(team: Team, attack_sign: float) -> float:
+def _attack_dir(team: Side, attack_sign: float) -> float:
     """+1 if `team` attacks +x in world coordinates, else -1."""
     return float(attack_sign) if team == "blue" else -float(attack_sign)
 
 
-def _pose(team: Team, depth: float, y: float, attack_sign: float) -> np.ndarray:
+def _pose(team: Side, depth: float, y: float, attack_sign: float) -> np.ndarray:
     """[x, y, theta] of a robot at `depth` on `team`'s side, facing the goal it attacks."""
     sign = _attack_dir(team, attack_sign)
     return np.array([-depth * sign, y, 0.0 if sign > 0 else math.pi])
 
 
 def _placement(
-    ball_xy: Sequence[float], spots: Mapping[Team, Sequence[Spot]], attack_sign: float
+    ball_xy: Sequence[float], spots: Mapping[Side, Sequence[Spot]], attack_sign: float
 ) -> Placement:
     """A placement from three (depth, y) spots per team, listed by robot id."""
     robots = [_pose(team, d, y, attack_sign) for team in TEAMS for d, y in spots[team]]
@@ -100,7 +100,7 @@ def random_placement(rng: np.random.Generator, cfg: ArenaConfig) -> Placement:
     return Placement(placed[0], np.column_stack([np.stack(placed[1:]), theta]))
 
 
-def kickoff_placement(kicking: Team, cfg: ArenaConfig, *, attack_sign: float = 1.0) -> Placement:
+def kickoff_placement(kicking: Side, cfg: ArenaConfig, *, attack_sign: float = 1.0) -> Placement:
     """Kickoff: the ball at the centre, every robot in its own half facing the opponent goal.
 
     IEEE rule (§8): all robots in their own half, the team not kicking off outside the centre
@@ -144,7 +144,7 @@ def free_ball_placement(
     q = free_ball_quadrant(ball_xy)
     sx, sy = (1.0 if q in (1, 4) else -1.0), (1.0 if q in (1, 2) else -1.0)
     mark = np.array([sx * cfg.free_ball_mark_x_m, sy * cfg.free_ball_mark_y_m])
-    spots: dict[Team, list[Spot]] = {}
+    spots: dict[Side, list[Spot]] = {}
     for team in TEAMS:
         # depth of the ball in this team's frame; the robot stands 0.2 m nearer its own goal
         ball_depth = -float(mark[0]) * _attack_dir(team, attack_sign)
@@ -183,12 +183,12 @@ def in_goal_area(xy: np.ndarray, defended_sign: float, cfg: ArenaConfig) -> np.n
     return area | goal
 
 
-def _defended_sign(team: Team, attack_sign: float) -> float:
+def _defended_sign(team: Side, attack_sign: float) -> float:
     return -_attack_dir(team, attack_sign)
 
 
 def _robots_in_area(
-    robots: np.ndarray, team: Team, area_team: Team, cfg: ArenaConfig, attack_sign: float
+    robots: np.ndarray, team: Side, area_team: Side, cfg: ArenaConfig, attack_sign: float
 ) -> int:
     """How many of `team`'s robot centres are in the goal area that `area_team` defends."""
     i = team_offset(team)
@@ -198,7 +198,7 @@ def _robots_in_area(
 
 def ball_area_team(
     ball_xy: Sequence[float], cfg: ArenaConfig, *, attack_sign: float = 1.0
-) -> Team | None:
+) -> Side | None:
     """The team whose goal area holds the ball, or None; for the caller's area-time counters."""
     for team in TEAMS:
         if in_goal_area(np.asarray(ball_xy), _defended_sign(team, attack_sign), cfg):
@@ -215,14 +215,14 @@ def area_time_limit_steps(cfg: ArenaConfig) -> int:
 class PenaltyCall:
     """A penalty kick for `awarded`; `reason` is "two_defenders" or "ball_in_area"."""
 
-    awarded: Team
+    awarded: Side
     reason: str
 
 
 def penalty_due(
     ball_xy: Sequence[float],
     robots: np.ndarray,
-    area_steps: Mapping[Team, int],
+    area_steps: Mapping[Side, int],
     cfg: ArenaConfig,
     *,
     attack_sign: float = 1.0,
@@ -256,7 +256,7 @@ def penalty_due(
 
 def goal_kick_due(
     ball_xy: Sequence[float], robots: np.ndarray, cfg: ArenaConfig, *, attack_sign: float = 1.0
-) -> Team | None:
+) -> Side | None:
     """The team awarded a goal kick, or None: two attacking robot centres in the defending
     team's goal area while the ball is in it (VSSReferee README, §8). The defender kicks."""
     defending = ball_area_team(ball_xy, cfg, attack_sign=attack_sign)
@@ -267,7 +267,7 @@ def goal_kick_due(
     return None
 
 
-def penalty_placement(awarded: Team, cfg: ArenaConfig, *, attack_sign: float = 1.0) -> Placement:
+def penalty_placement(awarded: Side, cfg: ArenaConfig, *, attack_sign: float = 1.0) -> Placement:
     """Penalty kick for `awarded` at the goal of the other team (the defender).
 
     In the defender's frame: ball on the penalty mark (0.375, 0); defending keeper on its goal
@@ -292,7 +292,7 @@ def penalty_placement(awarded: Team, cfg: ArenaConfig, *, attack_sign: float = 1
 
 
 def goal_kick_placement(
-    defending: Team, gk_y: float, cfg: ArenaConfig, *, attack_sign: float = 1.0
+    defending: Side, gk_y: float, cfg: ArenaConfig, *, attack_sign: float = 1.0
 ) -> Placement:
     """Goal kick for `defending`, on the side of its keeper (`gk_y` >= 0: +y).
 
@@ -319,7 +319,7 @@ def goal_kick_placement(
 
 def goal_scored(
     ball_xy: Sequence[float], cfg: ArenaConfig, *, attack_sign: float = 1.0
-) -> Team | None:
+) -> Side | None:
     """The team that scored, or None: the ball centre is past a goal line (|x| > 0.75) and
     between the posts (|y| < 0.20). With attack_sign +1, blue scores at x > +0.75."""
     x, y = float(ball_xy[0]), float(ball_xy[1])

@@ -18,15 +18,15 @@ from typing import Literal
 
 import numpy as np
 
-Team = Literal["blue", "yellow"]
-TEAMS: tuple[Team, Team] = ("blue", "yellow")
+Side = Literal["blue", "yellow"]
+TEAMS: tuple[Side, Side] = ("blue", "yellow")
 ROBOTS_PER_TEAM = 3
 
 BALL_X, BALL_Y, BALL_VX, BALL_VY = range(4)
 R_X, R_Y, R_THETA, R_VX, R_VY, R_OMEGA = range(6)
 
 
-def team_offset(team: Team) -> int:
+def team_offset(team: Side) -> int:
     """Row of a team's robot 0 in `WorldState.robots`."""
     if team == "blue":
         return 0
@@ -35,7 +35,7 @@ def team_offset(team: Team) -> int:
     raise ValueError(f"unknown team {team!r}: expected 'blue' or 'yellow'")
 
 
-def other_team(team: Team) -> Team:
+def other_team(team: Side) -> Side:
     """The opponent of `team`."""
     return "yellow" if team == "blue" else "blue"
 
@@ -54,7 +54,7 @@ class BallState:
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class RobotState:
-    team: Team
+    team: Side
     robot_id: int
     x: float
     y: float
@@ -82,24 +82,24 @@ class WorldState:
         b = self.ball
         return BallState(float(b[0]), float(b[1]), float(b[2]), float(b[3]))
 
-    def robot(self, team: Team, robot_id: int) -> RobotState:
+    def robot(self, team: Side, robot_id: int) -> RobotState:
         """One robot as a record."""
         if not 0 <= robot_id < ROBOTS_PER_TEAM:
             raise ValueError(f"robot_id must be 0..{ROBOTS_PER_TEAM - 1}, got {robot_id}")
         r = self.robots[team_offset(team) + robot_id]
         return RobotState(team, robot_id, *(float(v) for v in r))
 
-    def team_robots(self, team: Team) -> np.ndarray:
+    def team_robots(self, team: Side) -> np.ndarray:
         """The (3, 6) rows of one team."""
         i = team_offset(team)
         return self.robots[i : i + ROBOTS_PER_TEAM]
 
-    def attack_sign(self, team: Team) -> float:
+    def attack_sign(self, team: Side) -> float:
         """+1 if `team` attacks +x in world coordinates, else -1."""
         blue_sign = -1.0 if self.swapped else 1.0
         return blue_sign if team == "blue" else -blue_sign
 
-    def in_frame(self, team: Team) -> WorldState:
+    def in_frame(self, team: Side) -> WorldState:
         """The state seen from `team`'s frame, in which it attacks +x and is listed first.
 
         Mirroring reflects x (x, vx, omega negated; theta -> pi - theta). The team's own robots

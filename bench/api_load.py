@@ -44,7 +44,7 @@ def free_port() -> int:
 
 def vsss(env: dict[str, str], *args: str) -> str:
     done = subprocess.run(
-        [sys.executable, "-m", "league.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         env=env,
         capture_output=True,
         text=True,
@@ -153,7 +153,7 @@ def main() -> None:
         command = ["serve", "--port", str(port), "--no-viewer", "--workers", "1"]
         with (Path(tmp) / "serve.log").open("wb") as log:
             server = subprocess.Popen(
-                [sys.executable, "-m", "league.cli", *command],
+                [sys.executable, "-m", "cli", *command],
                 env=env,
                 stdout=log,
                 stderr=subprocess.STDOUT,

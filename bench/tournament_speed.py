@@ -31,7 +31,7 @@ from agents.registry import make_team
 from arena.config import ArenaConfig
 from league.db import open_database
 from league.executors import LocalExecutor
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.runner import TournamentRunner
 from league.schedule import TournamentConfig
 from league.store import create_tournament

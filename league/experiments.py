@@ -68,17 +68,19 @@ class Gauntlet:
 
 def gauntlet(agent: Path | str, opponent: Path | str, setup: PaperSetup, name: str) -> Gauntlet:
     """Play and record `setup.matches` games of `agent` against `opponent`."""
-    from league.cli_league import _open, create_tournament_from_refs, run_tournament
+    from league.db import open_database
     from league.models import Agent, TournamentEntry
     from league.queries import games_frame, team_kpi_frame
+    from league.settings import get_settings
+    from league.tournaments import run, schedule
 
-    tid, _ = create_tournament_from_refs(
-        [str(agent), str(opponent)], name=name, format="gauntlet",
-        matches_per_pair=setup.matches, seed=setup.seed, match_steps=setup.match_steps,
-    )  # fmt: skip
-    run_tournament(tid, workers=setup.workers, show_progress=False)
-    db = _open()
+    db = open_database()
     try:
+        tid, _ = schedule(
+            db, [str(agent), str(opponent)], name=name, format="gauntlet",
+            matches_per_pair=setup.matches, seed=setup.seed, match_steps=setup.match_steps,
+        )  # fmt: skip
+        run(db, tid, data_dir=get_settings().data_dir, workers=setup.workers)
         with db.session() as session:
             labels = {}
             for seat in (0, 1):

@@ -1,7 +1,7 @@
 """The league's tables, as SQLAlchemy 2 typed models.
 
 The schema itself is owned by the Alembic migrations in league/migrations (applied on start);
-these models must stay in step with them, which tests/league/test_db.py checks by comparing
+these models must stay in step with them, which tests/league/test_store.py checks by comparing
 the migrated database with the models' metadata.
 
 A match row keeps everything needed to re-simulate it: seed, arena config and both bundles'
@@ -117,7 +117,7 @@ class Tournament(Base):
     planned: Mapped[int] = mapped_column(Integer, default=0)  # matches scheduled so far
     finished: Mapped[int] = mapped_column(Integer, default=0)  # played or failed
     failed: Mapped[int] = mapped_column(Integer, default=0)
-    rate_mps: Mapped[float | None] = mapped_column(Float)  # recent matches per second
+    matches_per_s: Mapped[float | None] = mapped_column(Float)  # recent rate of this run
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # e.g. the SPRT decision
     created_by: Mapped[str | None] = mapped_column(String(200))
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=utcnow)

@@ -49,13 +49,13 @@ class Progress:
     planned: int
     finished: int
     failed: int
-    rate_mps: float | None  # matches per second in this run
+    matches_per_s: float | None  # matches per second in this run
 
     @property
     def eta_s(self) -> float | None:
-        if not self.rate_mps:
+        if not self.matches_per_s:
             return None
-        return max(self.planned - self.finished, 0) / self.rate_mps
+        return max(self.planned - self.finished, 0) / self.matches_per_s
 
 
 ProgressCallback = Callable[[Progress], None]
@@ -221,7 +221,7 @@ class TournamentRunner:
         rate = self._recorded / elapsed if elapsed > 0 and self._recorded else None
         with self.db.session() as session:
             session.execute(
-                update(Tournament).where(Tournament.id == tournament_id).values(rate_mps=rate)
+                update(Tournament).where(Tournament.id == tournament_id).values(matches_per_s=rate)
             )
             t = session.get(Tournament, tournament_id)
             progress = Progress(tournament_id, t.planned, t.finished, t.failed, rate)

@@ -30,10 +30,6 @@ class Settings(BaseSettings):
         return f"sqlite:///{self.data_dir / 'league.db'}"
 
     @property
-    def trajectory_dir(self) -> Path:
-        return self.data_dir / "trajectories"
-
-    @property
     def bundle_dir(self) -> Path:
         """Where uploaded bundles are kept, one `<sha256>.zip` each."""
         return self.data_dir / "bundles"

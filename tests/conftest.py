@@ -61,3 +61,16 @@ def database_url(request, tmp_path) -> str:
     if request.param == "sqlite":
         return f"sqlite:///{tmp_path / 'league.db'}"
     return request.getfixturevalue("postgres_url")
+
+
+@pytest.fixture
+def league_env(tmp_path, monkeypatch):
+    """VSSS_DATA_DIR in a temporary folder (with the default SQLite database inside), so a
+    command or the code under test never touches ./data."""
+    from league.settings import get_settings
+
+    monkeypatch.setenv("VSSS_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.delenv("VSSS_DATABASE_URL", raising=False)
+    get_settings.cache_clear()
+    yield tmp_path / "data"
+    get_settings.cache_clear()

@@ -20,7 +20,7 @@ import typer
 import yaml
 from sqlalchemy.engine import make_url
 
-from league.cli import app
+from cli import app
 from league.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -224,6 +224,16 @@ def test_the_dockerfile_installs_the_pinned_torch_first_then_the_extras_as_a_use
     assert re.findall(r"^FROM (\S+)$", dockerfile, flags=re.MULTILINE) == ["python:3.11-slim"]
     (user,) = re.findall(r"^USER (\S+)$", dockerfile, flags=re.MULTILINE)
     assert user not in ("root", "0")
+
+
+def test_the_image_copies_every_package_the_project_installs():
+    """A package left out of the image would install nothing for it: `vsss` itself (cli/)
+    would not import."""
+    found = tomllib.loads(PYPROJECT.read_text())["tool"]["setuptools"]["packages"]["find"]
+    packages = {pattern.rstrip("*") for pattern in found["include"]}
+    copied = set(re.findall(r"^COPY (\S+) \1$", DOCKERFILE.read_text(), flags=re.MULTILINE))
+    assert packages == copied == {"arena", "agents", "analytics", "league", "web", "cli"}
+    assert {p.name for p in ROOT.iterdir() if (p / "__init__.py").is_file()} == packages
 
 
 def test_docker_compose_accepts_the_file():

@@ -17,6 +17,7 @@ from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from web.deps import AppState
 from web.services import ServiceError
 
 log = logging.getLogger("vsss.web")
@@ -68,7 +69,8 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
         summary="Tournaments and ratings for IEEE VSSS 3v3 reinforcement-learning teams.",
         version="0.1.0",
     )
-    app.state.viewer_url = viewer_url
+    # all of this app's process state: the database, caches, the viewer (web.deps reads it)
+    app.state.web = AppState(viewer_url=viewer_url)
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, err: ServiceError) -> Response:

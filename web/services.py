@@ -12,27 +12,20 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
+from league import tournaments
 from league.db import Database
 from league.models import Agent, Match, Tournament, TournamentEntry, User, utcnow
-from league.registry import (
-    AgentRefError,
-    find_agent,
-    find_by_sha256,
-    register_builtin,
-    register_validated,
-)
-from league.schedule import FORMATS, ScheduleError, TournamentConfig
+from league.registration import AgentRefError, find_by_sha256, register_validated
+from league.schedule import FORMATS
 from league.settings import Settings
-from league.store import create_tournament
 
-FINAL_STATUSES = ("finished", "cancelled", "failed")
 # the most matches one request may schedule (the scheduler's own cap is far higher, for the
 # command line): a client cannot make the service insert a million rows in one call
 MAX_WEB_MATCHES = 20_000
@@ -150,24 +143,27 @@ def delete_agent(db: Database, settings: Settings, user: User, agent_id: int) ->
 
 # --- tournaments ------------------------------------------------------------------------------
 
+# what each refusal of the league's application API is, over HTTP
+_STATUS = {
+    tournaments.InvalidRequest: 422,
+    tournaments.NotFound: 404,
+    tournaments.NotAllowed: 403,
+    tournaments.Conflict: 409,
+}
 
-def resolve_web_agent(session: Session, ref: int | str) -> Agent:
-    """An agent named in a request: an id, a registered name or name@version, or a built-in.
-    Never a file path: a client must not make the server read its files."""
-    from agents.registry import BUILTINS
 
-    if isinstance(ref, int) or (isinstance(ref, str) and ref.strip().isdigit()):
-        agent = session.get(Agent, int(ref))
-        if agent is None:
-            raise ServiceError(422, f"no agent with id {int(ref)}")
-        return agent
-    name = str(ref).strip()
-    if name in BUILTINS:
-        return register_builtin(session, name)
-    agent = find_agent(session, name)
-    if agent is None:
-        raise ServiceError(422, f"unknown agent {name!r}: give an agent id or a registered name")
-    return agent
+@contextlib.contextmanager
+def _as_service_errors() -> Iterator[None]:
+    """The league's refusals as `ServiceError`s with their HTTP status."""
+    try:
+        yield
+    except tournaments.TooManyMatches as err:
+        raise ServiceError(
+            422, f"{err.planned:,} matches is over the web service's limit of {err.limit:,}: "
+            "fewer agents or matches per pair"
+        ) from None  # fmt: skip
+    except tournaments.LeagueError as err:
+        raise ServiceError(_STATUS.get(type(err), 422), str(err)) from None
 
 
 def schedule_tournament(
@@ -182,64 +178,37 @@ def schedule_tournament(
     seed: int = 1,
     name: str | None = None,
 ) -> int:
-    """Store a pending tournament for the worker to run; returns its id."""
+    """Store a pending tournament for the worker to run; returns its id. Agents are named by
+    id, registered name or built-in, never by a path on the server."""
     if name is not None and ("\x00" in name or len(name) > 200):
         raise ServiceError(422, "name must be at most 200 characters, with no NUL character")
     if steps is not None and not 1 <= steps <= MAX_WEB_STEPS:
         raise ServiceError(422, f"steps must be between 1 and {MAX_WEB_STEPS:,}")
     if format not in FORMATS:
         raise ServiceError(422, f"unknown format {format!r}: expected one of {', '.join(FORMATS)}")
-    with db.session() as session:
-        entrants = [resolve_web_agent(session, ref) for ref in agents]
-        ids = [a.id for a in entrants]
-        if len(set(ids)) != len(ids):
-            raise ServiceError(422, "an agent appears twice in the participant list")
-        retired = [a.label for a in entrants if a.retired_at is not None]
-        if retired:
-            raise ServiceError(422, f"retired agents cannot enter: {', '.join(retired)}")
-        try:
-            config = TournamentConfig(
-                format=format, agents=tuple(ids), matches_per_pair=matches_per_pair,
-                seed=seed, mode=mode, match_steps=steps,
-            )  # fmt: skip
-            if config.planned_total() > MAX_WEB_MATCHES:
-                raise ServiceError(
-                    422, f"{config.planned_total():,} matches is over the web service's limit "
-                    f"of {MAX_WEB_MATCHES:,}: fewer agents or matches per pair"
-                )  # fmt: skip
-            tournament = create_tournament(session, config, name=name, created_by=user.name)
-        except (ScheduleError, ValueError) as err:
-            raise ServiceError(422, str(err)) from None
-        return tournament.id
+    with _as_service_errors():
+        scheduled = tournaments.schedule(
+            db, agents, allow_paths=False, name=name, created_by=user.name,
+            max_matches=MAX_WEB_MATCHES, format=format, matches_per_pair=matches_per_pair,
+            seed=seed, mode=mode, match_steps=steps,
+        )  # fmt: skip
+    return scheduled.tournament_id
 
 
 def cancel_tournament(db: Database, user: User, tournament_id: int) -> str:
     """Cancel a pending or running tournament (its creator or an admin); returns the status.
     Matches already played stay recorded; the worker stops at its next batch."""
-    with db.session() as session:
-        tournament = session.get(Tournament, tournament_id)
-        if tournament is None:
-            raise ServiceError(404, f"no tournament with id {tournament_id}")
-        if not (user.is_admin or tournament.created_by == user.name):
-            raise ServiceError(403, f"tournament {tournament_id} was created by someone else")
-        if tournament.status in FINAL_STATUSES:
-            raise ServiceError(409, f"tournament {tournament_id} is already {tournament.status}")
-        tournament.status = "cancelled"
-        tournament.updated_at = utcnow()
-        return tournament.status
+    with _as_service_errors():
+        return tournaments.cancel(db, tournament_id, user=user)
 
 
 def progress(tournament: Tournament) -> dict[str, Any]:
     """Planned, finished and failed matches, the fraction done and an ETA in seconds."""
-    remaining = max(tournament.planned - tournament.finished, 0)
-    eta = None
-    if tournament.status == "running" and tournament.rate_mps and tournament.rate_mps > 0:
-        eta = remaining / tournament.rate_mps
-    done = tournament.finished / tournament.planned if tournament.planned else 0.0
+    p = tournaments.progress_of(tournament)
     return {
-        "planned": tournament.planned,
-        "finished": tournament.finished,
-        "failed": tournament.failed,
-        "fraction": round(done, 4),
-        "eta_s": None if eta is None else round(eta, 1),
+        "planned": p.planned,
+        "finished": p.finished,
+        "failed": p.failed,
+        "fraction": round(p.fraction, 4),
+        "eta_s": None if p.eta_s is None else round(p.eta_s, 1),
     }

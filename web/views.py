@@ -199,9 +199,25 @@ class _Board:
     rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
 
-_BOARDS: collections.OrderedDict[tuple, _Board] = collections.OrderedDict()
-_BOARDS_LOCK = threading.Lock()
-_BOARDS_KEPT = 64
+class BoardCache:
+    """The latest leaderboards of one app, the least recently used dropped past `size`."""
+
+    def __init__(self, size: int = 64) -> None:
+        self.size = size
+        self._boards: collections.OrderedDict[tuple, _Board] = collections.OrderedDict()
+        self._lock = threading.Lock()
+
+    def board(self, session: Session, tournament_id: int | None) -> _Board:
+        bind = session.get_bind()
+        key = (str(bind.url), id(bind), tournament_id)
+        with self._lock:
+            board = self._boards.get(key)
+            if board is None:
+                board = self._boards[key] = _Board()
+            self._boards.move_to_end(key)
+            while len(self._boards) > self.size:
+                self._boards.popitem(last=False)
+        return board
 
 
 def board_version(session: Session, tournament_id: int | None = None) -> tuple:
@@ -216,27 +232,14 @@ def board_version(session: Session, tournament_id: int | None = None) -> tuple:
     return (count, last_id, None if last_at is None else str(last_at))
 
 
-def _board(session: Session, tournament_id: int | None) -> _Board:
-    bind = session.get_bind()
-    key = (str(bind.url), id(bind), tournament_id)
-    with _BOARDS_LOCK:
-        board = _BOARDS.get(key)
-        if board is None:
-            board = _BOARDS[key] = _Board()
-        _BOARDS.move_to_end(key)
-        while len(_BOARDS) > _BOARDS_KEPT:
-            _BOARDS.popitem(last=False)
-    return board
-
-
 def leaderboard_snapshot(
-    session: Session, *, tournament_id: int | None = None
+    session: Session, boards: BoardCache, *, tournament_id: int | None = None
 ) -> tuple[tuple, list[dict[str, Any]]]:
     """(version, rows): the leaderboard and the `board_version` it was computed at, which is
     the current one unless another thread is recomputing it right now (then the previous
     board, at most one recompute behind)."""
     current = board_version(session, tournament_id)
-    board = _board(session, tournament_id)
+    board = boards.board(session, tournament_id)
     if board.version == current:
         return board.version, board.rows
     if board.version is not None and not board.lock.acquire(blocking=False):
@@ -253,13 +256,15 @@ def leaderboard_snapshot(
         board.lock.release()
 
 
-def leaderboard_rows(session: Session, *, tournament_id: int | None = None) -> list[dict[str, Any]]:
+def leaderboard_rows(
+    session: Session, boards: BoardCache, *, tournament_id: int | None = None
+) -> list[dict[str, Any]]:
     """The leaderboard (league.leaderboard.COLUMNS per row, best Elo first) with agent ids.
 
     Over every finished match, or one tournament's; a tournament with no finished match yet
     (or one that does not exist) has an empty board. See `leaderboard_snapshot`.
     """
-    _, rows = leaderboard_snapshot(session, tournament_id=tournament_id)
+    _, rows = leaderboard_snapshot(session, boards, tournament_id=tournament_id)
     ids = {a.label: a.id for a in session.scalars(select(Agent))}
     return [{"agent_id": ids.get(r["agent"])} | dict(r) for r in rows]
 

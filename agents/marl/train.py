@@ -259,7 +259,7 @@ class Trainer:
         path = self.records / name
         new = not path.exists()
         if not new:
-            _upgrade_header(path, fields)
+            upgrade_record_header(path, fields)
         with path.open("a", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
             if new:
@@ -495,9 +495,10 @@ class Trainer:
                                **{f"eval_{k}": v for k, v in result.items()}})  # fmt: skip
 
 
-def _upgrade_header(path: Path, fields: tuple[str, ...]) -> None:
-    """Rewrite a record written before a column was added (eval.csv had no `opponent`
-    column: those evaluations were all against scripted)."""
+def upgrade_record_header(path: Path, fields: tuple[str, ...]) -> None:
+    """Rewrite the CSV record at `path` under the header `fields` if it was written before a
+    column was added, filling the new column (eval.csv had no `opponent` column: those
+    evaluations were all against scripted); a record already headed `fields` is left alone."""
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         if tuple(reader.fieldnames or ()) == fields:

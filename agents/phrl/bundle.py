@@ -11,7 +11,8 @@ A phrl bundle holds:
   tensors (`agents.phrl.sppn.predictor_shapes`).
 
 As for every kind, nothing in a bundle is executed: the weights are checked (names, shapes,
-float32, finite) and run by our numpy code.
+float32, finite) and run by our numpy code. Importing this module registers the kind's handler
+(`agents.kind_registry`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.manifest import Manifest, ManifestError
+from agents.base import Team
+from agents.export import build_manifest, check_out_dir, write_bundle
+from agents.kind_registry import register_kind
+from agents.kinds import bundle_file, check_hidden, checked_architecture
+from agents.manifest import Manifest, ManifestError, WeightsError
 from agents.nets import load_tensors, mlp_tensor_shapes
 from agents.phrl.coach import COND_DIM
 from agents.phrl.predict import predictor_shapes
@@ -36,10 +41,7 @@ ARCH_KEYS = ("hidden", "activation", "coach", "epsilon_m", "t_p", "controller", 
 
 
 def _arch(manifest: Manifest) -> dict[str, Any]:
-    from agents.kinds import _arch as checked_arch
-    from agents.kinds import check_hidden
-
-    arch = checked_arch(manifest, ARCH_KEYS)
+    arch = checked_architecture(manifest, ARCH_KEYS)
     check_hidden(arch.get("hidden"), " (the controllers' hidden sizes)")
     if arch.get("activation", "relu") not in ("relu", "tanh"):
         raise ManifestError(f"architecture.activation must be relu or tanh, got "
@@ -63,16 +65,14 @@ def _arch(manifest: Manifest) -> dict[str, Any]:
 
 def load_team(manifest: Manifest, files: Mapping[str, bytes]) -> PhrlTeam:
     """Check a phrl bundle's manifest and weights and build its team."""
-    from agents.kinds import _file
-    from agents.manifest import WeightsError
-
     arch = _arch(manifest)
     hidden, coach = arch["hidden"], arch["coach"]
     name = arch.get("controller", CONTROLLER)
     expected: dict[str, tuple[int, ...]] = {}
     for k in range(N_ROBOTS):
         expected |= mlp_tensor_shapes(hidden, f"robot{k}.", in_size=OBS_SIZE + COND_DIM)
-    arrays = load_tensors(_file(files, name, WeightsError, "controller"), name, expected)
+    data = bundle_file(files, name, error=WeightsError, what="controller")
+    arrays = load_tensors(data, name, expected)
     layers = []
     for i in range(len(hidden) + 1):
         w = np.stack([arrays[f"robot{k}.layers.{i}.weight"].T for k in range(N_ROBOTS)])
@@ -81,7 +81,7 @@ def load_team(manifest: Manifest, files: Mapping[str, bytes]) -> PhrlTeam:
     state = None
     if coach != "rn":
         pname = arch.get("predictor", PREDICTOR)
-        data = _file(files, pname, WeightsError, f"{coach} predictor")
+        data = bundle_file(files, pname, error=WeightsError, what=f"{coach} predictor")
         state = load_tensors(data, pname, predictor_shapes(coach))
     return PhrlTeam(
         manifest.name,
@@ -92,6 +92,21 @@ def load_team(manifest: Manifest, files: Mapping[str, bytes]) -> PhrlTeam:
         epsilon_m=float(arch.get("epsilon_m", 0.1)),
         t_p=int(arch.get("t_p", 30)),
     )
+
+
+class PhrlHandler:
+    """kind = "phrl": P-HRL's coach and subtask-conditioned controllers in safetensors."""
+
+    kind = "phrl"
+
+    def check(self, manifest: Manifest, files: Mapping[str, bytes]) -> None:
+        load_team(manifest, files)
+
+    def build(self, manifest: Manifest, files: Mapping[str, bytes]) -> Team:
+        return load_team(manifest, files)
+
+
+register_kind("phrl", PhrlHandler())
 
 
 def export_phrl_bundle(
@@ -121,9 +136,7 @@ def export_phrl_bundle(
     """
     from safetensors.numpy import save
 
-    from agents.export import _manifest, _refuse_non_empty, _write_bundle
-
-    out = _refuse_non_empty(out_dir, overwrite)
+    out = check_out_dir(out_dir, overwrite=overwrite)
     hidden = [int(w.shape[2]) for w, _ in controller_layers[:-1]]
     tensors: dict[str, np.ndarray] = {}
     for k in range(N_ROBOTS):
@@ -140,9 +153,9 @@ def export_phrl_bundle(
         files[PREDICTOR] = save({k: np.ascontiguousarray(v, np.float32)
                                  for k, v in predictor_state.items()})  # fmt: skip
         architecture["predictor"] = PREDICTOR
-    manifest = _manifest("phrl", architecture, name=name, version=version, author=author,
-                         description=description, training=training)  # fmt: skip
-    _write_bundle(out, manifest, files)
+    manifest = build_manifest("phrl", architecture, name=name, version=version, author=author,
+                              description=description, training=training)  # fmt: skip
+    write_bundle(out, manifest, files)
     if coach == "rn":  # a re-export must not leave a previous coach's predictor behind
         (out / PREDICTOR).unlink(missing_ok=True)
     return out

@@ -35,7 +35,7 @@ import numpy as np
 
 from arena.config import ArenaConfig
 from arena.observe import POS_NORM_M
-from arena.state import ROBOTS_PER_TEAM, Team, WorldState
+from arena.state import ROBOTS_PER_TEAM, Side, WorldState
 from arena.zones import N_ZONES, zone_centroid
 
 OFFENSE, DEFENSE = 0, 1
@@ -209,13 +209,13 @@ class SubtaskReward:
     team: the trainer sets `targets` (team frame, metres) from the coach before each step,
     and the term rewards the velocity after the step along the direction to them."""
 
-    team: Team = "blue"
+    team: Side = "blue"
     weight: float = 1.0
     targets: np.ndarray | None = None
     name: str = "subtask"
 
     def __call__(
-        self, prev: WorldState | None, state: WorldState, team: Team, wheel_mps: np.ndarray
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
         if team != self.team or self.targets is None:
             return np.zeros(ROBOTS_PER_TEAM)

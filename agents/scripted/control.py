@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from agents.scripted.geometry import DT_S, MAX_SPEED_MPS, unit, wrap
+from agents.scripted.geometry import DT_S, MAX_SPEED_MPS, wrap
 
 Wheels = tuple[float, float]
 
@@ -166,8 +166,3 @@ class StuckGuard:
         self._poses.clear()
         self._efforts.clear()
         return self._escape
-
-
-def heading_of(dx: float, dy: float) -> float:
-    ux, uy = unit(dx, dy)
-    return math.atan2(uy, ux)

@@ -20,9 +20,6 @@ BALL_DECEL_MPS2 = 0.14
 MAX_SPEED_MPS = 1.198
 DT_S = 0.025
 
-OWN_GOAL = (-HALF_LENGTH_M, 0.0)
-OPP_GOAL = (HALF_LENGTH_M, 0.0)
-
 
 def clamp(value: float, low: float, high: float) -> float:
     return low if value < low else high if value > high else value

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import stat
+import subprocess
+import sys
 import warnings
 import zipfile
 from collections.abc import Callable
@@ -12,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import agents.kinds as kinds
 from agents import bundle
 from agents.base import BaseTeam, StillTeam, TeamObservation
 from agents.bundle import (
@@ -284,6 +285,19 @@ def test_load_team_names_the_team(scripted_dir: Path) -> None:
     assert team.privileged is False
 
 
+def test_the_loader_registers_every_kind_it_may_be_given() -> None:
+    # a fresh interpreter: in this one, other test modules may have imported the kinds already
+    code = (
+        "from agents.bundle import load_bundle\n"
+        "from agents.kind_registry import registered_kinds\n"
+        "from agents.manifest import KINDS\n"
+        "from agents.registry import SHIPPED_DIR\n"
+        "assert registered_kinds() == tuple(sorted(KINDS)), registered_kinds()\n"
+        "assert load_bundle(SHIPPED_DIR / 'phrl-v1').manifest.kind == 'phrl'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
 # --- fake kinds: what the bundle module does with a handler's team ---------------------------
 
 
@@ -299,7 +313,7 @@ def build_with(monkeypatch: pytest.MonkeyPatch) -> Callable[[Callable[[], object
             def build(self, manifest: object, files: object) -> object:
                 return factory()
 
-        monkeypatch.setattr(kinds, "get_handler", lambda kind: Handler())
+        monkeypatch.setattr(bundle, "get_handler", lambda kind: Handler())
 
     return install
 

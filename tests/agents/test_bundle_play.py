@@ -15,7 +15,7 @@ from agents.play import play_match
 from agents.registry import make_team
 from arena.config import ArenaConfig
 from arena.match import Match
-from league.cli import app
+from cli import app
 
 
 def actor() -> torch.nn.Sequential:

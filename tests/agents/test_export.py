@@ -13,7 +13,7 @@ from torch import nn
 
 from agents.base import TeamObservation
 from agents.export import export_mlp_bundle, export_onnx_bundle
-from agents.kinds import get_handler
+from agents.kind_registry import get_handler
 from agents.manifest import parse_manifest
 
 META = {"name": "test-team", "version": "1.0", "author": "tests"}

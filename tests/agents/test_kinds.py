@@ -1,4 +1,5 @@
-"""Per-kind bundle checks and teams (agents.kinds), on files built in memory."""
+"""Per-kind bundle checks and teams (agents.kinds, agents.phrl.bundle) and the kind registry,
+on files built in memory."""
 
 from __future__ import annotations
 
@@ -11,9 +12,12 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 from safetensors.numpy import save
 
+import agents.bundle  # noqa: F401  (imports, so registers, every kind)
 from agents.base import StillTeam, TeamObservation
-from agents.kinds import HANDLERS, MlpTeam, OnnxTeam, get_handler
+from agents.kind_registry import get_handler, register_kind, registered_kinds
+from agents.kinds import MlpTeam, OnnxTeam
 from agents.manifest import (
+    KINDS,
     BundleError,
     Manifest,
     ManifestError,
@@ -361,8 +365,36 @@ def test_phrl_without_its_architecture_is_a_clear_error() -> None:
 
 
 def test_get_handler() -> None:
-    assert set(HANDLERS) == {"mlp", "onnx", "scripted", "phrl"}
-    assert all(get_handler(k).kind == k for k in HANDLERS)
+    assert set(registered_kinds()) == {"mlp", "onnx", "scripted", "phrl"} == set(KINDS)
+    assert all(get_handler(k).kind == k for k in registered_kinds())
     with pytest.raises(ManifestError, match="unknown bundle kind 'lua'"):
         get_handler("lua")
     assert issubclass(UnsupportedKindError, BundleError)
+
+
+def test_register_kind_refuses_a_clash_unless_replacing() -> None:
+    mlp = get_handler("mlp")
+
+    class Other:
+        kind = "mlp"
+
+        def check(self, manifest: Manifest, files: dict[str, bytes]) -> None:
+            pass
+
+        def build(self, manifest: Manifest, files: dict[str, bytes]) -> StillTeam:
+            return StillTeam()
+
+    register_kind("mlp", mlp)  # the same handler again is a no-op
+    with pytest.raises(ValueError, match="kind 'mlp' already has a handler, MlpHandler"):
+        register_kind("mlp", Other())
+    with pytest.raises(ValueError, match="a handler for kind 'mlp' registered as 'onnx'"):
+        register_kind("onnx", Other())
+    with pytest.raises(ValueError, match="cannot register kind 'lua'"):
+        register_kind("lua", Other())
+    other = Other()
+    try:
+        register_kind("mlp", other, replace=True)
+        assert get_handler("mlp") is other
+    finally:
+        register_kind("mlp", mlp, replace=True)
+    assert get_handler("mlp") is mlp

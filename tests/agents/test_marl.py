@@ -232,11 +232,11 @@ def test_a_short_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_path):
 
 
 def test_an_eval_record_from_before_the_opponent_column_is_upgraded_in_place(tmp_path):
-    from agents.marl.train import EVAL_FIELDS, _upgrade_header
+    from agents.marl.train import EVAL_FIELDS, upgrade_record_header
 
     path = tmp_path / "eval.csv"
     path.write_text("step,matches,wins,draws,losses,goals_for,goals_against\n100,20,0,1,19,0,90\n")
-    _upgrade_header(path, EVAL_FIELDS)
+    upgrade_record_header(path, EVAL_FIELDS)
     lines = path.read_text().splitlines()
     assert lines == [",".join(EVAL_FIELDS), "100,scripted,20,0,1,19,0,90"]
 

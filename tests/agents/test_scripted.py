@@ -15,8 +15,7 @@ from agents.scripted.control import StuckGuard
 from arena.config import ArenaConfig, Mode
 from arena.events import Goal
 from arena.match import Match, StepResult
-from arena.state import Team as Side
-from arena.state import other_team
+from arena.state import Side, other_team
 
 ZERO = np.zeros((3, 2), dtype=np.float32)
 # team-frame poses of the robots a scene does not care about: clear of the ball paths used

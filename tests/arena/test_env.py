@@ -20,7 +20,7 @@ from arena.env import (
     parallel_env,
 )
 from arena.rewards import DEFAULT_TERMS, GOAL_REWARD
-from arena.state import Team, WorldState
+from arena.state import Side, WorldState
 
 SHORT = ArenaConfig(mode="rsoccer", match_steps=60)
 BLUE = ["blue_0", "blue_1", "blue_2"]
@@ -47,7 +47,7 @@ class BallX:
     name: str = "ball_x"
 
     def __call__(
-        self, prev: WorldState | None, state: WorldState, team: Team, wheel_mps: np.ndarray
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
         return np.full(3, self.weight * float(state.ball[0]))
 
@@ -56,13 +56,13 @@ class RecordingOpponent:
     """Drives forward at 0.5 and records every call."""
 
     def __init__(self) -> None:
-        self.calls: list[tuple[Team, tuple[int, ...]]] = []
+        self.calls: list[tuple[Side, tuple[int, ...]]] = []
         self.seeds: list[int] = []
 
     def reset(self, seed: int) -> None:
         self.seeds.append(seed)
 
-    def __call__(self, team: Team, obs: np.ndarray, state: WorldState) -> np.ndarray:
+    def __call__(self, team: Side, obs: np.ndarray, state: WorldState) -> np.ndarray:
         assert obs.shape == (3, 40) and obs.dtype == np.float32
         assert isinstance(state, WorldState)
         self.calls.append((team, obs.shape))

@@ -14,6 +14,7 @@ from scenes import DT, PARKED, ZERO
 from arena.config import ArenaConfig, Mode
 from arena.events import (
     EVENT_TYPES,
+    AgentError,
     Event,
     Goal,
     Interception,
@@ -262,7 +263,7 @@ def test_every_event_has_step_time_and_a_dict_with_its_kind() -> None:
         if k == 100:
             blue[2, 0] = np.nan
         if k == 200:
-            match.report_agent_error("blue", "boom")
+            match.report_fault(AgentError, "blue", "boom")
         result = match.step(blue, yellow)
         for e in result.events:
             assert e.step == result.state.step

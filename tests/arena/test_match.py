@@ -386,11 +386,11 @@ def test_step_after_the_match_is_over_raises_until_reset() -> None:
     assert match.step(ZERO, ZERO).state.step == 1
 
 
-def test_report_agent_error_comes_with_the_next_step() -> None:
+def test_a_reported_agent_error_comes_with_the_next_step() -> None:
     match = Match(ArenaConfig(mode=Mode.MATCH))
     match.reset(seed=0)
     match.step(ZERO, ZERO)
-    match.report_agent_error("yellow", "timeout after 20 ms", robot=2)
+    match.report_fault(AgentError, "yellow", "timeout after 20 ms", robot=2)
     result = match.step(ZERO, ZERO)
     (error,) = of_kind(result, AgentError)
     assert (error.team, error.robot, error.message) == ("yellow", 2, "timeout after 20 ms")

@@ -19,7 +19,7 @@ from arena.rewards import (
     compute_rewards,
     team_ball_potential,
 )
-from arena.state import Team, WorldState
+from arena.state import Side, WorldState
 
 
 def make_state(
@@ -120,7 +120,7 @@ def test_energy() -> None:
 
 
 @pytest.mark.parametrize("team", ["blue", "yellow"])
-def test_goal_step_gives_only_the_goal_reward(team: Team) -> None:
+def test_goal_step_gives_only_the_goal_reward(team: Side) -> None:
     prev, state = make_state((0.0, 0.0)), make_state((0.3, 0.0))
     wheels = np.full((3, 2), 1.0)
     for scorer, value in ((team, GOAL_REWARD), ("yellow" if team == "blue" else "blue", -10.0)):
@@ -157,7 +157,7 @@ class Subtask:
     name: str = "subtask"
 
     def __call__(
-        self, prev: WorldState | None, state: WorldState, team: Team, wheel_mps: np.ndarray
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
         return np.array([1.0, 2.0, 3.0])
 

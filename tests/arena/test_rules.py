@@ -9,19 +9,19 @@ import pytest
 
 from arena import rules
 from arena.config import ArenaConfig, Mode
-from arena.state import Team
+from arena.state import Side
 
 CFG = ArenaConfig(mode=Mode.OFFICIAL)
 HALF_DIAG = CFG.robot_size_m / math.sqrt(2.0)
 SIGNS = (1.0, -1.0)
-TEAMS_: tuple[Team, Team] = ("blue", "yellow")
+TEAMS_: tuple[Side, Side] = ("blue", "yellow")
 
 
-def team_rows(p: rules.Placement, team: Team) -> np.ndarray:
+def team_rows(p: rules.Placement, team: Side) -> np.ndarray:
     return p.robots[:3] if team == "blue" else p.robots[3:]
 
 
-def attack_dir(team: Team, sign: float) -> float:
+def attack_dir(team: Side, sign: float) -> float:
     return sign if team == "blue" else -sign
 
 
@@ -43,7 +43,7 @@ def assert_facing_attack(p: rules.Placement, sign: float) -> None:
         np.testing.assert_allclose(team_rows(p, team)[:, 2], expected)
 
 
-def in_own_half(p: rules.Placement, team: Team, sign: float) -> np.ndarray:
+def in_own_half(p: rules.Placement, team: Side, sign: float) -> np.ndarray:
     """Per robot: entirely in `team`'s own half."""
     return -team_rows(p, team)[:, 0] * attack_dir(team, sign) >= HALF_DIAG
 
@@ -82,7 +82,7 @@ def test_placement_is_read_only_and_checks_shapes() -> None:
 
 
 @pytest.mark.parametrize("kicking,sign", list(itertools.product(TEAMS_, SIGNS)))
-def test_kickoff_is_legal(kicking: Team, sign: float) -> None:
+def test_kickoff_is_legal(kicking: Side, sign: float) -> None:
     p = rules.kickoff_placement(kicking, CFG, attack_sign=sign)
     np.testing.assert_array_equal(p.ball_xy, [0.0, 0.0])
     assert_legal(p)
@@ -232,9 +232,9 @@ def test_goal_kick_due() -> None:
 
 
 @pytest.mark.parametrize("awarded,sign", list(itertools.product(TEAMS_, SIGNS)))
-def test_penalty_placement(awarded: Team, sign: float) -> None:
+def test_penalty_placement(awarded: Side, sign: float) -> None:
     p = rules.penalty_placement(awarded, CFG, attack_sign=sign)
-    defending: Team = "yellow" if awarded == "blue" else "blue"
+    defending: Side = "yellow" if awarded == "blue" else "blue"
     d = attack_dir(awarded, sign)  # the penalty goal is at x = 0.75 * d
     np.testing.assert_allclose(p.ball_xy, [0.375 * d, 0.0])
     assert_legal(p)
@@ -249,7 +249,7 @@ def test_penalty_placement(awarded: Team, sign: float) -> None:
 @pytest.mark.parametrize(
     "defending,gk_y,sign", list(itertools.product(TEAMS_, (0.1, 0.0, -0.1), SIGNS))
 )
-def test_goal_kick_placement(defending: Team, gk_y: float, sign: float) -> None:
+def test_goal_kick_placement(defending: Side, gk_y: float, sign: float) -> None:
     p = rules.goal_kick_placement(defending, gk_y, CFG, attack_sign=sign)
     own = -attack_dir(defending, sign)  # the defended goal is at x = 0.75 * own
     side = 1.0 if gk_y >= 0 else -1.0
@@ -257,7 +257,7 @@ def test_goal_kick_placement(defending: Team, gk_y: float, sign: float) -> None:
     assert_legal(p)
     assert_facing_attack(p, sign)
     np.testing.assert_allclose(team_rows(p, defending)[0, :2], [0.70 * own, side * 0.3535])
-    attacking: Team = "yellow" if defending == "blue" else "blue"
+    attacking: Side = "yellow" if defending == "blue" else "blue"
     assert in_own_half(p, attacking, sign).all()
     # VSSReferee's y = 0.3535 puts the ball just outside the area's corner, so no foul is due
     assert rules.ball_area_team(p.ball_xy, CFG, attack_sign=sign) is None
@@ -288,5 +288,5 @@ def test_goal_kick_keeper_moves_beside_ball_when_no_room_behind() -> None:
         ((0.0, 0.0), 1.0, None),
     ],
 )
-def test_goal_scored(xy: tuple[float, float], sign: float, scorer: Team | None) -> None:
+def test_goal_scored(xy: tuple[float, float], sign: float, scorer: Side | None) -> None:
     assert rules.goal_scored(np.array(xy), CFG, attack_sign=sign) == scorer

@@ -62,9 +62,9 @@ def by_seed(jobs: list[MatchJob]) -> list[MatchOutcome]:
 
 
 def hanging_team(jobs):
-    """The real worker, with a built-in team whose act never returns (registered here, in the
-    worker process) and a short stall slack, so the watchdog fires within seconds."""
-    import league.worker as worker
+    """The real work function, with a built-in team whose act never returns (registered here,
+    in the worker process) and a short stall slack, so the watchdog fires within seconds."""
+    import league.batch as batch
     from agents.base import BaseTeam
     from agents.registry import BUILTINS
 
@@ -75,5 +75,5 @@ def hanging_team(jobs):
             time.sleep(3600)
 
     BUILTINS["hang"] = (lambda **params: Hang(), "never answers")
-    worker.STALL_SLACK_S = 1.0
-    return worker.play_batch(jobs)
+    batch.STALL_SLACK_S = 1.0
+    return batch.play_batch(jobs)

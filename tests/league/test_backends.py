@@ -12,7 +12,7 @@ from sqlalchemy import select, text, update
 
 from league.db import make_engine, migrate, open_database
 from league.models import Agent, Match, Tournament, User
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.schedule import MAX_SEED, TournamentConfig
 from league.store import claim_batch, create_tournament, release_dead_claims, utcnow
 from league.users import create_user
@@ -99,7 +99,7 @@ def test_two_processes_opening_a_new_database_at_once_both_migrate_it(database_u
         start = manager.Barrier(2)
         results = [pool.apply_async(open_when_released, (database_url, start)) for _ in range(2)]
         revisions = [r.get(timeout=120) for r in results]
-    assert revisions == ["0002", "0002"]
+    assert revisions == ["0003", "0003"]
 
 
 FIRST_REVISION_ROWS = [  # ids from each table's own sequence: 1 and 2, 1, 1
@@ -107,7 +107,7 @@ FIRST_REVISION_ROWS = [  # ids from each table's own sequence: 1 and 2, 1, 1
     "('random', '0', 'builtin', 'league', 'random', '{}', :t), "
     "('still', '0', 'builtin', 'league', 'still', '{}', :t)",
     "INSERT INTO tournaments (name, format, config, seed, status, planned, finished, failed, "
-    "created_at) VALUES ('old', 'round-robin', '{}', 1, 'finished', 1, 1, 0, :t)",
+    "rate_mps, created_at) VALUES ('old', 'round-robin', '{}', 1, 'finished', 1, 1, 0, 0.5, :t)",
     "INSERT INTO matches (tournament_id, ordinal, blue_id, yellow_id, seed, arena, "
     "step_budget_s, max_faults, status, created_at) "
     "VALUES (1, 0, 1, 2, 7, '{}', 0.025, 20, 'finished', :t)",
@@ -121,12 +121,14 @@ def test_a_league_at_the_first_revision_upgrades_with_its_rows(database_url):
         for statement in FIRST_REVISION_ROWS:
             conn.execute(text(statement), {"t": utcnow()})
     engine.dispose()
-    db = open_database(database_url)  # 0002 adds agents.owner_id: SQLite rebuilds the table
+    # 0002 adds agents.owner_id and 0003 renames tournaments.rate_mps: SQLite rebuilds both tables
+    db = open_database(database_url)
     with db.session() as session:
         agents = session.scalars(select(Agent).order_by(Agent.id)).all()
         match = session.get(Match, 1)
         assert [(a.name, a.owner_id) for a in agents] == [("random", None), ("still", None)]
         assert (match.blue.name, match.yellow.name, match.seed) == ("random", "still", 7)
+        assert session.get(Tournament, 1).matches_per_s == 0.5
         agents[0].owner_id = create_user(session, "ada")[0].id
         assert resolve_participants(session, ["scripted"])[0].id == 3  # the sequence goes on
     with db.session() as session:

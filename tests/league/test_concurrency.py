@@ -13,13 +13,13 @@ from pathlib import Path
 import pytest
 from sqlalchemy import func, select
 
+from league.batch import play_batch
 from league.db import open_database
 from league.models import Event, Match, RatingSnapshot, RobotKpi, TeamKpi, Tournament
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.runner import TournamentRunner
 from league.schedule import TournamentConfig
 from league.store import claim_batch, count_matches, create_tournament, job_for, record_outcome
-from league.worker import play_batch
 
 
 def create(url: str, *, matches_per_pair: int, match_steps: int) -> int:
@@ -68,7 +68,7 @@ def assert_played_exactly_once(url: str, tid: int, planned: int) -> Counter:
 def test_two_runner_processes_share_a_tournament(database_url, tmp_path):
     tid = create(database_url, matches_per_pair=10, match_steps=400)
     env = {**os.environ, "VSSS_DATA_DIR": str(tmp_path), "VSSS_DATABASE_URL": database_url}
-    run = [sys.executable, "-m", "league.cli", "tournament", "run", str(tid)]
+    run = [sys.executable, "-m", "cli", "tournament", "run", str(tid)]
     procs = [
         subprocess.Popen(
             [*run, "--workers", "1", "--batch-size", "2"],

@@ -7,8 +7,8 @@ import pytest
 
 from arena.config import ArenaConfig
 from league.executors import LocalExecutor, batch_time_limit, make_executor
+from league.executors.ray import RayExecutor
 from league.jobs import AgentSpec, MatchJob, MatchOutcome
-from league.ray_executor import RayExecutor
 
 ARENA = ArenaConfig(match_steps=10).to_dict()
 HERE = Path(__file__).parent

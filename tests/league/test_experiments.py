@@ -8,6 +8,7 @@ from agents.marl.algo import AlgoConfig
 from agents.marl.train import TrainConfig, Trainer
 from agents.phrl.adapt import AdaptConfig, adapt_coach
 from agents.phrl.train import PhrlConfig, PhrlTrainer
+from analytics.stats import wilson_interval
 from arena.config import ArenaConfig
 from league.experiments import PaperSetup, rq1, rq2, rq3
 from league.experiments_report import write_report
@@ -47,5 +48,13 @@ def test_the_paper_experiments_run_and_write_their_document(league_env, tmp_path
     text = doc.read_text()
     for heading in ("## RQ1", "## RQ2", "## RQ3 (Table II)", "Because the bundles are tiny."):
         assert heading in text
-    assert "| SPPN |" in text and "0.70 ± 0.06" in text  # ours beside the paper's
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in text.splitlines() if line.startswith("| ")}  # fmt: skip
+    for coach, result in third.items():  # our measured accuracy, each beside the paper's
+        top1, top2, pairs = rows[coach][1], rows[coach][2], rows[coach][3]
+        hits = result["top1"]
+        low, high = wilson_interval(float(hits.sum()), len(hits))
+        assert top1 == f"{hits.mean():.2f} [{low:.2f}, {high:.2f}]"
+        assert top2.startswith(f"{result['top2'].mean():.2f} [")
+        assert int(pairs) == result["pairs"]
     assert (tmp_path / "docs" / "results" / "rq2-goal-difference.png").stat().st_size > 1000

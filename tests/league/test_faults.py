@@ -35,19 +35,19 @@ from typer.testing import CliRunner
 from agents.bundle import pack_bundle
 from agents.registry import SHIPPED_DIR
 from arena.trajectory import Trajectory
+from cli import app as cli_app
 from league import db as league_db
 from league import runner as league_runner
-from league.cli import app as cli_app
+from league.batch import play_batch
 from league.db import Database, open_database
 from league.executors import LocalExecutor
 from league.models import Event, Match, RobotKpi, TeamKpi, Tournament
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.replays import ReplayError, load_stored_match, verify_match
 from league.runner import RunInterrupted, TournamentRunner
 from league.schedule import TournamentConfig
 from league.settings import get_settings
 from league.store import claim_batch, count_matches, create_tournament, job_for, record_outcome
-from league.worker import play_batch
 
 AGENTS = ["random", "still", "scripted"]
 # generous per-step budgets: on a loaded machine a 25 ms budget can time a team out, and a
@@ -141,7 +141,7 @@ def clean_run(tmp_path: Path, refs: list[str], **settings) -> dict[int, tuple]:
 def _run_cli(tid: int, env: dict, log: Path) -> subprocess.Popen:
     with log.open("ab") as err:
         return subprocess.Popen(
-            [sys.executable, "-m", "league.cli", "tournament", "run", str(tid)]
+            [sys.executable, "-m", "cli", "tournament", "run", str(tid)]
             + ["--workers", "1", "--batch-size", "3"],
             env=env,
             stdout=subprocess.DEVNULL,

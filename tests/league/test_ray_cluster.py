@@ -34,7 +34,7 @@ from sqlalchemy import select
 from league.db import Database, open_database
 from league.executors import LocalExecutor
 from league.models import Event, Match, Tournament
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.runner import TournamentRunner
 from league.schedule import TournamentConfig
 from league.store import count_matches, create_tournament
@@ -203,7 +203,7 @@ def test_a_worker_node_killed_mid_tournament_loses_no_match(cluster, tmp_path):
     cluster.start("head", head=True, cpus=0)
     cluster.start("node-1")
     phases = [
-        ("vsss tournament run", ["-m", "league.cli", "tournament", "run"], 0.0),
+        ("vsss tournament run", ["-m", "cli", "tournament", "run"], 0.0),
         ("a short time limit", ["-c", SHORT_LIMIT_DRIVER], 2 * SHORT_LIMIT_S + 15),
     ]
     figures = []

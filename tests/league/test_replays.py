@@ -8,15 +8,15 @@ from sqlalchemy import update
 from typer.testing import CliRunner
 
 from arena.trajectory import Trajectory
-from league.cli import app
+from cli import app
+from league.batch import play_batch
 from league.db import open_database
 from league.models import Match
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.replays import load_stored_match, verify_match
 from league.schedule import TournamentConfig
 from league.settings import get_settings
 from league.store import claim_batch, create_tournament, job_for, record_outcome
-from league.worker import play_batch
 
 
 @pytest.fixture

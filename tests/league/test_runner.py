@@ -17,7 +17,7 @@ from league.db import open_database
 from league.executors import LocalExecutor
 from league.leaderboard import leaderboard
 from league.models import Event, Match, RatingSnapshot, Tournament
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.runner import TournamentError, TournamentRunner
 from league.schedule import TournamentConfig
 from league.store import count_matches, create_tournament
@@ -113,7 +113,7 @@ def test_an_unknown_tournament_is_a_clear_error(db, executor, tmp_path):
 
 def _vsss(*args: str, env: dict) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "league.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
@@ -164,7 +164,7 @@ def test_a_runner_killed_with_sigkill_resumes_to_exactly_the_planned_matches(
 @pytest.mark.slow
 def test_a_tournament_runs_on_a_local_ray_instance(tmp_path):
     pytest.importorskip("ray")
-    from league.ray_executor import RayExecutor
+    from league.executors.ray import RayExecutor
 
     db = open_database(f"sqlite:///{tmp_path / 'league.db'}")  # the executor, not the backend
     tid = create(db, ["random", "still", "scripted"], matches_per_pair=2)

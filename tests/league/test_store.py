@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 
 import pytest
@@ -9,16 +10,13 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import func, select, text
 
-from agents.play import Fixture, play_matches
-from agents.registry import make_builtin
-from analytics.kpis import events_frame as typed_events_frame
-from analytics.kpis import match_kpis
 from arena.config import ArenaConfig
 from arena.trajectory import Trajectory
+from league.batch import play_batch
 from league.db import DatabaseError, open_database
 from league.jobs import MatchOutcome, failed_outcome
 from league.models import Agent, Base, Event, Match, TeamKpi, Tournament
-from league.registry import AgentRefError, resolve_agent, resolve_participants
+from league.registration import AgentRefError, resolve_agent, resolve_participants
 from league.schedule import ScheduleError, TournamentConfig
 from league.settings import Settings
 from league.store import (
@@ -52,21 +50,10 @@ def make_tournament(db, refs=("random", "still", "scripted"), **settings) -> int
 
 
 def play_outcome(job) -> MatchOutcome:
-    cfg = ArenaConfig.from_dict(job.arena)
-    teams = [make_builtin(job.blue.source), make_builtin(job.yellow.source)]
-    (report,) = play_matches(teams, [Fixture(0, 1, job.seed)], cfg=cfg, record=True)
-    team_rows, robot_rows = match_kpis(typed_events_frame(report.events), report.trajectory, cfg)
-    return MatchOutcome(
-        match_id=job.match_id,
-        ended=report.ended,
-        score=report.score,
-        steps=report.steps,
-        faults=report.faults,
-        events=[e.to_dict() for e in report.events],
-        team_kpis=team_rows.to_dict("records"),
-        robot_kpis=robot_rows.to_dict("records"),
-        trajectory=report.trajectory.to_bytes(),
-    )
+    """The outcome a worker process reports for `job`: built by the code the league runs."""
+    (outcome,) = play_batch([job])
+    assert outcome.error is None, outcome.error
+    return outcome
 
 
 def test_migrations_build_exactly_the_models_schema(db):
@@ -266,15 +253,7 @@ def test_a_failure_inside_the_transaction_records_nothing(db, tmp_path):
     outcome = play_outcome(job)
     rows = [dict(r) for r in outcome.team_kpis]
     rows[1]["side"] = "green"  # no agent plays green: fails after the events are inserted
-    broken = MatchOutcome(
-        match_id=outcome.match_id,
-        ended=outcome.ended,
-        score=outcome.score,
-        steps=outcome.steps,
-        events=outcome.events,
-        team_kpis=rows,
-        trajectory=outcome.trajectory,
-    )
+    broken = dataclasses.replace(outcome, team_kpis=rows)
     with pytest.raises(KeyError):
         record_outcome(db, broken, runner_id="r", data_dir=tmp_path)
     with db.session() as session:

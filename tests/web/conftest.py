@@ -13,13 +13,13 @@ from fastapi.testclient import TestClient
 
 from agents.bundle import pack_bundle
 from agents.registry import SHIPPED_DIR
+from league.batch import play_batch
 from league.db import Database, open_database
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.schedule import TournamentConfig
 from league.settings import get_settings
 from league.store import claim_batch, create_tournament, job_for, record_outcome
 from league.users import create_user
-from league.worker import play_batch
 from web.app import create_app
 from web.deps import get_database
 

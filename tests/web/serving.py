@@ -34,7 +34,7 @@ def vsss_env(data_dir: Path) -> dict[str, str]:
 def vsss(data_dir: Path, *args: str) -> subprocess.CompletedProcess:
     """Run a `vsss` command on the same data directory."""
     return subprocess.run(
-        [sys.executable, "-m", "league.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         env=vsss_env(data_dir),
         capture_output=True,
         text=True,
@@ -81,7 +81,7 @@ def serve(data_dir: Path, *args: str) -> Iterator[Served]:
             [
                 sys.executable,
                 "-m",
-                "league.cli",
+                "cli",
                 "serve",
                 "--port",
                 str(port),

@@ -494,7 +494,7 @@ def test_a_running_tournament_shows_its_eta(web, played):
     with web.db.session() as session:
         tournament = session.get(Tournament, tid)
         tournament.status, tournament.planned, tournament.finished = "running", 10, 4
-        tournament.rate_mps = 0.05  # 6 left at 0.05 per second: 120 s
+        tournament.matches_per_s = 0.05  # 6 left at 0.05 per second: 120 s
         tournament.result = {"decision": "H1", "llr": 2.9512, "pentanomial": [0, 1, 2, 1, 0],
                              "elo_low": None}  # fmt: skip
     html = web.client.get(f"/tournaments/{tid}").text

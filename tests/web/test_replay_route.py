@@ -7,12 +7,12 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from rerun.chunk import RrdReader
 
+from league.batch import play_batch
 from league.db import open_database
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.schedule import TournamentConfig
 from league.settings import get_settings
 from league.store import claim_batch, create_tournament, job_for, record_outcome
-from league.worker import play_batch
 from web.deps import get_database
 from web.routes.replays import router, viewer_fragment
 

@@ -4,14 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, File, Response, UploadFile
+from fastapi import APIRouter, File, Response, UploadFile
 
-from league.db import Database
-from league.models import User
-from league.settings import Settings
 from web import services, views
-from web.auth import require_user
-from web.deps import get_database, settings
+from web.deps import CurrentUser, DatabaseDep, SessionDep, SettingsDep
 from web.schemas import AgentDeleted, AgentDetail, AgentPublic, IdPath, errors
 
 router = APIRouter(prefix="/api/agents", tags=["agents"])
@@ -30,9 +26,9 @@ router = APIRouter(prefix="/api/agents", tags=["agents"])
 def upload_agent(
     bundle: Annotated[UploadFile, File(description="the agent bundle, a .zip")],
     response: Response,
-    user: Annotated[User, Depends(require_user)],
-    db: Annotated[Database, Depends(get_database)],
-    cfg: Annotated[Settings, Depends(settings)],
+    user: CurrentUser,
+    db: DatabaseDep,
+    cfg: SettingsDep,
 ) -> dict:
     """Register an uploaded bundle (201), or return the agent it already is (200).
 
@@ -51,27 +47,23 @@ def upload_agent(
 
 
 @router.get("", response_model=list[AgentPublic], responses=errors(422))
-def list_agents(
-    db: Annotated[Database, Depends(get_database)], include_retired: bool = False
-) -> list[dict]:
+def list_agents(session: SessionDep, include_retired: bool = False) -> list[dict]:
     """Every agent, by name and version; retired ones when `include_retired` is set."""
-    with db.session() as session:
-        return views.list_agents(session, include_retired=include_retired)
+    return views.list_agents(session, include_retired=include_retired)
 
 
 @router.get("/{agent_id}", response_model=AgentDetail, responses=errors(404, 422))
-def get_agent(agent_id: IdPath, db: Annotated[Database, Depends(get_database)]) -> dict:
+def get_agent(agent_id: IdPath, session: SessionDep) -> dict:
     """One agent, with the number of finished matches it played."""
-    with db.session() as session:
-        return views.get_agent(session, agent_id)
+    return views.get_agent(session, agent_id)
 
 
 @router.delete("/{agent_id}", response_model=AgentDeleted, responses=errors(401, 403, 404, 422))
 def delete_agent(
     agent_id: IdPath,
-    user: Annotated[User, Depends(require_user)],
-    db: Annotated[Database, Depends(get_database)],
-    cfg: Annotated[Settings, Depends(settings)],
+    user: CurrentUser,
+    db: DatabaseDep,
+    cfg: SettingsDep,
 ) -> dict:
     """Delete an agent you uploaded (an admin: any agent). One that results refer to is
     retired instead: kept with its matches, barred from new tournaments."""

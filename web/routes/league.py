@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from fastapi import APIRouter
 
-from fastapi import APIRouter, Depends
-
-from league.db import Database
 from web import views
-from web.deps import get_database
+from web.deps import CachesDep, SessionDep
 from web.schemas import (
     EventsPerPageQuery,
     HeadToHead,
@@ -27,24 +24,20 @@ router = APIRouter(prefix="/api")
 
 
 @router.get("/leaderboard", response_model=list[LeaderboardRow], tags=["leaderboard"])
-def get_leaderboard(db: Annotated[Database, Depends(get_database)]) -> list[dict]:
+def get_leaderboard(session: SessionDep, caches: CachesDep) -> list[dict]:
     """Ratings and results over every finished match the league recorded, best Elo first."""
-    with db.session() as session:
-        return views.leaderboard_rows(session)
+    return views.leaderboard_rows(session, caches.boards)
 
 
 @router.get("/head-to-head", response_model=HeadToHead, tags=["leaderboard"], responses=errors(422))
-def get_head_to_head(
-    db: Annotated[Database, Depends(get_database)], tournament: IdQuery = None
-) -> dict:
+def get_head_to_head(session: SessionDep, tournament: IdQuery = None) -> dict:
     """Who beat whom, over every finished match or one tournament's, in leaderboard order."""
-    with db.session() as session:
-        return views.head_to_head_view(session, tournament_id=tournament)
+    return views.head_to_head_view(session, tournament_id=tournament)
 
 
 @router.get("/matches", response_model=MatchPage, tags=["matches"], responses=errors(422))
 def list_matches(
-    db: Annotated[Database, Depends(get_database)],
+    session: SessionDep,
     agent: IdQuery = None,
     tournament: IdQuery = None,
     status: MatchStatusQuery = None,
@@ -52,11 +45,10 @@ def list_matches(
     per_page: PerPageQuery = 50,
 ) -> dict:
     """A page of matches of any status, newest first; `agent` matches either colour."""
-    with db.session() as session:
-        return views.list_matches(
-            session, agent_id=agent, tournament_id=tournament, status=status,
-            page=page, per_page=per_page,
-        )  # fmt: skip
+    return views.list_matches(
+        session, agent_id=agent, tournament_id=tournament, status=status,
+        page=page, per_page=per_page,
+    )  # fmt: skip
 
 
 @router.get(
@@ -64,12 +56,11 @@ def list_matches(
 )
 def get_match(
     match_id: IdPath,
-    db: Annotated[Database, Depends(get_database)],
+    session: SessionDep,
     events_page: PageQuery = 1,
     events_per_page: EventsPerPageQuery = 100,
 ) -> dict:
     """One match: score, arena config, team and robot KPIs, and a page of its events."""
-    with db.session() as session:
-        return views.get_match(
-            session, match_id, events_page=events_page, events_per_page=events_per_page
-        )
+    return views.get_match(
+        session, match_id, events_page=events_page, events_per_page=events_per_page
+    )

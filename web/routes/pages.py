@@ -17,7 +17,7 @@ from http import HTTPStatus
 from typing import Annotated, Any
 from urllib.parse import urlencode
 
-from fastapi import APIRouter, Depends, File, Form, Path, Query, Request, UploadFile
+from fastapi import APIRouter, File, Form, Path, Query, Request, UploadFile
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 from jinja2 import Environment, PackageLoader, select_autoescape
@@ -26,10 +26,9 @@ from markupsafe import Markup
 from league.db import Database
 from league.models import User
 from league.queries import events_frame, team_kpi_frame
-from league.settings import Settings
+from league.tournaments import FINAL_STATUSES
 from web import charts, services, views
-from web.auth import user_for_token
-from web.deps import get_database, settings
+from web.deps import DatabaseDep, SettingsDep, app_state, user_for_token
 from web.presenters import (
     MODES,
     ScheduleForm,
@@ -52,8 +51,6 @@ router = APIRouter(include_in_schema=False)
 
 Id = Annotated[int, Path(ge=1, le=MAX_ID, description="a record id")]
 Page = Annotated[int, Query(ge=1, le=views.MAX_PAGE)]
-DbDep = Annotated[Database, Depends(get_database)]
-SettingsDep = Annotated[Settings, Depends(settings)]
 Token = Annotated[str, Form()]
 PER_PAGE = 50
 EVENTS_PER_PAGE = 100
@@ -63,12 +60,6 @@ TREND_MATCHES = 200  # the agent page charts its latest matches
 
 
 # --- rendering --------------------------------------------------------------------------------
-
-
-_CHARTS = charts.SvgCache()
-# whole pages whose content is fixed by their key (a recorded match; the leaderboard at one
-# league version), so that a busy page costs a lookup instead of queries and templates
-_PAGES = charts.SvgCache(size=512)
 
 
 def _db_key(db: Database) -> tuple[str, int]:
@@ -137,25 +128,27 @@ def _user(db: Database, token: str) -> User:
 @router.get("/leaderboard", response_class=HTMLResponse, name="leaderboard_page")
 def leaderboard_page(
     request: Request,
-    db: DbDep,
+    db: DatabaseDep,
     sort: str | None = None,
     order: str | None = None,
 ) -> HTMLResponse:
     """Every agent that played, by Elo (or the column asked for)."""
+    caches = app_state(request).caches
     with db.session() as session:
-        version, _ = views.leaderboard_snapshot(session)
+        version, _ = views.leaderboard_snapshot(session, caches.boards)
         key = ("board-page", _db_key(db), version, sort, order, str(request.base_url))
-        cached = _PAGES.get(key)
+        # a whole page at one league version: a busy page costs a lookup, not queries
+        cached = caches.pages.get(key)
         if cached is not None:
             return HTMLResponse(cached)
-        rows = views.leaderboard_rows(session)
+        rows = views.leaderboard_rows(session, caches.boards)
     for rank, row in enumerate(rows, start=1):
         row["rank"] = rank
     chart = None
     if rows:
         # the chart's data is its key: the same ratings never get drawn twice
         key = ("ratings", *((r["agent"], r["elo"], r["elo_low"], r["elo_high"]) for r in rows))
-        chart = _CHARTS.get(
+        chart = caches.charts.get(
             key,
             lambda: charts.ratings_chart(
                 [r["agent"] for r in rows],
@@ -166,7 +159,7 @@ def leaderboard_page(
         )
     table = sort_leaderboard(rows, sort=sort, order=order)
     response = _render(request, "leaderboard.html", table=table, chart=Markup(chart or ""))
-    _PAGES.put(key, bytes(response.body))
+    caches.pages.put(key, bytes(response.body))
     return response
 
 
@@ -180,7 +173,7 @@ def _agents(request: Request, db: Database, *, status: int = 200, **extra: Any) 
 
 
 @router.get("/agents", response_class=HTMLResponse, name="agents_page")
-def agents_page(request: Request, db: DbDep, msg: str | None = None) -> HTMLResponse:
+def agents_page(request: Request, db: DatabaseDep, msg: str | None = None) -> HTMLResponse:
     """The registered agents and the upload form."""
     return _agents(request, db, message=_flash(msg))
 
@@ -188,7 +181,7 @@ def agents_page(request: Request, db: DbDep, msg: str | None = None) -> HTMLResp
 @router.post("/agents/upload", response_class=HTMLResponse)
 def upload_page(
     request: Request,
-    db: DbDep,
+    db: DatabaseDep,
     cfg: SettingsDep,
     token: Token = "",
     bundle: Annotated[UploadFile | None, File()] = None,
@@ -234,7 +227,7 @@ def _agent(
 def agent_page(
     request: Request,
     agent_id: Id,
-    db: DbDep,
+    db: DatabaseDep,
     page: Page = 1,
     msg: str | None = None,
 ) -> HTMLResponse:
@@ -244,7 +237,7 @@ def agent_page(
 
 @router.post("/agents/{agent_id}/delete", response_class=HTMLResponse)
 def delete_agent_page(
-    request: Request, agent_id: Id, db: DbDep, cfg: SettingsDep, token: Token = ""
+    request: Request, agent_id: Id, db: DatabaseDep, cfg: SettingsDep, token: Token = ""
 ) -> Response:
     """Delete the agent (or retire it, when results refer to it), then list the agents."""
     with db.session() as session:
@@ -277,7 +270,7 @@ def _tournaments(
 
 
 @router.get("/tournaments", response_class=HTMLResponse, name="tournaments_page")
-def tournaments_page(request: Request, db: DbDep, page: Page = 1) -> HTMLResponse:
+def tournaments_page(request: Request, db: DatabaseDep, page: Page = 1) -> HTMLResponse:
     """The tournaments, newest first, and the form that schedules one."""
     return _tournaments(request, db, page=page, form=ScheduleForm())
 
@@ -285,7 +278,7 @@ def tournaments_page(request: Request, db: DbDep, page: Page = 1) -> HTMLRespons
 @router.post("/tournaments/new", response_class=HTMLResponse)
 def schedule_page(
     request: Request,
-    db: DbDep,
+    db: DatabaseDep,
     token: Token = "",
     agents: Annotated[list[str] | None, Form()] = None,
     matches_per_pair: Annotated[str, Form()] = "10",
@@ -314,13 +307,15 @@ def _tournament(
 ) -> HTMLResponse:  # fmt: skip
     with db.session() as session:
         tournament = views.get_tournament(session, tournament_id)
-        board = views.leaderboard_rows(session, tournament_id=tournament_id)
+        board = views.leaderboard_rows(
+            session, app_state(request).caches.boards, tournament_id=tournament_id
+        )
         h2h = views.head_to_head_view(session, tournament_id)
         results = views.list_matches(
             session, tournament_id=tournament_id, page=page, per_page=RESULTS_PER_PAGE
         )
     h2h["colours"] = [[charts.score_colour(s) for s in row] for row in h2h["score"]]
-    final = tournament["status"] in services.FINAL_STATUSES
+    final = tournament["status"] in FINAL_STATUSES
     return _render(
         request, "tournament.html", status=status, t=tournament, board=board, h2h=h2h,
         results=results, final=final, **extra,
@@ -328,13 +323,17 @@ def _tournament(
 
 
 @router.get("/tournaments/{tournament_id}", response_class=HTMLResponse, name="tournament_page")
-def tournament_page(request: Request, tournament_id: Id, db: DbDep, page: Page = 1) -> HTMLResponse:
+def tournament_page(
+    request: Request, tournament_id: Id, db: DatabaseDep, page: Page = 1
+) -> HTMLResponse:
     """One tournament: status and progress, head-to-head, standings and results."""
     return _tournament(request, db, tournament_id=tournament_id, page=page)
 
 
 @router.post("/tournaments/{tournament_id}/cancel", response_class=HTMLResponse)
-def cancel_page(request: Request, tournament_id: Id, db: DbDep, token: Token = "") -> Response:
+def cancel_page(
+    request: Request, tournament_id: Id, db: DatabaseDep, token: Token = ""
+) -> Response:
     """Cancel a tournament that has not finished; played matches stay recorded."""
     try:
         services.cancel_tournament(db, _user(db, token), tournament_id)
@@ -351,10 +350,13 @@ def cancel_page(request: Request, tournament_id: Id, db: DbDep, token: Token = "
 
 
 @router.get("/matches/{match_id}", response_class=HTMLResponse, name="match_page")
-def match_page(request: Request, match_id: Id, db: DbDep, events_page: Page = 1) -> HTMLResponse:
+def match_page(
+    request: Request, match_id: Id, db: DatabaseDep, events_page: Page = 1
+) -> HTMLResponse:
     """One match: the score, team and robot KPIs, possession, zones, events and the replay."""
+    caches = app_state(request).caches
     key = ("match-page", _db_key(db), match_id, events_page, str(request.base_url))
-    cached = _PAGES.get(key)  # only recorded matches are kept, and they never change
+    cached = caches.pages.get(key)  # only recorded matches are kept, and they never change
     if cached is not None:
         return HTMLResponse(cached)
     with db.session() as session:
@@ -378,16 +380,17 @@ def match_page(request: Request, match_id: Id, db: DbDep, events_page: Page = 1)
 
         # a recorded match never changes: its charts are drawn once
         final = match["status"] in ("finished", "failed")
-        timeline, zones = _CHARTS.get(("match", _db_key(db), match_id), draw) if final else draw()
+        timeline, zones = (
+            caches.charts.get(("match", _db_key(db), match_id), draw) if final else draw()
+        )
     zones = [Markup(z) for z in zones]
-    viewer_url = getattr(request.app.state, "viewer_url", None)
-    replay = viewer_fragment(request, match_id, viewer_url=viewer_url)
+    replay = viewer_fragment(request, match_id, viewer_url=app_state(request).viewer_url)
     response = _render(
         request, "match.html", m=match, labels=labels, timeline=Markup(timeline or ""),
         zones=zones, replay=Markup(replay),
     )  # fmt: skip
     if final:
-        _PAGES.put(key, bytes(response.body))
+        caches.pages.put(key, bytes(response.body))
     return response
 
 

@@ -8,15 +8,11 @@ CDN), pointed at that URL, with a download link and the command to open the file
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import FileResponse
 
-from league.db import Database
 from league.replays import ReplayError, replay_file
-from league.settings import Settings
-from web.deps import get_database, settings
+from web.deps import DatabaseDep, SettingsDep
 from web.schemas import ErrorPublic, IdPath, errors
 
 router = APIRouter(tags=["matches"])
@@ -34,8 +30,8 @@ RRD_MEDIA_TYPE = "application/x-rerun"
 )
 def get_replay(
     match_id: IdPath,
-    db: Annotated[Database, Depends(get_database)],
-    cfg: Annotated[Settings, Depends(settings)],
+    db: DatabaseDep,
+    cfg: SettingsDep,
 ) -> FileResponse:
     """The match's Rerun recording (open it with `rerun FILE` or the web viewer)."""
     try:

@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from fastapi import APIRouter
 
-from fastapi import APIRouter, Depends
-
-from league.db import Database
-from league.models import User
 from web import services, views
-from web.auth import require_user
-from web.deps import get_database
+from web.deps import CachesDep, CurrentUser, DatabaseDep, SessionDep
 from web.schemas import (
     IdPath,
     LeaderboardRow,
@@ -35,8 +30,8 @@ router = APIRouter(prefix="/api/tournaments", tags=["tournaments"])
 )
 def create_tournament(
     body: TournamentCreate,
-    user: Annotated[User, Depends(require_user)],
-    db: Annotated[Database, Depends(get_database)],
+    user: CurrentUser,
+    db: DatabaseDep,
 ) -> dict:
     """Schedule a tournament: it is stored as pending with its planned matches, and the
     worker (`vsss worker`) plays it; follow it with GET /api/tournaments/{id}."""
@@ -50,21 +45,19 @@ def create_tournament(
 
 @router.get("", response_model=TournamentPage, responses=errors(422))
 def list_tournaments(
-    db: Annotated[Database, Depends(get_database)],
+    session: SessionDep,
     status: TournamentStatusQuery = None,
     page: PageQuery = 1,
     per_page: PerPageQuery = 50,
 ) -> dict:
     """A page of tournaments, newest first."""
-    with db.session() as session:
-        return views.list_tournaments(session, status=status, page=page, per_page=per_page)
+    return views.list_tournaments(session, status=status, page=page, per_page=per_page)
 
 
 @router.get("/{tournament_id}", response_model=TournamentPublic, responses=errors(404, 422))
-def get_tournament(tournament_id: IdPath, db: Annotated[Database, Depends(get_database)]) -> dict:
+def get_tournament(tournament_id: IdPath, session: SessionDep) -> dict:
     """One tournament with its progress (planned, finished, failed, ETA)."""
-    with db.session() as session:
-        return views.get_tournament(session, tournament_id)
+    return views.get_tournament(session, tournament_id)
 
 
 @router.get(
@@ -73,12 +66,11 @@ def get_tournament(tournament_id: IdPath, db: Annotated[Database, Depends(get_da
     responses=errors(404, 422),
 )
 def tournament_leaderboard(
-    tournament_id: IdPath, db: Annotated[Database, Depends(get_database)]
+    tournament_id: IdPath, session: SessionDep, caches: CachesDep
 ) -> list[dict]:
     """The tournament's ratings and results so far (its finished matches only)."""
-    with db.session() as session:
-        views.get_tournament(session, tournament_id)  # a 404 for a tournament that is not there
-        return views.leaderboard_rows(session, tournament_id=tournament_id)
+    views.get_tournament(session, tournament_id)  # a 404 for a tournament that is not there
+    return views.leaderboard_rows(session, caches.boards, tournament_id=tournament_id)
 
 
 @router.post(
@@ -88,8 +80,8 @@ def tournament_leaderboard(
 )
 def cancel_tournament(
     tournament_id: IdPath,
-    user: Annotated[User, Depends(require_user)],
-    db: Annotated[Database, Depends(get_database)],
+    user: CurrentUser,
+    db: DatabaseDep,
 ) -> dict:
     """Cancel a pending or running tournament you created (an admin: any). Matches already
     played stay recorded; the worker stops at its next batch. A 409 if it already ended."""

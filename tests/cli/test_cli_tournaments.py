@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from league.cli import app
+from cli import app
 
 
 def vsss(*args: str):
@@ -111,11 +111,25 @@ def test_an_empty_league_has_an_empty_leaderboard(league_env):
 
 
 def test_an_sprt_result_with_open_intervals_prints(capsys):
-    from league.cli_league import _print_sprt
+    from cli.tournaments import print_sprt
 
     result = {"agent": "a", "opponent": "b", "decision": None, "pairs": 0,
               "pentanomial": [0, 0, 0, 0, 0], "llr": 0.0, "lower": -2.94, "upper": 2.94,
               "elo": None, "elo_low": None, "elo_high": None}  # fmt: skip
-    _print_sprt(result)  # stored JSON has None where the interval is infinite
+    print_sprt(result)  # stored JSON has None where the interval is infinite
     out = capsys.readouterr().out
     assert "undecided" in out and "Elo n/a [n/a, n/a]" in out
+
+
+def test_cancel_stops_a_pending_tournament_and_refuses_twice(league_env):
+    created = vsss("tournament", "create", "--agents", "random,still", "--matches-per-pair", "2")
+    assert created.exit_code == 0, created.output
+    result = vsss("tournament", "cancel", "1")
+    assert (result.exit_code, result.output) == (0, "tournament 1: cancelled\n")
+    status = vsss("tournament", "status", "1")
+    assert "cancelled" in status.output and "2 pending (of 2 planned)" in status.output
+    again = vsss("tournament", "cancel", "1")
+    assert again.exit_code == 2 and "tournament 1 is already cancelled" in again.output
+    missing = vsss("tournament", "cancel", "9")
+    assert missing.exit_code == 2 and "no tournament with id 9" in missing.output
+    assert "Traceback" not in again.output + missing.output

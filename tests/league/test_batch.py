@@ -1,4 +1,4 @@
-"""The worker: batches in, outcomes out, never an exception."""
+"""league.batch: batches in, outcomes out, never an exception."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 from agents.bundle import load_bundle
 from arena.config import ArenaConfig
 from arena.trajectory import Trajectory
+from league.batch import play_batch
 from league.jobs import AgentSpec, MatchJob
-from league.worker import play_batch
 
 ARENA = ArenaConfig(match_steps=50).to_dict()
 RANDOM, STILL = AgentSpec(1, "random", "random"), AgentSpec(2, "still", "still")

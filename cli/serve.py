@@ -2,7 +2,7 @@
 
 `vsss serve` runs the FastAPI app with uvicorn in this process, the Rerun web viewer in the
 background of the same process, and the tournament worker as a child process
-(`python -m league.cli worker`), restarted if it dies; it stops the worker when it exits.
+(`python -m cli worker`), restarted if it dies; it stops the worker when it exits.
 """
 
 from __future__ import annotations
@@ -17,11 +17,8 @@ import threading
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
-from league.cli_league import ExecutorKind, _open
-
-console = Console()
+from cli.common import ExecutorKind, check_workers, console, fail, one_line, open_league
 
 RAY_ADDRESS_ENV = "VSSS_RAY_ADDRESS"
 
@@ -37,17 +34,6 @@ def _log_to_stderr() -> None:
     logging.getLogger("alembic").setLevel(logging.WARNING)  # "Context impl SQLiteImpl", ...
 
 
-def _fail(message: str) -> typer.Exit:
-    """One line on the terminal, however wide, and exit code 2."""
-    console.print(message, style="red", markup=False, soft_wrap=True)
-    return typer.Exit(2)
-
-
-def _check_workers(workers: int | None) -> None:
-    if workers is not None and workers < 1:
-        raise typer.BadParameter("workers must be at least 1", param_hint="--workers")
-
-
 # --- vsss worker ------------------------------------------------------------------------------
 
 
@@ -58,16 +44,11 @@ def _ray_address(ctx: typer.Context, executor: ExecutorKind, address: str | None
         return address
     source = ctx.get_parameter_source("address")  # by name: typer vendors its own click
     if source is not None and source.name == "ENVIRONMENT":
-        logging.getLogger("league.service").warning(
+        logging.getLogger("league.daemon").warning(
             "%s is set but the executor is local: ignored", RAY_ADDRESS_ENV
         )
         return None
-    raise _fail("--address applies to --executor ray only")
-
-
-def _one_line(err: BaseException) -> str:
-    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
-    return lines[0] if lines else type(err).__name__
+    raise fail("--address applies to --executor ray only")
 
 
 def worker_command(
@@ -99,19 +80,19 @@ def worker_command(
 ) -> None:
     """Play stored tournaments (pending, or left running by a runner that died) as they
     come. SIGTERM or Ctrl-C stops it after the batches in flight; a second one at once."""
-    from league.service import TournamentWorker
+    from league.daemon import TournamentDaemon
     from league.settings import get_settings
 
-    _check_workers(workers)
+    check_workers(workers)
     if poll <= 0:
         raise typer.BadParameter("poll must be positive", param_hint="--poll")
     if batch_size < 1:
         raise typer.BadParameter("batch size must be at least 1", param_hint="--batch-size")
     address = _ray_address(ctx, executor, address)
     _log_to_stderr()
-    db = _open()
+    db = open_league()
     try:
-        worker = TournamentWorker(
+        worker = TournamentDaemon(
             db,
             data_dir=get_settings().data_dir,
             workers=workers,
@@ -123,7 +104,7 @@ def worker_command(
         )
     except Exception as err:  # Ray missing, its cluster unreachable, ...
         db.dispose()
-        raise _fail(f"cannot start the {executor.value} executor: {_one_line(err)}") from None
+        raise fail(f"cannot start the {executor.value} executor: {one_line(err)}") from None
     signals = 0
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -131,7 +112,7 @@ def worker_command(
         signals += 1
         if signals > 1:
             raise KeyboardInterrupt  # abandon the batches in flight: their claims are released
-        logging.getLogger("league.service").info(
+        logging.getLogger("league.daemon").info(
             "%s: stopping after the batches in flight", signal.Signals(signum).name
         )
         worker.stop()
@@ -140,7 +121,7 @@ def worker_command(
     try:
         worker.run(once=once)
     except KeyboardInterrupt:
-        logging.getLogger("league.service").info("stopped at once: batches in flight abandoned")
+        logging.getLogger("league.daemon").info("stopped at once: batches in flight abandoned")
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -163,7 +144,7 @@ def _listen(host: str, port: int) -> socket.socket:
         reason = (
             "the port is in use" if err.errno == errno.EADDRINUSE else (err.strerror or str(err))
         )
-        raise _fail(f"cannot listen on {host}:{port}: {reason}") from None
+        raise fail(f"cannot listen on {host}:{port}: {reason}") from None
     return sock
 
 
@@ -176,7 +157,7 @@ class _WorkerChild:
     """The tournament worker as a child process: started, restarted if it dies, stopped."""
 
     def __init__(self, workers: int | None) -> None:
-        self.command = [sys.executable, "-m", "league.cli", "worker", "--exit-with-parent"]
+        self.command = [sys.executable, "-m", "cli", "worker", "--exit-with-parent"]
         if workers is not None:
             self.command += ["--workers", str(workers)]
         self._lock = threading.Lock()
@@ -242,10 +223,10 @@ def serve_command(
 
     from web.app import create_app
 
-    _check_workers(workers)
+    check_workers(workers)
     if viewer and viewer_port == port:
         raise typer.BadParameter("the viewer needs a port of its own", param_hint="--viewer-port")
-    _open().dispose()  # migrate once, here, before the worker and the app open it
+    open_league().dispose()  # migrate once, here, before the worker and the app open it
     sock = _listen(host, port)
     viewer_url = _start_viewer(host, viewer_port) if viewer else None
     child = _WorkerChild(workers) if worker else None
@@ -272,4 +253,4 @@ def _start_viewer(host: str, port: int) -> str:
         return start_web_viewer(port=port, host="127.0.0.1" if host in _WILDCARD_HOSTS else host)
     except RuntimeError as err:
         reason = "the port is in use" if "already in use" in str(err) else str(err)
-        raise _fail(f"cannot start the Rerun web viewer on port {port}: {reason}") from None
+        raise fail(f"cannot start the Rerun web viewer on port {port}: {reason}") from None

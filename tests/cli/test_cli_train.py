@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 
 from agents.bundle import validate_bundle
 from analytics.matchups import matchup_table
-from league.cli import app
+from cli import app
 
 
 def vsss(*args: str):

@@ -21,7 +21,7 @@ import pytest
 from sqlalchemy import select
 from typer.testing import CliRunner
 
-from league.cli import app
+from cli import app
 from league.db import open_database
 from league.models import Match, Tournament
 
@@ -87,7 +87,7 @@ def test_worker_plays_a_pending_tournament_on_a_ray_cluster(league_env, ray_head
     env = {**env, "VSSS_DATA_DIR": str(league_env), "VSSS_RAY_ADDRESS": address}
     env.pop("VSSS_DATABASE_URL", None)
     worker = subprocess.run(
-        [sys.executable, "-m", "league.cli", "worker", "--executor", "ray", "--once"],
+        [sys.executable, "-m", "cli", "worker", "--executor", "ray", "--once"],
         env=env, capture_output=True, text=True, timeout=240,
     )  # fmt: skip
     assert worker.returncode == 0, worker.stderr[-3000:]
@@ -112,7 +112,7 @@ def test_address_with_the_local_executor_is_a_one_line_error(league_env):
 
 
 def test_an_address_from_the_environment_is_ignored_by_the_local_executor(league_env, caplog):
-    with caplog.at_level(logging.WARNING, logger="league.service"):
+    with caplog.at_level(logging.WARNING, logger="league.daemon"):
         result = vsss("worker", "--once", VSSS_RAY_ADDRESS="ray-head:6379")
     assert result.exit_code == 0, result.output
     assert "VSSS_RAY_ADDRESS is set but the executor is local: ignored" in caplog.messages

@@ -13,12 +13,12 @@ import time
 import pytest
 from sqlalchemy import select, update
 
+from league.daemon import TournamentDaemon, runnable_tournaments
 from league.db import open_database
 from league.executors import LocalExecutor
 from league.models import Match, Tournament
-from league.registry import resolve_participants
+from league.registration import resolve_participants
 from league.schedule import TournamentConfig
-from league.service import TournamentWorker, runnable_tournaments
 from league.store import claim_batch, count_matches, create_tournament
 
 
@@ -57,8 +57,8 @@ def dead_pid() -> int:
     return child.pid
 
 
-def worker(db, executor, tmp_path, **kw) -> TournamentWorker:
-    return TournamentWorker(db, data_dir=tmp_path, executor=executor, batch_size=2, **kw)
+def worker(db, executor, tmp_path, **kw) -> TournamentDaemon:
+    return TournamentDaemon(db, data_dir=tmp_path, executor=executor, batch_size=2, **kw)
 
 
 def test_pending_tournaments_are_played_oldest_first_and_a_cancelled_one_is_skipped(
@@ -173,7 +173,7 @@ def _worker_process(data_dir, *args: str) -> subprocess.Popen:
     env = {**os.environ, "VSSS_DATA_DIR": str(data_dir)}
     env.pop("VSSS_DATABASE_URL", None)
     return subprocess.Popen(
-        [sys.executable, "-m", "league.cli", "worker", "--workers", "1", *args],
+        [sys.executable, "-m", "cli", "worker", "--workers", "1", *args],
         env=env,
         stderr=subprocess.PIPE,
         text=True,
@@ -211,6 +211,6 @@ def test_vsss_worker_stops_on_sigterm_and_the_next_one_finishes_the_tournament(t
 
 def test_an_executor_and_the_kind_of_one_to_make_are_not_both_taken(db, executor, tmp_path):
     with pytest.raises(ValueError, match="pass an executor, or the kind and address"):
-        TournamentWorker(db, data_dir=tmp_path, executor=executor, executor_kind="ray")
+        TournamentDaemon(db, data_dir=tmp_path, executor=executor, executor_kind="ray")
     with pytest.raises(ValueError, match="pass an executor, or the kind and address"):
-        TournamentWorker(db, data_dir=tmp_path, executor=executor, address="ray-head:6379")
+        TournamentDaemon(db, data_dir=tmp_path, executor=executor, address="ray-head:6379")

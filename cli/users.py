@@ -1,15 +1,21 @@
-"""`vsss users create|list|token`: the people who may write through the web API."""
+"""`vsss users create|token|revoke|list`: the people who may write through the web API."""
 
 from __future__ import annotations
 
-from typing import Annotated
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import typer
-from rich.console import Console
 
-from league.cli_league import _fail, _open
+from cli.common import console, fail, open_league
 
-console = Console()
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
+
+    from league.models import User
+
+T = TypeVar("T")
+
 users_app = typer.Typer(help="Users and API tokens of the web service.", no_args_is_help=True)
 
 
@@ -21,13 +27,13 @@ def users_create(
     """Create a user and print their API token (shown only this once)."""
     from league.users import UserError, create_user
 
-    db = _open()
+    db = open_league()
     try:
         with db.session() as session:
             user, token = create_user(session, name, admin=admin)
             role = "admin" if user.is_admin else "user"
     except UserError as err:
-        raise _fail(str(err)) from None
+        raise fail(str(err)) from None
     finally:
         db.dispose()
     console.print(f"created {role} {name}; API token (keep it, it is not shown again):",
@@ -35,24 +41,41 @@ def users_create(
     typer.echo(token)
 
 
-@users_app.command("token")
-def users_token(name: Annotated[str, typer.Argument(help="an existing user")]) -> None:
-    """Issue another API token for a user (earlier tokens stay valid)."""
+def _with_user(name: str, action: Callable[[Session, User], T]) -> T:
+    """`action(session, user)` for the user called `name`, in one transaction; exit 2 if
+    there is none."""
     from sqlalchemy import select
 
     from league.models import User
-    from league.users import issue_token
 
-    db = _open()
+    db = open_league()
     try:
         with db.session() as session:
             user = session.scalars(select(User).where(User.name == name)).first()
             if user is None:
-                raise _fail(f"no user {name!r}")
-            token = issue_token(session, user)
+                raise fail(f"no user {name!r}")
+            return action(session, user)
     finally:
         db.dispose()
-    typer.echo(token)
+
+
+@users_app.command("token")
+def users_token(name: Annotated[str, typer.Argument(help="an existing user")]) -> None:
+    """Issue another API token for a user (earlier tokens stay valid)."""
+    from league.users import issue_token
+
+    typer.echo(_with_user(name, issue_token))
+
+
+@users_app.command("revoke")
+def users_revoke(name: Annotated[str, typer.Argument(help="an existing user")]) -> None:
+    """Revoke every API token of a user (a leaked token); `vsss users token` issues one.
+
+    The web service refuses the revoked tokens from the next request on."""
+    from league.users import revoke_tokens
+
+    revoked = _with_user(name, revoke_tokens)
+    console.print(f"{name}: {revoked} token(s) revoked", markup=False)
 
 
 @users_app.command("list")
@@ -62,7 +85,7 @@ def users_list() -> None:
 
     from league.models import ApiToken, User
 
-    db = _open()
+    db = open_league()
     try:
         with db.session() as session:
             rows = session.execute(

@@ -6,9 +6,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
-console = Console()
+from cli.common import console, open_league
 
 
 def replay_command(
@@ -22,14 +21,13 @@ def replay_command(
 ) -> None:
     """Write a recorded match as a Rerun .rrd (default match-ID.rrd), stream it to a viewer,
     or `--verify` it by re-simulation."""
-    from league.cli_league import _open
     from league.replays import ReplayError, load_stored_match, verify_match
     from league.settings import get_settings
 
     if sum((out is not None, spawn, connect is not None)) > 1:
         raise typer.BadParameter("give at most one of --out, --spawn and --connect")
     data_dir = get_settings().data_dir
-    db = _open()
+    db = open_league()
     try:
         if verify:
             result = verify_match(db, match_id, data_dir=data_dir)

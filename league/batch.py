@@ -1,12 +1,12 @@
-"""The worker side: turn a batch of match jobs into outcomes.
+"""Play a batch of match jobs: the work function an executor's workers run by default.
 
-`play_batch` runs in an executor's worker process (or a Ray task). It builds each agent's team
-once per process, but checks a bundle's files against the sha256 the league stored before
-every batch, so a bundle deleted, moved or changed on disk is refused by every worker alike
-(the result of a match never depends on which worker played it), plays the batch's matches
-in lockstep, and packs each match's events, KPI rows and trajectory into an outcome. It never
-raises: a match that cannot be played becomes a failed outcome with the reason, and the
-others still play.
+`play_batch` runs in an executor's worker process (or a Ray task), not in the daemon that runs
+tournaments. It builds each agent's team once per process, but checks a bundle's files against
+the sha256 the league stored before every batch, so a bundle deleted, moved or changed on disk
+is refused by every worker alike (the result of a match never depends on which worker played
+it), plays the batch's matches in lockstep, and packs each match's events, KPI rows and
+trajectory into an outcome. It never raises: a match that cannot be played becomes a failed
+outcome with the reason, and the others still play.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from agents.base import Team
 from agents.play import Fixture, MatchReport, play_matches
 from analytics.kpis import events_frame, match_kpis
 from arena.config import ArenaConfig
-from league.executors import STALLED_EXIT_CODE
+from league.executors.common import STALLED_EXIT_CODE
 from league.jobs import AgentSpec, MatchJob, MatchOutcome, failed_outcome
 
 log = logging.getLogger(__name__)

@@ -21,16 +21,16 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from league.executors import (  # the pool's shared helpers: one definition of each rule
+from league.executors.common import (  # the pool's rules too: one definition of each
     DEFAULT_WORK,
+    ClosingMixin,
     TimeLimit,
-    _Closing,
-    _describe,
-    _fail_all,
-    _settle,
-    _split_work,
     batch_time_limit,
+    describe_error,
+    fail_batch,
     load_work,
+    settle_batch,
+    split_work_path,
 )
 from league.jobs import MatchJob, MatchOutcome
 
@@ -41,6 +41,7 @@ _GET_S = 60.0  # a result reported ready arrives at once; a lost one must not ha
 
 
 def _import_ray() -> Any:
+    # an absolute import: the Ray package, not this module (league.executors.ray)
     try:
         import ray
     except ImportError as exc:
@@ -53,11 +54,11 @@ def _play_remote(work_path: str, jobs: list[MatchJob]) -> tuple[str, Any]:
     try:
         work = load_work(work_path)  # imported once per Ray worker: sys.modules keeps it
     except Exception as exc:
-        return "raised", f"cannot load work function {work_path!r}: {_describe(exc)}"
+        return "raised", f"cannot load work function {work_path!r}: {describe_error(exc)}"
     try:
         return "done", work(jobs)
     except Exception as exc:
-        return "raised", f"work function raised {_describe(exc)}"
+        return "raised", f"work function raised {describe_error(exc)}"
 
 
 @dataclass(frozen=True)
@@ -67,7 +68,7 @@ class _Submitted:
     limit_s: float
 
 
-class RayExecutor(_Closing):
+class RayExecutor(ClosingMixin):
     """One Ray task per batch (num_cpus=1), at most `max_in_flight` in flight.
 
     `address` None starts a local Ray instance (or joins the one Ray finds, see `ray.init`),
@@ -93,7 +94,7 @@ class RayExecutor(_Closing):
         num_cpus: int | None = None,
         runtime_env: dict[str, Any] | None = None,
     ) -> None:
-        _split_work(work)
+        split_work_path(work)
         if max_in_flight is not None and max_in_flight < 1:
             raise ValueError(f"max_in_flight must be at least 1, got {max_in_flight}")
         ray = _import_ray()
@@ -173,7 +174,7 @@ class RayExecutor(_Closing):
         try:
             cpus = self._ray.cluster_resources().get("CPU", 0)
         except Exception as exc:  # the head unreachable for a moment: look again later
-            log.warning("cannot read the cluster's resources: %s", _describe(exc))
+            log.warning("cannot read the cluster's resources: %s", describe_error(exc))
             return
         lost, self._cpus = cpus < self._cpus, cpus
         if lost:
@@ -189,10 +190,11 @@ class RayExecutor(_Closing):
         try:
             kind, payload = self._ray.get(ref, timeout=_GET_S)
         except self._ray.exceptions.RayError as exc:
-            return _fail_all(submitted.jobs, f"Ray task failed: {_describe(exc)}", wall_s=wall_s)
+            error = f"Ray task failed: {describe_error(exc)}"
+            return fail_batch(submitted.jobs, error, wall_s=wall_s)
         if kind == "raised":
-            return _fail_all(submitted.jobs, payload, wall_s=wall_s)
-        return _settle(submitted.jobs, payload, wall_s=wall_s)
+            return fail_batch(submitted.jobs, payload, wall_s=wall_s)
+        return settle_batch(submitted.jobs, payload, wall_s=wall_s)
 
     def _expire(self, pending: dict[Any, _Submitted]) -> Iterator[list[MatchOutcome]]:
         now = time.monotonic()
@@ -206,4 +208,4 @@ class RayExecutor(_Closing):
                 f"wall-clock limit of {submitted.limit_s:.1f} s exceeded by the batch of "
                 f"{len(submitted.jobs)} matches; its Ray task was cancelled"
             )
-            yield _fail_all(submitted.jobs, error, wall_s=now - submitted.since_s)
+            yield fail_batch(submitted.jobs, error, wall_s=now - submitted.since_s)

@@ -1,4 +1,4 @@
-"""The league's commands: `vsss tournament ...`, `vsss leaderboard`, `vsss report ...`.
+"""`vsss tournament ...`, `vsss leaderboard` and `vsss report ...`: the league's results.
 
 They work on the database the settings name (`VSSS_DATABASE_URL`, default
 ./data/league.db under `VSSS_DATA_DIR`), migrating it on open.
@@ -14,7 +14,6 @@ from typing import Annotated, Any
 import pandas as pd
 import typer
 from rich import box
-from rich.console import Console
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -26,8 +25,8 @@ from rich.progress import (
 from rich.table import Table
 
 from arena.config import Mode
+from cli.common import ExecutorKind, Output, check_workers, console, fail, open_league
 
-console = Console()
 tournament_app = typer.Typer(help="Create, run and follow tournaments.", no_args_is_help=True)
 report_app = typer.Typer(help="KPIs of a match or a tournament.", no_args_is_help=True)
 
@@ -38,49 +37,16 @@ class Format(enum.StrEnum):
     SPRT = "sprt"
 
 
-class ExecutorKind(enum.StrEnum):
-    LOCAL = "local"
-    RAY = "ray"
+def schedule_or_fail(refs: list[str], **kwargs: Any) -> tuple[int, int]:
+    """`league.tournaments.schedule` on the settings' database, paths allowed; returns
+    (tournament id, matches planned), or exits 2 with the reason it was refused."""
+    from league.tournaments import LeagueError, schedule
 
-
-class Output(enum.StrEnum):
-    TABLE = "table"
-    CSV = "csv"
-    JSON = "json"
-
-
-def _open():
-    from league.db import DatabaseError, open_database
-
+    db = open_league()
     try:
-        return open_database()
-    except DatabaseError as err:
-        console.print(f"[red]{err}[/]")
-        raise typer.Exit(2) from None
-
-
-def _fail(message: str, code: int = 2) -> typer.Exit:
-    console.print(f"[red]{message}[/]")
-    return typer.Exit(code)
-
-
-def create_tournament_from_refs(
-    refs: list[str], *, name: str | None = None, created_by: str | None = None, **settings: Any
-) -> tuple[int, int]:
-    """Register the agents, create the tournament; returns (id, matches planned)."""
-    from league.registry import AgentRefError, resolve_participants
-    from league.schedule import ScheduleError, TournamentConfig
-    from league.store import create_tournament
-
-    db = _open()
-    try:
-        with db.session() as session:
-            agents = resolve_participants(session, refs)
-            config = TournamentConfig(agents=tuple(a.id for a in agents), **settings)
-            tournament = create_tournament(session, config, name=name, created_by=created_by)
-            return tournament.id, tournament.planned
-    except (AgentRefError, ScheduleError, ValueError) as err:
-        raise _fail(str(err)) from None
+        return schedule(db, refs, allow_paths=True, **kwargs)
+    except LeagueError as err:
+        raise fail(str(err)) from None
     finally:
         db.dispose()
 
@@ -103,7 +69,7 @@ def tournament_create(
     max_pairs: Annotated[int, typer.Option(help="sprt: cap on colour-swapped pairs")] = 500,
 ) -> None:
     """Plan a tournament (matches are played by `vsss tournament run`)."""
-    tid, planned = create_tournament_from_refs(
+    tid, planned = schedule_or_fail(
         agents.split(","),
         name=name,
         format=format.value,
@@ -122,7 +88,7 @@ def tournament_create(
     console.print(f"run it with: vsss tournament run {tid}")
 
 
-def run_tournament(
+def play_tournament(
     tid: int,
     *,
     workers: int | None = None,
@@ -132,11 +98,13 @@ def run_tournament(
     show_progress: bool = True,
     retry_failed: bool = False,
 ) -> None:
-    from league.executors import make_executor
-    from league.runner import RunInterrupted, TournamentError, TournamentRunner
+    """Play a tournament with a progress bar, then print how it ended (exit 2 if it cannot
+    run, 1 if the run broke off)."""
+    from league.runner import RunInterrupted, TournamentError
     from league.settings import get_settings
+    from league.tournaments import LeagueError, run
 
-    db = _open()
+    db = open_league()
     columns = (
         TextColumn("[bold]tournament {task.fields[tid]}"),
         BarColumn(),
@@ -147,32 +115,30 @@ def run_tournament(
         TimeRemainingColumn(),
     )
     try:
-        ex = make_executor(executor, workers=workers, address=address)
-    except (ValueError, ImportError) as err:
-        raise _fail(str(err)) from None
-    with ex, Progress(*columns, console=console, disable=not show_progress) as bar:
-        task = bar.add_task("run", total=None, tid=tid, rate="", failed=0)
+        with Progress(*columns, console=console, disable=not show_progress) as bar:
+            task = bar.add_task("run", total=None, tid=tid, rate="", failed=0)
 
-        def update(p) -> None:
-            rate = f"{p.rate_mps * 60:.0f} matches/min" if p.rate_mps else ""
-            bar.update(task, total=p.planned, completed=p.finished, rate=rate, failed=p.failed)
+            def update(p) -> None:
+                rate = f"{p.matches_per_s * 60:.0f} matches/min" if p.matches_per_s else ""
+                bar.update(task, total=p.planned, completed=p.finished, rate=rate, failed=p.failed)
 
-        runner = TournamentRunner(
-            db, ex, data_dir=get_settings().data_dir, batch_size=batch_size, progress=update
-        )
-        try:
-            tournament = runner.run(tid, retry_failed=retry_failed)
-        except TournamentError as err:
-            raise _fail(str(err)) from None
-        except RunInterrupted as err:
-            raise _fail(str(err), code=1) from None
+            tournament = run(
+                db, tid, data_dir=get_settings().data_dir, workers=workers, executor=executor,
+                address=address, batch_size=batch_size, retry_failed=retry_failed,
+                on_progress=update,
+            )  # fmt: skip
+    except (LeagueError, TournamentError) as err:
+        raise fail(str(err)) from None
+    except RunInterrupted as err:
+        raise fail(str(err), code=1) from None
+    finally:
+        db.dispose()
     console.print(
         f"tournament {tid}: {tournament.status}, {tournament.finished}/{tournament.planned} "
         f"matches ({tournament.failed} failed)"
     )
     if tournament.result:
-        _print_sprt(tournament.result)
-    db.dispose()
+        print_sprt(tournament.result)
 
 
 @tournament_app.command("run")
@@ -187,11 +153,10 @@ def tournament_run(
     ] = False,
 ) -> None:
     """Play a tournament's pending matches; safe to kill and run again."""
-    if workers is not None and workers < 1:
-        raise typer.BadParameter("workers must be at least 1", param_hint="--workers")
+    check_workers(workers)
     if batch_size < 1:
         raise typer.BadParameter("batch size must be at least 1", param_hint="--batch-size")
-    run_tournament(
+    play_tournament(
         tid,
         workers=workers,
         executor=executor.value,
@@ -207,26 +172,47 @@ def tournament_status(tid: Annotated[int, typer.Argument(help="tournament id")])
     """Status, progress and ETA of a tournament."""
     from league.models import Tournament
     from league.store import count_matches
+    from league.tournaments import progress_of
 
-    db = _open()
-    with db.session() as session:
-        t = session.get(Tournament, tid)
-        if t is None:
-            raise _fail(f"no tournament with id {tid}")
-        counts = count_matches(session, tid)
-        labels = [e.agent.label for e in t.entries]
+    db = open_league()
+    try:
+        with db.session() as session:
+            t = session.get(Tournament, tid)
+            if t is None:
+                raise fail(f"no tournament with id {tid}")
+            counts = count_matches(session, tid)
+            labels = [e.agent.label for e in t.entries]
+            progress = progress_of(t)
+    finally:
+        db.dispose()
     console.print(f"[bold]{t.id}[/] {t.name} ({t.format}, seed {t.seed}): [bold]{t.status}[/]")
     console.print(f"agents: {', '.join(labels)}")
     console.print(
         f"matches: {counts['finished']} finished, {counts['failed']} failed, "
         f"{counts['running']} running, {counts['pending']} pending (of {t.planned} planned)"
     )
-    if t.rate_mps and t.status == "running":
-        remaining = counts["pending"] + counts["running"]
-        console.print(f"rate {t.rate_mps * 60:.0f} matches/min, ETA {remaining / t.rate_mps:.0f} s")
+    if progress.eta_s is not None:
+        rate = progress.matches_per_s * 60
+        console.print(f"rate {rate:.0f} matches/min, ETA {progress.eta_s:.0f} s")
     if t.result:
-        _print_sprt(t.result)
-    db.dispose()
+        print_sprt(t.result)
+
+
+@tournament_app.command("cancel")
+def tournament_cancel(tid: Annotated[int, typer.Argument(help="tournament id")]) -> None:
+    """Cancel a pending or running tournament; its played matches stay recorded.
+
+    A runner playing it stops after its batches in flight."""
+    from league.tournaments import LeagueError, cancel
+
+    db = open_league()
+    try:
+        status = cancel(db, tid, user=None)
+    except LeagueError as err:
+        raise fail(str(err)) from None
+    finally:
+        db.dispose()
+    console.print(f"tournament {tid}: {status}")
 
 
 @tournament_app.command("list")
@@ -236,7 +222,7 @@ def tournament_list() -> None:
 
     from league.models import Tournament
 
-    db = _open()
+    db = open_league()
     table = Table(box=box.SIMPLE_HEAD)
     for name in ("id", "name", "format", "status", "done", "failed", "planned", "created"):
         table.add_column(name, no_wrap=name != "name")
@@ -256,7 +242,7 @@ def tournament_list() -> None:
     db.dispose()
 
 
-def _print_sprt(result: dict[str, Any]) -> None:
+def print_sprt(result: dict[str, Any]) -> None:
     decision = {"H1": "H1 accepted", "H0": "H0 accepted", None: "undecided"}[result["decision"]]
 
     def num(key: str, fmt: str) -> str:  # None: stored open (no data, or infinite)
@@ -300,7 +286,7 @@ def _table(frame: pd.DataFrame, *, title: str) -> Table:
 def print_leaderboard(tournament: int | None, output: Output = Output.TABLE) -> None:
     from league.leaderboard import leaderboard
 
-    db = _open()
+    db = open_league()
     with db.session() as session:
         board = leaderboard(session, tournament_id=tournament)
     db.dispose()
@@ -357,11 +343,11 @@ def report_match(
     from league.models import Match
     from league.queries import events_frame, robot_kpi_frame, team_kpi_frame
 
-    db = _open()
+    db = open_league()
     with db.session() as session:
         m = session.get(Match, match_id)
         if m is None:
-            raise _fail(f"no match with id {match_id}")
+            raise fail(f"no match with id {match_id}")
         info = {
             "match_id": m.id,
             "tournament_id": m.tournament_id,
@@ -416,11 +402,11 @@ def report_tournament(
     from league.models import Tournament
     from league.queries import games_frame
 
-    db = _open()
+    db = open_league()
     with db.session() as session:
         t = session.get(Tournament, tid)
         if t is None:
-            raise _fail(f"no tournament with id {tid}")
+            raise fail(f"no tournament with id {tid}")
         board = leaderboard(session, tournament_id=tid)
         games = games_frame(session, tournament_id=tid)
         header = {"tournament_id": t.id, "name": t.name, "format": t.format, "status": t.status}
@@ -446,4 +432,4 @@ def report_tournament(
         console.print(_table(points.reset_index(names=""), title="mean points, row vs column"))
         console.print(_table(goals.reset_index(names=""), title="goal difference, row vs column"))
     if result:
-        _print_sprt(result)
+        print_sprt(result)

@@ -1,6 +1,6 @@
 """The tournament worker: plays the tournaments that the web service (or anyone) stores.
 
-`TournamentWorker.run()` picks up tournaments with status `pending`, oldest first, and plays
+`TournamentDaemon.run()` picks up tournaments with status `pending`, oldest first, and plays
 each to its end with a `TournamentRunner` on one executor, local worker processes or a Ray
 cluster (it lives as long as the worker, so a new tournament starts at once); when nothing is
 pending it polls the database every `poll_s` seconds. It also resumes a `running` tournament
@@ -100,7 +100,7 @@ def _orphaned(session: Session, tournament: Tournament, lease_s: float, idle_s: 
     return touched < store.utcnow() - dt.timedelta(seconds=idle_s)
 
 
-class TournamentWorker:
+class TournamentDaemon:
     """Runs stored tournaments one after another (see the module docstring); closes its
     executor on `close()` or when used as a context manager.
 

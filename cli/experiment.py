@@ -6,9 +6,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
-console = Console()
+from cli.common import console, fail
+
 experiment_app = typer.Typer(help="Reproduce published experiments.", no_args_is_help=True)
 
 
@@ -29,8 +29,11 @@ def paper_command(
     """RQ1 (P-HRL vs MATD3), RQ2 (adapting to MADDPG after 0, 5, 10 matches) and RQ3 (the
     SPPN, NN and RN coaches), each as league tournaments, written with figures to OUT."""
     from agents.manifest import BundleError
+    from league.db import DatabaseError
     from league.experiments import PaperSetup, rq1, rq2, rq3
     from league.experiments_report import write_report
+    from league.runner import RunInterrupted, TournamentError
+    from league.tournaments import LeagueError
 
     if matches < 2 or matches % 2:
         console.print("--matches must be an even number of at least 2 (colour-swapped pairs)",
@@ -51,8 +54,9 @@ def paper_command(
         second = rq2(setup, workdir)
         console.print("RQ3: the coaches", markup=False)
         third = rq3(setup)
-    except (ValueError, BundleError, OSError) as err:
-        console.print(str(err), style="red", soft_wrap=True, markup=False)
-        raise typer.Exit(2) from None
+    except RunInterrupted as err:
+        raise fail(str(err), code=1) from None
+    except (LeagueError, TournamentError, DatabaseError, ValueError, BundleError, OSError) as err:
+        raise fail(str(err)) from None
     path = write_report(setup, first, second, third, out, notes=text)
     console.print(f"results written: {path}", markup=False)

@@ -138,15 +138,47 @@ def resolve_agent(session: Session, ref: str) -> Agent:
     )
 
 
-def resolve_participants(session: Session, refs: Sequence[str]) -> list[Agent]:
-    """The agents of a participant list, in order; empty or repeated entries are errors."""
-    refs = [r.strip() for r in refs if r.strip()]
+def resolve_registered(session: Session, ref: int | str) -> Agent:
+    """The agent an id, a registered name or name@version, or a built-in name refers to;
+    never a file path (what a web request may name: a client must not make the server read
+    its files)."""
+    from agents.registry import BUILTINS
+
+    if isinstance(ref, int) or ref.strip().isdigit():
+        agent = session.get(Agent, int(ref))
+        if agent is None:
+            raise AgentRefError(f"no agent with id {int(ref)}")
+        return agent
+    name = ref.strip()
+    if name in BUILTINS:
+        return register_builtin(session, name)
+    agent = find_agent(session, name)
+    if agent is None:
+        raise AgentRefError(f"unknown agent {name!r}: give an agent id or a registered name")
+    return agent
+
+
+def resolve_participants(
+    session: Session, refs: Sequence[int | str], *, allow_paths: bool = True
+) -> list[Agent]:
+    """The agents of a participant list, in order; empty or repeated entries are errors.
+
+    With `allow_paths` (the command line) a reference is anything `resolve_agent` takes,
+    bundles registered on first use; without it, only what `resolve_registered` takes.
+    """
+    refs = [r for r in refs if not isinstance(r, str) or r.strip()]
     if not refs:
         raise AgentRefError("the participant list is empty")
-    agents = [resolve_agent(session, r) for r in refs]
-    seen: dict[int, str] = {}
+    if allow_paths:
+        agents = [resolve_agent(session, str(r)) for r in refs]
+    else:
+        agents = [resolve_registered(session, r) for r in refs]
+    seen: dict[int, int | str] = {}
     for ref, agent in zip(refs, agents, strict=True):
         if agent.id in seen:
-            raise AgentRefError(f"{ref!r} and {seen[agent.id]!r} are the same agent")
+            raise AgentRefError(
+                f"{ref!r} and {seen[agent.id]!r} are the same agent: an agent appears twice in "
+                "the participant list"
+            )
         seen[agent.id] = ref
     return agents

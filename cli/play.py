@@ -1,4 +1,4 @@
-"""The `vsss` command line."""
+"""`vsss demo`, `vsss match` and `vsss agents ...`: playing teams, and their bundles."""
 
 from __future__ import annotations
 
@@ -6,41 +6,14 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from arena.config import ArenaConfig, Mode
-from league.cli_experiment import experiment_app
-from league.cli_league import leaderboard_command, report_app, tournament_app
-from league.cli_replay import replay_command
-from league.cli_train import evaluate_command, train_app
-from league.cli_users import users_app
-from league.cli_web import serve_command, worker_command
+from cli.common import check_workers, console
 
-app = typer.Typer(
-    help="vsss-league: VSSS 3v3 simulation, agents and tournaments.", no_args_is_help=True
-)
-console = Console()
+agents_app = typer.Typer(help="Agent bundles: validate, pack, list.", no_args_is_help=True)
 
 
-@app.callback()
-def main() -> None:
-    """vsss-league: VSSS 3v3 simulation, agents and tournaments."""
-
-
-app.add_typer(tournament_app, name="tournament")
-app.add_typer(report_app, name="report")
-app.command("leaderboard")(leaderboard_command)
-app.add_typer(train_app, name="train")
-app.add_typer(experiment_app, name="experiment")
-app.command("evaluate")(evaluate_command)
-app.command("replay")(replay_command)
-app.add_typer(users_app, name="users")
-app.command("worker")(worker_command)
-app.command("serve")(serve_command)
-
-
-@app.command()
 def demo(
     matches_per_pair: Annotated[int, typer.Option(help="matches per pairing")] = 10,
     steps: Annotated[
@@ -52,14 +25,13 @@ def demo(
     """A demo league on the embedded database: a round robin between the built-in teams and
     every shipped bundle, then its leaderboard."""
     from agents.registry import BUILTINS, shipped_bundles
-    from league.cli_league import create_tournament_from_refs, print_leaderboard, run_tournament
+    from cli.tournaments import play_tournament, print_leaderboard, schedule_or_fail
 
     if steps is not None and steps <= 0:
         raise typer.BadParameter("steps must be positive", param_hint="--steps")
-    if workers is not None and workers < 1:
-        raise typer.BadParameter("workers must be at least 1", param_hint="--workers")
+    check_workers(workers)
     refs = sorted(BUILTINS) + [p.name for p in shipped_bundles()]
-    tid, planned = create_tournament_from_refs(
+    tid, planned = schedule_or_fail(
         refs,
         name="demo league",
         format="round-robin",
@@ -69,12 +41,11 @@ def demo(
         match_steps=steps,
     )
     console.print(f"demo league: tournament {tid}, {len(refs)} agents, {planned} matches")
-    run_tournament(tid, workers=workers)
+    play_tournament(tid, workers=workers)
     print_leaderboard(tid)
     console.print(f"more: vsss report tournament {tid}   vsss report match ID   vsss leaderboard")
 
 
-@app.command("match")
 def match_command(
     blue: Annotated[str, typer.Argument(help="built-in team name or bundle path")],
     yellow: Annotated[str, typer.Argument(help="built-in team name or bundle path")],
@@ -171,10 +142,6 @@ def _live_viewer(target: str, cfg: ArenaConfig, recording_id: str, teams: dict |
     return on_step
 
 
-agents_app = typer.Typer(help="Agent bundles: validate, pack, list.", no_args_is_help=True)
-app.add_typer(agents_app, name="agents")
-
-
 @agents_app.command("validate")
 def agents_validate(path: Annotated[Path, typer.Argument(help="bundle directory or .zip")]) -> None:
     """Check a bundle completely (files, manifest, weights, a 50-step smoke run)."""
@@ -227,7 +194,3 @@ def agents_list() -> None:
             continue
         table.add_row(m.name, m.kind, str(path), m.description)
     console.print(table)
-
-
-if __name__ == "__main__":
-    app()

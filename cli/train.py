@@ -7,10 +7,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-console = Console()
+from cli.common import check_workers, console, open_league
+
 train_app = typer.Typer(help="Train learning teams (MADDPG, MATD3, P-HRL).", no_args_is_help=True)
 
 
@@ -283,18 +283,19 @@ def evaluate_command(
     """Play a gauntlet of `match`-mode games (recorded in the league) and print the agent's
     W/D/L and goal difference against each opponent, with 95 % intervals."""
     from analytics.matchups import matchup_table
-    from league.cli_league import _open, create_tournament_from_refs, run_tournament
+    from cli.tournaments import play_tournament, schedule_or_fail
     from league.models import Agent, TournamentEntry
     from league.queries import games_frame
 
     refs = [agent, *(a for a in against.split(",") if a.strip())]
-    tid, planned = create_tournament_from_refs(
+    check_workers(workers)
+    tid, planned = schedule_or_fail(
         refs, name=f"evaluation of {agent}", format="gauntlet", matches_per_pair=matches,
         seed=seed, match_steps=steps,
     )  # fmt: skip
     console.print(f"evaluation: tournament {tid}, {planned} matches")
-    run_tournament(tid, workers=workers)
-    db = _open()
+    play_tournament(tid, workers=workers)
+    db = open_league()
     with db.session() as session:
         first = session.query(TournamentEntry).filter_by(tournament_id=tid, seat=0).one()
         label = session.get(Agent, first.agent_id).label

@@ -1,136 +1,46 @@
-"""Play batches of matches in parallel: a pool of local worker processes, or a Ray cluster.
+"""The local executor: a pool of long-lived worker processes on this machine.
 
-An executor pulls a batch from the caller's iterator only when a worker is free (the caller
-may look at the database between pulls) and yields each batch's outcomes when it completes.
-A batch that cannot be played (hung past its wall-clock limit, its worker died, the work
-function raised or answered wrongly) comes back as failed outcomes with the reason, never as
-an exception: one broken team must not stop a tournament. The work function, named by
-"module:function", is imported only in the workers.
+Each worker imports the work function once and plays one batch at a time; the coordinator
+(this process) watches the workers' pipes and process sentinels, so a batch that overruns its
+limit or a worker that dies is noticed at once and comes back as failed outcomes.
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib
 import importlib.util
 import logging
 import multiprocessing
 import os
 import signal
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
-from typing import Any, Protocol, Self
+from typing import Any
 
-from arena.config import ArenaConfig, Mode
-from league.jobs import MatchJob, MatchOutcome, failed_outcome
+from league.executors.common import (
+    DEFAULT_WORK,
+    STALLED_EXIT_CODE,
+    ClosingMixin,
+    TimeLimit,
+    batch_time_limit,
+    describe_error,
+    fail_batch,
+    load_work,
+    settle_batch,
+    split_work_path,
+)
+from league.jobs import MatchJob, MatchOutcome
 
 log = logging.getLogger(__name__)
 
-DEFAULT_WORK = "league.worker:play_batch"
-WorkFunction = Callable[[list[MatchJob]], list[MatchOutcome]]
-TimeLimit = Callable[[list[MatchJob]], float]
-
 # native thread pools read these once, at import: capped at one thread, N workers share N cores
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-_BASE_LIMIT_S = 60.0  # start-up, team loading and the match bookkeeping, on top of thinking
 _START_LIMIT_S = 120.0  # a worker that has not imported the work function by then is stuck
 _STOP_WAIT_S = 5.0  # how long close() lets idle workers exit on their own
 _KILL_WAIT_S = 1.0
-_MESSAGE_CHARS = 300
-
-
-class Executor(Protocol):
-    """Runs batches of match jobs (see the module docstring); a context manager that closes."""
-
-    workers: int
-
-    def run(self, batches: Iterable[list[MatchJob]]) -> Iterator[list[MatchOutcome]]: ...
-
-    def close(self) -> None: ...
-
-    def __enter__(self) -> Self: ...
-
-    def __exit__(self, *exc_info: object) -> None: ...
-
-
-class _Closing:
-    """Context-manager support for anything with a close()."""
-
-    def close(self) -> None:
-        raise NotImplementedError
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.close()
-
-
-def batch_time_limit(jobs: list[MatchJob]) -> float:
-    """The default wall-clock limit for a batch, in seconds.
-
-    60 s plus, for each job, twice what its two teams may spend thinking within their per-step
-    budgets (steps x 2 teams x step_budget_s x 2). The jobs of a batch play in one process,
-    so their budgets add up.
-    """
-    return _BASE_LIMIT_S + sum(_match_steps(job) * 2 * job.step_budget_s * 2 for job in jobs)
-
-
-def _match_steps(job: MatchJob) -> int:
-    try:
-        return ArenaConfig.from_dict(job.arena).steps_per_match
-    except (TypeError, ValueError):
-        # the worker reports the bad config as the match's failure; the limit only needs to
-        # be generous, so take the longest mode
-        return ArenaConfig(mode=Mode.OFFICIAL).steps_per_match
-
-
-def load_work(path: str) -> WorkFunction:
-    """Import the work function named by "module:function"."""
-    module_name, name = _split_work(path)
-    work = getattr(importlib.import_module(module_name), name)
-    if not callable(work):
-        raise TypeError(f"{path!r} is not callable")
-    return work
-
-
-def _split_work(path: str) -> tuple[str, str]:
-    module_name, _, name = path.partition(":")
-    if not module_name or not name:
-        raise ValueError(f"work must read 'module:function', got {path!r}")
-    return module_name, name
-
-
-def _describe(exc: BaseException) -> str:
-    text = f"{type(exc).__name__}: {exc}"
-    return text if len(text) <= _MESSAGE_CHARS else text[: _MESSAGE_CHARS - 3] + "..."
-
-
-def _fail_all(jobs: list[MatchJob], error: str, *, wall_s: float) -> list[MatchOutcome]:
-    log.warning("batch of %d matches failed: %s", len(jobs), error)
-    return [failed_outcome(job, error, wall_s=wall_s) for job in jobs]
-
-
-def _settle(jobs: list[MatchJob], outcomes: Any, *, wall_s: float) -> list[MatchOutcome]:
-    """The work function's outcomes if they answer the jobs one for one, else failures."""
-    if not isinstance(outcomes, list):
-        error = f"work function returned {type(outcomes).__name__}, not a list of outcomes"
-    elif len(outcomes) != len(jobs):
-        error = f"work function returned {len(outcomes)} outcomes for {len(jobs)} jobs"
-    elif any(
-        not isinstance(got, MatchOutcome) or got.match_id != job.match_id
-        for job, got in zip(jobs, outcomes, strict=True)
-    ):
-        error = "work function's outcomes are not MatchOutcomes for the jobs, in order"
-    else:
-        return outcomes
-    return _fail_all(jobs, error, wall_s=wall_s)
-
-
-STALLED_EXIT_CODE = 70  # a worker's watchdog ends it when its batch stops making progress
 
 
 def _exit_text(code: int | None) -> str:
@@ -144,16 +54,13 @@ def _exit_text(code: int | None) -> str:
     return f"exit code {code}"
 
 
-# ----------------------------------------------------------------------------- local processes
-
-
 def _worker_main(conn: Connection, work_path: str) -> None:
     """A worker process: import the work function once, then play batches until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the coordinator's to handle
     try:
         work = load_work(work_path)
     except Exception as exc:
-        conn.send(("broken", f"cannot load work function {work_path!r}: {_describe(exc)}"))
+        conn.send(("broken", f"cannot load work function {work_path!r}: {describe_error(exc)}"))
         return
     conn.send(("ready", None))
     while True:
@@ -166,13 +73,13 @@ def _worker_main(conn: Connection, work_path: str) -> None:
         try:
             reply: tuple[str, Any] = ("done", work(jobs))
         except Exception as exc:
-            reply = ("raised", f"work function raised {_describe(exc)}")
+            reply = ("raised", f"work function raised {describe_error(exc)}")
         try:
             conn.send(reply)
         except OSError:
             return
         except Exception as exc:  # outcomes that do not pickle; nothing was written yet
-            conn.send(("raised", f"outcomes could not be sent back: {_describe(exc)}"))
+            conn.send(("raised", f"outcomes could not be sent back: {describe_error(exc)}"))
 
 
 @contextlib.contextmanager
@@ -221,7 +128,7 @@ def _stop(worker: _Worker, *, grace_s: float = 0.0) -> None:
         process.close()
 
 
-class LocalExecutor(_Closing):
+class LocalExecutor(ClosingMixin):
     """A pool of long-lived worker processes on this machine, one batch at a time each.
 
     Each worker imports the work function once (with OMP/MKL/OpenBLAS threads capped at one)
@@ -243,7 +150,7 @@ class LocalExecutor(_Closing):
         count = (os.cpu_count() or 1) if workers is None else workers
         if count < 1:
             raise ValueError(f"workers must be at least 1, got {count}")
-        module_name, _ = _split_work(work)
+        module_name, _ = split_work_path(work)
         try:
             found = importlib.util.find_spec(module_name) is not None
         except ImportError:
@@ -365,8 +272,8 @@ class LocalExecutor(_Closing):
         jobs, worker.jobs = worker.jobs or [], None
         wall_s = time.monotonic() - worker.since_s
         if kind == "raised":
-            return _fail_all(jobs, payload, wall_s=wall_s)
-        return _settle(jobs, payload, wall_s=wall_s)
+            return fail_batch(jobs, payload, wall_s=wall_s)
+        return settle_batch(jobs, payload, wall_s=wall_s)
 
     def _lost(self, worker: _Worker) -> list[MatchOutcome] | None:
         worker.process.join(_KILL_WAIT_S)
@@ -378,7 +285,7 @@ class LocalExecutor(_Closing):
             log.warning("an idle worker process died (%s); replaced", code)
             return None
         error = f"worker process died while playing the batch ({code})"
-        return _fail_all(worker.jobs, error, wall_s=time.monotonic() - worker.since_s)
+        return fail_batch(worker.jobs, error, wall_s=time.monotonic() - worker.since_s)
 
     def _expire(self, worker: _Worker) -> list[MatchOutcome]:
         if not worker.ready:
@@ -390,26 +297,4 @@ class LocalExecutor(_Closing):
             f"wall-clock limit of {worker.limit_s:.1f} s exceeded by the batch of {len(jobs)} "
             "matches; its worker process was terminated"
         )
-        return _fail_all(jobs, error, wall_s=wall_s)
-
-
-def make_executor(
-    kind: str = "local",
-    *,
-    workers: int | None = None,
-    address: str | None = None,
-    **kw: Any,
-) -> Executor:
-    """An executor by name: "local" (`workers` processes) or "ray" (`workers` batches in
-    flight, default twice the cluster's CPUs); other keywords go to its constructor."""
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers must be at least 1, got {workers}")
-    if kind == "local":
-        if address is not None:
-            raise ValueError("address applies to the 'ray' executor only")
-        return LocalExecutor(workers, **kw)
-    if kind == "ray":
-        from league.ray_executor import RayExecutor
-
-        return RayExecutor(address=address, max_in_flight=workers, **kw)
-    raise ValueError(f"unknown executor kind {kind!r}: expected 'local' or 'ray'")
+        return fail_batch(jobs, error, wall_s=wall_s)

@@ -1,0 +1,42 @@
+"""The `vsss` command line: the top layer, one module per command group.
+
+- `play`: `vsss demo`, `vsss match`, `vsss agents validate|pack|list`
+- `tournaments`: `vsss tournament ...`, `vsss leaderboard`, `vsss report ...`
+- `train`: `vsss train ...`, `vsss evaluate`
+- `users`: `vsss users ...`
+- `replay`: `vsss replay`
+- `experiment`: `vsss experiment paper`
+- `serve`: `vsss serve` (the web service) and `vsss worker` (the tournament daemon)
+
+It may import every other package; nothing imports it.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from cli import experiment, play, replay, serve, tournaments, train, users
+
+app = typer.Typer(
+    help="vsss-league: VSSS 3v3 simulation, agents and tournaments.", no_args_is_help=True
+)
+
+
+@app.callback()
+def main() -> None:
+    """vsss-league: VSSS 3v3 simulation, agents and tournaments."""
+
+
+app.command("demo")(play.demo)
+app.command("match")(play.match_command)
+app.add_typer(play.agents_app, name="agents")
+app.add_typer(tournaments.tournament_app, name="tournament")
+app.add_typer(tournaments.report_app, name="report")
+app.command("leaderboard")(tournaments.leaderboard_command)
+app.add_typer(train.train_app, name="train")
+app.command("evaluate")(train.evaluate_command)
+app.add_typer(experiment.experiment_app, name="experiment")
+app.command("replay")(replay.replay_command)
+app.add_typer(users.users_app, name="users")
+app.command("worker")(serve.worker_command)
+app.command("serve")(serve.serve_command)

@@ -1,0 +1,54 @@
+"""What every command group shares: the console, failing with a message, opening the league,
+and the choices several commands offer."""
+
+from __future__ import annotations
+
+import enum
+from typing import TYPE_CHECKING
+
+import typer
+from rich.console import Console
+
+if TYPE_CHECKING:
+    from league.db import Database
+
+console = Console()
+
+
+class ExecutorKind(enum.StrEnum):
+    LOCAL = "local"
+    RAY = "ray"
+
+
+class Output(enum.StrEnum):
+    TABLE = "table"
+    CSV = "csv"
+    JSON = "json"
+
+
+def fail(message: str, code: int = 2) -> typer.Exit:
+    """Print `message` in red, whole however wide the terminal, and return the exit to raise
+    (`raise fail(...)`): 2 for input the user can fix, 1 for a run that broke off."""
+    console.print(message, style="red", markup=False, soft_wrap=True)
+    return typer.Exit(code)
+
+
+def one_line(err: BaseException) -> str:
+    """An exception's first non-empty line (Ray's and others' span many)."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    return lines[0] if lines else type(err).__name__
+
+
+def open_league() -> Database:
+    """The league database the settings name, migrated; a clear exit 2 if it cannot open."""
+    from league.db import DatabaseError, open_database
+
+    try:
+        return open_database()
+    except DatabaseError as err:
+        raise fail(str(err)) from None
+
+
+def check_workers(workers: int | None) -> None:
+    if workers is not None and workers < 1:
+        raise typer.BadParameter("workers must be at least 1", param_hint="--workers")
