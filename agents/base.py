@@ -43,7 +43,7 @@ class TeamObservation:
 
 def observe_team(result: StepResult, side: Side, *, privileged: bool) -> TeamObservation:
     """The observation of `side` after a step (or a reset)."""
-    state = result.state.in_frame(side) if privileged else None
+    state = result.view(side).in_frame(side) if privileged else None
     return TeamObservation(side=side, step=result.state.step, obs=result.obs(side), state=state)
 
 

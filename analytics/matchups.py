@@ -6,7 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from analytics.kpis import bootstrap_mean
+from analytics.repeats import (
+    clustered_bootstrap_mean,
+    distinct_count,
+    distinct_share,
+    resampling_units,
+)
 from analytics.stats import validate_games, wilson_interval
 
 COLUMNS = [
@@ -30,13 +35,16 @@ def matchup_table(
     goals_for = np.where(is_blue, mine["goals_blue"], mine["goals_yellow"]).astype(float)
     goals_against = np.where(is_blue, mine["goals_yellow"], mine["goals_blue"]).astype(float)
     rng = np.random.default_rng(seed)
+    units = resampling_units(mine.drop(columns="pair", errors="ignore"))  # games, not pairs
     rows = []
     for name in dict.fromkeys(opponent):
         sel = opponent == name
         n = int(sel.sum())
         wins, losses = int((points[sel] == 1.0).sum()), int((points[sel] == 0.0).sum())
-        diff, diff_low, diff_high = bootstrap_mean(
-            goals_for[sel] - goals_against[sel], rng=rng, n_boot=n_boot
+        # the distinct games are the evidence: copies of one game are resampled together
+        k = distinct_count(mine[sel])
+        diff, diff_low, diff_high = clustered_bootstrap_mean(
+            goals_for[sel] - goals_against[sel], units[sel], rng=rng, n_boot=n_boot
         )
         rows.append(
             [
@@ -46,9 +54,9 @@ def matchup_table(
                 n - wins - losses,
                 losses,
                 wins / n,
-                *wilson_interval(wins, n),
+                *wilson_interval(*distinct_share(wins, n, k)),
                 losses / n,
-                *wilson_interval(losses, n),
+                *wilson_interval(*distinct_share(losses, n, k)),
                 int(goals_for[sel].sum()),
                 int(goals_against[sel].sum()),
                 diff,

@@ -19,6 +19,7 @@ import pandas as pd
 from openskill.models import PlackettLuce, PlackettLuceRating
 
 # wilson_interval lives beside the other interval helpers; it is part of this module's API too
+from analytics.repeats import distinct_share, effective_games, resampling_units
 from analytics.stats import validate_games, wilson_interval
 
 logger = logging.getLogger(__name__)
@@ -55,7 +56,8 @@ def wdl_table(games: pd.DataFrame) -> pd.DataFrame:
     """Per-agent record over both colours, indexed by agent (sorted by label).
 
     Columns: games, wins, draws, losses, points (sum), score (points / games), win_rate,
-    win_low / win_high (95% Wilson interval on the win rate), goals_for, goals_against,
+    win_low / win_high (95% Wilson interval on the win rate, over the agent's distinct games
+    where a `game` column says which repeat: `analytics.repeats`), goals_for, goals_against,
     goal_diff.
     """
     validate_games(games)
@@ -73,7 +75,11 @@ def wdl_table(games: pd.DataFrame) -> pd.DataFrame:
     )
     table["score"] = table["points"] / table["games"]
     table["win_rate"] = table["wins"] / table["games"]
-    bounds = [wilson_interval(w, n) for w, n in zip(table["wins"], table["games"], strict=True)]
+    distinct = pd.Series({a: effective_games(games, a) for a in table.index})
+    bounds = [
+        wilson_interval(*distinct_share(w, n, k))
+        for w, n, k in zip(table["wins"], table["games"], distinct[table.index], strict=True)
+    ]
     table["win_low"] = [lo for lo, _ in bounds]
     table["win_high"] = [hi for _, hi in bounds]
     table["goal_diff"] = table["goals_for"] - table["goals_against"]
@@ -324,15 +330,6 @@ def fit_davidson(games: pd.DataFrame, *, prior_games: float = 1.0) -> DavidsonFi
     return DavidsonFit(elo=series, draw_nu=nu, log_likelihood=ll, prior_games=float(prior_games))
 
 
-def _resampling_units(games: pd.DataFrame) -> np.ndarray:
-    """Unit id per game: its pair id where there is one, else a unit of its own."""
-    if "pair" not in games.columns:
-        return np.arange(len(games))
-    own = pd.Series([f"game:{k}" for k in range(len(games))], index=games.index)
-    keys = games["pair"].map(lambda p: f"pair:{p}").where(games["pair"].notna(), own)
-    return pd.factorize(keys)[0]
-
-
 def davidson_ratings(
     games: pd.DataFrame,
     *,
@@ -344,7 +341,9 @@ def davidson_ratings(
     """Davidson Elo with percentile-bootstrap intervals, sorted by elo descending.
 
     Columns: elo, elo_low, elo_high, games. Each replicate resamples matches with replacement;
-    where a `pair` column exists, whole colour-swapped pairs are resampled together. Replicates
+    where a `pair` column exists, whole colour-swapped pairs are resampled together, and with a
+    `game` column (content ids) the pairs that played out identically are one unit
+    (`analytics.repeats.resampling_units`). Replicates
     with no finite estimate (possible only with prior_games=0) are dropped from the interval.
     """
     fit = fit_davidson(games, prior_games=prior_games)
@@ -353,7 +352,7 @@ def davidson_ratings(
     if not 0 < confidence < 1:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
     enc = _encode(games)
-    units = _resampling_units(games)
+    units = resampling_units(games)
     n_units = int(units.max()) + 1
     rng = np.random.default_rng(seed)
     boot = np.full((n_boot, len(enc.agents)), np.nan)

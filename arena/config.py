@@ -12,6 +12,13 @@ import enum
 import math
 from typing import Any
 
+from arena.variation import Variation
+
+# The arena's dynamics: bumped whenever a physics change alters how a stored match plays out, so
+# that a match recorded by an older arena is not taken for one that fails to re-simulate.
+# 1: the first arena; 2: the ball slides before it rolls (slide-to-roll loss, ball section).
+DYNAMICS_VERSION = 2
+
 
 class Mode(enum.StrEnum):
     """How a match starts, restarts and ends."""
@@ -37,6 +44,9 @@ class ArenaConfig:
     mode: Mode = Mode.MATCH
     # match length in env steps; None takes the mode's default (see `steps_per_match`)
     match_steps: int | None = None
+    # the dynamics the match was played with (`DYNAMICS_VERSION`); the physics always simulates
+    # the current one, so an older match replays from its trajectory but cannot be re-simulated
+    dynamics_version: int = DYNAMICS_VERSION
 
     # timing (rSoccer: 0.025 s env step, rSim: 5 ODE substeps)
     dt_s: float = 0.025
@@ -65,6 +75,19 @@ class ArenaConfig:
     ball_stop_speed_mps: float = 0.01
     ball_wall_restitution: float = 0.5  # rSim ball-wall bounce
     ball_wall_friction: float = 0.1  # ball-wall and ball-robot
+    # slide-to-roll (dynamics version 2). A ball set moving without spin (released, struck by a
+    # robot, rebounding) slides, and floor friction turns it into rolling at 1 / (1 + I/(m r^2))
+    # of its speed: 5/7 for a solid sphere (I = 2/5 m r^2), as rSim's does (released at 1.0 m/s:
+    # 0.85 over the first step, then 0.71 m/s rolling)
+    ball_inertia_ratio: float = 0.4  # I / (m r^2) of a solid sphere
+    # kinetic floor friction while sliding, calibrated to rSim's first step (0.85 m/s from a
+    # 1.0 m/s release) with our five 5 ms substeps; a continuous-time slide would need 12 m/s^2
+    ball_slide_decel_mps2: float = 15.0
+    # the share of the roll *into* a wall or robot face that survives the impact. A solid sphere
+    # whose contact with a vertical face sticks keeps 2/7 of that spin (the face's friction stops
+    # the contact point: 1 - (5/2) / (7/2)); with restitution 0.5 this gives rSim's measured
+    # rebound, in rolling at 0.85 m/s and out at 0.28 m/s once rolling again
+    ball_face_roll_kept: float = 2.0 / 7.0
 
     # robot (rSim: 0.075 m square chassis, 0.1528 kg with wheels and casters)
     robot_size_m: float = 0.075
@@ -91,6 +114,10 @@ class ArenaConfig:
     ball_in_area_max_time_s: float = 3.0
     possession_radius_m: float = 0.1  # the paper's f_bp epsilon
 
+    # seeded opening perturbations and noise (arena.variation); none by default, so a match
+    # stored before variation existed replays as it was played
+    variation: Variation = dataclasses.field(default_factory=Variation)
+
     def __post_init__(self) -> None:
         if not isinstance(self.mode, Mode):
             try:
@@ -102,6 +129,15 @@ class ArenaConfig:
             not isinstance(self.match_steps, int) or self.match_steps <= 0
         ):
             raise ValueError(f"match_steps must be a positive integer, got {self.match_steps!r}")
+        version = self.dynamics_version
+        if (
+            isinstance(version, bool)
+            or not isinstance(version, int)
+            or not (1 <= version <= DYNAMICS_VERSION)
+        ):
+            raise ValueError(
+                f"dynamics_version must be an integer from 1 to {DYNAMICS_VERSION}, got {version!r}"
+            )
         if not isinstance(self.substeps, int) or self.substeps <= 0 or not self.dt_s > 0:
             raise ValueError("dt_s and substeps must be positive (substeps an integer)")
         for field in dataclasses.fields(self):
@@ -112,9 +148,17 @@ class ArenaConfig:
                 raise ValueError(f"{field.name} must be a finite number, got {value!r}")
             if value < 0 or (value == 0 and field.name not in _MAY_BE_ZERO):
                 raise ValueError(f"{field.name} must be positive, got {value!r}")
+        if isinstance(self.variation, dict):
+            object.__setattr__(self, "variation", Variation.from_dict(self.variation))
+        if not isinstance(self.variation, Variation):
+            raise ValueError(f"variation must be a Variation, got {self.variation!r}")
         if self.ball_wall_restitution > 1:
             raise ValueError(
                 f"ball_wall_restitution must be in [0, 1], got {self.ball_wall_restitution}"
+            )
+        if self.ball_face_roll_kept > 1:
+            raise ValueError(
+                f"ball_face_roll_kept must be in (0, 1], got {self.ball_face_roll_kept}"
             )
 
     @property
@@ -150,15 +194,19 @@ class ArenaConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict, for storage beside a match."""
-        out = dataclasses.asdict(self)
+        out = dataclasses.asdict(self)  # the variation as a nested dict
         out["mode"] = self.mode.value
         return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ArenaConfig:
-        """The inverse of `to_dict`; unknown keys are an error."""
+        """The inverse of `to_dict`; unknown keys are an error.
+
+        A dict without `dynamics_version` was stored before the field existed, by the first
+        arena: it reads as version 1.
+        """
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"unknown ArenaConfig fields: {', '.join(unknown)}")
-        return cls(**data)
+        return cls(**{"dynamics_version": 1, **data})

@@ -97,7 +97,7 @@ class _Runner:
             raise RuntimeError("call reset() before step()")
         acts = self.actions
         for team, t, rows in self._free:
-            out = np.asarray(self.opponent(team, result.obs(team), result.state))
+            out = np.asarray(self.opponent(team, result.obs(team), result.view(team)))
             if out.shape != ACTION_SHAPE or out.dtype.kind not in "biuf":
                 raise ValueError(
                     f"the opponent must return {ACTION_SHAPE} real actions for {team}, "

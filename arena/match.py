@@ -33,6 +33,7 @@ from arena.events import (
 from arena.observe import action_to_wheels, observations, validate_actions
 from arena.physics import Physics
 from arena.state import TEAMS, Side, WorldState, other_team
+from arena.variation import Restart, VisionNoise, perturb
 
 _BALL_COLUMNS = np.array([0, 1, 3, 4])  # x, y, vx, vy of the ball's row
 
@@ -45,7 +46,9 @@ class StepResult:
     (6, 2) [left, right] wheel rim speed command actually applied, in world robot order (after
     clipping, the deadzone and NaN replacement). `goal` is the team that scored this step.
     `terminated` is rSoccer's episode end at a goal (rsoccer mode only); `truncated` is the end
-    of the match clock; `done` is either.
+    of the match clock; `done` is either. With vision noise (`Variation.noisy_vision`),
+    `view_blue`/`view_yellow` are what each team's camera saw (its observations are built from
+    it); without, they are None and a team sees `state`.
     """
 
     state: WorldState
@@ -56,6 +59,8 @@ class StepResult:
     goal: Side | None = None
     terminated: bool = False
     truncated: bool = False
+    view_blue: WorldState | None = None
+    view_yellow: WorldState | None = None
 
     @property
     def score(self) -> tuple[int, int]:
@@ -68,6 +73,11 @@ class StepResult:
     def obs(self, team: Side) -> np.ndarray:
         """The (3, 40) observations of `team`."""
         return self.obs_blue if team == "blue" else self.obs_yellow
+
+    def view(self, team: Side) -> WorldState:
+        """The world state as `team` saw it (the true state unless vision is noisy)."""
+        seen = self.view_blue if team == "blue" else self.view_yellow
+        return self.state if seen is None else seen
 
 
 class Match:
@@ -105,6 +115,7 @@ class Match:
         ):
             raise ValueError(f"seed must be None or a non-negative integer, got {seed!r}")
         self._rng = np.random.default_rng(seed)
+        self._start_variation(seed)
         self._physics = Physics(self.cfg)
         self.detector = EventDetector(self.cfg)
         self._pending = []
@@ -121,8 +132,7 @@ class Match:
             self._first_kicker: Side = TEAMS[int(self._rng.integers(2))]
             self._kickoff(self._first_kicker, events)
         self._state = self._snapshot(self._physics.read(), moving=False)
-        blue, yellow = observations(self._state)
-        return StepResult(self._state, blue, yellow, tuple(events), np.zeros((6, 2)))
+        return self._result(self._state, tuple(events), np.zeros((6, 2)))
 
     def step(self, blue_actions: np.ndarray, yellow_actions: np.ndarray) -> StepResult:
         """Advance 0.025 s with each team's (3, 2) wheel actions in its own frame."""
@@ -143,6 +153,8 @@ class Match:
         else:
             world[:3], world[3:] = blue, yellow[:, ::-1]
         wheels, invalid = action_to_wheels(world, mirrored=False, cfg=self.cfg)
+        if self._wheel_rng is not None:
+            wheels = self._noisy_wheels(wheels)
         if invalid.any():
             events.extend(self._invalid_events(invalid, prev))
         physics = self._physics
@@ -162,10 +174,7 @@ class Match:
         truncated = self._step >= self._length
         if terminated:
             self._step = self._length  # the episode is over
-        obs_blue, obs_yellow = observations(state)
-        return StepResult(
-            state, obs_blue, obs_yellow, tuple(events), wheels, goal, terminated, truncated
-        )
+        return self._result(state, tuple(events), wheels, goal, terminated, truncated)
 
     def report_fault(
         self,
@@ -195,6 +204,47 @@ class Match:
         return tuple(self._pending)
 
     # --- internals ----------------------------------------------------------------------
+    def _start_variation(self, seed: int | None) -> None:
+        """The match's variation generators, one stream each, from the match seed alone (the
+        first kicker's draw from `self._rng` is unchanged, so `deterministic` plays as before)."""
+        variation = self.cfg.variation
+        opening, wheels, blue, yellow = np.random.SeedSequence(seed).spawn(4)
+        perturbs = variation.perturbs_openings and self.cfg.mode is not Mode.RSOCCER
+        self._opening_rng = np.random.default_rng(opening) if perturbs else None
+        self._wheel_rng = np.random.default_rng(wheels) if variation.noisy_wheels else None
+        self._vision: dict[Side, VisionNoise] | None = None
+        if variation.noisy_vision:
+            self._vision = {
+                "blue": VisionNoise(variation, np.random.default_rng(blue)),
+                "yellow": VisionNoise(variation, np.random.default_rng(yellow)),
+            }
+
+    def _noisy_wheels(self, wheels: np.ndarray) -> np.ndarray:
+        """The commanded rim speeds with the step's wheel noise, within the wheels' range."""
+        assert self._wheel_rng is not None
+        noise = self._wheel_rng.normal(0.0, self.cfg.variation.wheel_noise_mps, wheels.shape)
+        top = self.cfg.max_speed_mps
+        return np.clip(wheels + noise, -top, top)
+
+    def _result(self, state: WorldState, events: tuple[Event, ...], wheels: np.ndarray,
+                goal: Side | None = None, terminated: bool = False,
+                truncated: bool = False) -> StepResult:  # fmt: skip
+        if self._vision is None:
+            obs_blue, obs_yellow = observations(state)
+            return StepResult(
+                state, obs_blue, obs_yellow, events, wheels, goal, terminated, truncated
+            )
+        views = {}
+        for side, camera in self._vision.items():
+            ball, robots = camera.blur(state.ball, state.robots)
+            views[side] = dataclasses.replace(state, ball=ball, robots=robots)
+        obs_blue = observations(views["blue"])[0]
+        obs_yellow = observations(views["yellow"])[1]
+        return StepResult(
+            state, obs_blue, obs_yellow, events, wheels, goal, terminated, truncated,
+            views["blue"], views["yellow"],
+        )  # fmt: skip
+
     def _snapshot(self, full: np.ndarray, *, moving: bool) -> WorldState:
         """A WorldState from a fresh (7, 6) `Physics.read` block (ball row first).
 
@@ -227,9 +277,17 @@ class Match:
             swapped=self._swapped,
         )
 
-    def _place(self, placement: rules.Placement) -> None:
+    def _place(self, placement: rules.Placement, *, kicking: Side | None = None) -> None:
+        """Put the bodies where a (re)start places them, perturbed by the match's variation
+        (`kicking`: the team kicking off, whose rules the perturbation keeps)."""
         assert self._physics is not None
-        self._physics.place(placement.ball_xy, placement.robots)
+        ball_xy, robots = placement.ball_xy, placement.robots
+        if self._opening_rng is not None:
+            restart = Restart.of(self.cfg, attack_sign=self._attack_sign(), kicking=kicking)
+            ball_xy, robots = perturb(
+                ball_xy, robots, self.cfg.variation, self._opening_rng, restart
+            )
+        self._physics.place(ball_xy, robots)
         self.detector.restart()
         self._stuck_steps = 0
         self._area_steps = {}
@@ -247,7 +305,9 @@ class Match:
         }
 
     def _kickoff(self, team: Side, events: list[Event]) -> None:
-        self._place(rules.kickoff_placement(team, self.cfg, attack_sign=self._attack_sign()))
+        self._place(
+            rules.kickoff_placement(team, self.cfg, attack_sign=self._attack_sign()), kicking=team
+        )
         events.append(Kickoff(step=self._step, sim_time_s=self._step * self.cfg.dt_s, team=team))
 
     def _invalid_events(self, invalid: np.ndarray, prev: WorldState) -> list[Event]:

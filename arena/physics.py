@@ -8,7 +8,14 @@ Chipmunk's C solver (pymunk's top-down friction pattern), which needs no Python 
   step from the wheel speeds; the joints' force and torque caps give torque-limited acceleration,
   no sideways slip (up to the cap) and turning in place;
 - the ball is tied to the static body by a pivot joint whose force cap is m·a, which gives a
-  constant rolling deceleration and holds the ball once stopped.
+  constant rolling deceleration and holds the ball once stopped;
+- the ball's roll (a 3D sphere's spin about a horizontal axis) is a shapeless body of mass
+  I / r^2 (2/5 of the ball's for a solid sphere) moving at the speed the spin would roll it, tied
+  to the ball by a pivot joint capped at the kinetic floor friction. An impact changes the ball's
+  velocity but not its roll, so the ball slides, and the joint brings the two to a common speed:
+  a ball struck from rest rolls on at 5/7 of its post-impact speed, as rSim's does. This runs
+  inside Chipmunk; Python only runs at the start of a wall or robot contact, where the face's
+  friction takes most of the roll into it (`ArenaConfig.ball_face_roll_kept`).
 
 Body state is read through pymunk's batch API (one C call per env step) and the control bodies'
 velocities are set with Chipmunk's own setters, so the Python cost per step stays small.
@@ -66,7 +73,7 @@ class Physics:
         space.collision_bias = 0.1 ** (1.0 / self.substep_s)
         self.space = space
         self._add_walls()
-        self.ball = self._add_ball()
+        self.ball, self.roll = self._add_ball()
         self.robots: list[pymunk.Body] = []
         self.controls: list[pymunk.Body] = []
         self.grips: list[pymunk.PivotJoint] = []
@@ -78,6 +85,7 @@ class Physics:
         }
         self.touches: list[int] = []  # robot indices that started touching the ball this step
         space.on_collision(ROBOT_TYPE, BALL_TYPE, begin=self._on_touch)
+        space.on_collision(BALL_TYPE, WALL_TYPE, begin=self._on_wall)
 
         self._step_fn = _fast_stepper(space)
         # the batch API walks the bodies in Chipmunk's own order (the static body included):
@@ -112,7 +120,8 @@ class Physics:
             seg.collision_type = WALL_TYPE
             self.space.add(seg)
 
-    def _add_ball(self) -> pymunk.Body:
+    def _add_ball(self) -> tuple[pymunk.Body, pymunk.Body]:
+        """The ball, its rolling resistance and its roll (see the module doc)."""
         cfg = self.cfg
         body = pymunk.Body(cfg.ball_mass_kg, pymunk.moment_for_circle(cfg.ball_mass_kg, 0, 1.0))
         shape = pymunk.Circle(body, cfg.ball_radius_m)
@@ -122,11 +131,19 @@ class Physics:
         surface = _surface_friction(cfg)
         shape.friction = cfg.ball_wall_friction / surface if surface > 0 else 0.0
         shape.collision_type = BALL_TYPE
+        # the roll: no shape, no rotation; only its velocity matters (max_bias 0 on the joint)
+        roll_mass = cfg.ball_mass_kg * cfg.ball_inertia_ratio
+        roll = pymunk.Body(roll_mass, math.inf)
+        slide = pymunk.PivotJoint(roll, body, (0, 0), (0, 0))
+        slide.max_bias = 0.0
+        slide.max_force = cfg.ball_mass_kg * cfg.ball_slide_decel_mps2
+        # rolling resistance acts on the ball, which drags its roll along: the pair (m + I/r^2)
+        # slows at ball_decel_mps2
         rolling = pymunk.PivotJoint(self.space.static_body, body, (0, 0), (0, 0))
         rolling.max_bias = 0.0
-        rolling.max_force = cfg.ball_mass_kg * cfg.ball_decel_mps2
-        self.space.add(body, shape, rolling)
-        return body
+        rolling.max_force = (cfg.ball_mass_kg + roll_mass) * cfg.ball_decel_mps2
+        self.space.add(body, shape, roll, slide, rolling)
+        return body, roll
 
     def _add_robot(self, index: int) -> None:
         cfg = self.cfg
@@ -159,15 +176,30 @@ class Physics:
     def _on_touch(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
         robot_shape = arbiter.shapes[0]
         self.touches.append(self._shape_robot[robot_shape])
+        self._on_wall(arbiter, space, data)
+
+    def _on_wall(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        """A face (wall or robot) starts touching the ball: its friction stops most of the roll
+        along the contact normal (a 3D ball's topspin into the face); the roll along the face is
+        kept. Called before Chipmunk solves the impact, which then only changes the ball."""
+        nx, ny = arbiter.normal
+        ux, uy = self.roll.velocity
+        lost = (1.0 - self.cfg.ball_face_roll_kept) * (ux * nx + uy * ny)
+        self.roll.velocity = (ux - lost * nx, uy - lost * ny)
 
     # --- per step -----------------------------------------------------------------------
     def place(
         self, ball_xy: np.ndarray, robots: np.ndarray, ball_v: np.ndarray | None = None
     ) -> None:
-        """Teleport the ball and robots ((6, 3) x, y, theta) and stop everything."""
+        """Teleport the ball and robots ((6, 3) x, y, theta) and stop everything.
+
+        A ball given a velocity `ball_v` is released without spin: it slides, then rolls.
+        """
         self.ball.position = (float(ball_xy[0]), float(ball_xy[1]))
         self.ball.velocity = (0.0, 0.0) if ball_v is None else (float(ball_v[0]), float(ball_v[1]))
         self.ball.angular_velocity = 0.0
+        self.roll.position = self.ball.position
+        self.roll.velocity = (0.0, 0.0)
         for body, control, pose in zip(self.robots, self.controls, robots, strict=True):
             body.position = (float(pose[0]), float(pose[1]))
             body.angle = float(pose[2])
@@ -248,9 +280,10 @@ class Physics:
             step_fn(dt)
 
     def stop_ball(self) -> None:
-        """Zero the ball's velocity (rSim does this below 0.01 m/s)."""
+        """Zero the ball's velocity and its roll (rSim does this below 0.01 m/s)."""
         self.ball.velocity = (0.0, 0.0)
         self.ball.angular_velocity = 0.0
+        self.roll.velocity = (0.0, 0.0)
 
 
 def _surface_friction(cfg: ArenaConfig) -> float:

@@ -16,7 +16,11 @@ def replay_command(
     spawn: Annotated[bool, typer.Option(help="open a Rerun viewer and stream to it")] = False,
     connect: Annotated[str | None, typer.Option(help="stream to a viewer at this URL")] = None,
     verify: Annotated[
-        bool, typer.Option(help="re-simulate the match and check it against its trajectory")
+        bool,
+        typer.Option(
+            help="re-simulate the match and check it against its trajectory (exit 0 "
+            "identical, 1 a mismatch or no replay, 3 recorded by an older arena)"
+        ),
     ] = False,
 ) -> None:
     """Write a recorded match as a Rerun .rrd (default match-ID.rrd), stream it to a viewer,
@@ -31,6 +35,9 @@ def replay_command(
     try:
         if verify:
             result = verify_match(db, match_id, data_dir=data_dir)
+            if result.outdated:  # played by an older arena: nothing to compare it with
+                console.print("[yellow]NOT RE-SIMULATED[/] " + result.message, soft_wrap=True)
+                raise typer.Exit(3)
             console.print(
                 ("[green]verified[/] " if result.ok else "[red]MISMATCH[/] ") + result.message
             )

@@ -25,10 +25,14 @@ from rich.progress import (
 from rich.table import Table
 
 from arena.config import Mode
+from arena.variation import PROFILES
 from cli.common import ExecutorKind, Output, check_workers, console, fail, open_league
 
 tournament_app = typer.Typer(help="Create, run and follow tournaments.", no_args_is_help=True)
 report_app = typer.Typer(help="KPIs of a match or a tournament.", no_args_is_help=True)
+
+
+Variation = enum.StrEnum("Variation", {name.upper(): name for name in PROFILES})
 
 
 class Format(enum.StrEnum):
@@ -62,6 +66,13 @@ def tournament_create(
     mode: Annotated[Mode, typer.Option(help="rsoccer, match or official")] = Mode.MATCH,
     steps: Annotated[int | None, typer.Option(help="match length (default: the mode's)")] = None,
     name: Annotated[str | None, typer.Option(help="a name to show")] = None,
+    variation: Annotated[
+        Variation | None,
+        typer.Option(
+            help="opening perturbations and noise: deterministic, standard or noisy (default: "
+            "standard; deterministic in rsoccer mode)"
+        ),
+    ] = None,
     elo0: Annotated[float, typer.Option(help="sprt: Elo of H0")] = 0.0,
     elo1: Annotated[float, typer.Option(help="sprt: Elo of H1")] = 5.0,
     alpha: Annotated[float, typer.Option(help="sprt: false positive rate")] = 0.05,
@@ -77,6 +88,7 @@ def tournament_create(
         seed=seed,
         mode=mode,
         match_steps=steps,
+        variation=None if variation is None else variation.value,
         elo0=elo0,
         elo1=elo1,
         alpha=alpha,
@@ -196,6 +208,7 @@ def tournament_status(tid: Annotated[int, typer.Argument(help="tournament id")])
         console.print(f"rate {rate:.0f} matches/min, ETA {progress.eta_s:.0f} s")
     if t.result:
         print_sprt(t.result)
+    print_repeats(tid)
 
 
 @tournament_app.command("cancel")
@@ -240,6 +253,32 @@ def tournament_list() -> None:
             )
     console.print(table)
     db.dispose()
+
+
+def print_repeats(tid: int, *, table: bool = False) -> None:
+    """Distinct games per pairing: a warning for each pairing that replayed games (and with
+    `table`, every pairing's count)."""
+    from league.leaderboard import distinct_games
+
+    db = open_league()
+    try:
+        with db.session() as session:
+            pairings = distinct_games(session, tournament_id=tid)
+    finally:
+        db.dispose()
+    if pairings.empty:
+        return
+    total, distinct = int(pairings["games"].sum()), int(pairings["distinct"].sum())
+    console.print(f"distinct games: {distinct} of {total} finished")
+    if table:
+        console.print(_table(pairings, title="distinct games per pairing"))
+    for r in pairings[pairings["repeated"] > 0].itertuples(index=False):
+        console.print(
+            f"warning: {r.agent_a} vs {r.agent_b} played {r.games} games but only {r.distinct} "
+            "distinct ones: its intervals count the distinct games (replay it under the "
+            "standard variation for more)",
+            style="yellow", markup=False, soft_wrap=True,
+        )  # fmt: skip
 
 
 def print_sprt(result: dict[str, Any]) -> None:
@@ -398,7 +437,7 @@ def report_tournament(
 ) -> None:
     """A tournament's leaderboard with KPI intervals and its head-to-head table."""
     from analytics.ratings import head_to_head
-    from league.leaderboard import leaderboard
+    from league.leaderboard import distinct_games, leaderboard
     from league.models import Tournament
     from league.queries import games_frame
 
@@ -409,6 +448,7 @@ def report_tournament(
             raise fail(f"no tournament with id {tid}")
         board = leaderboard(session, tournament_id=tid)
         games = games_frame(session, tournament_id=tid)
+        repeats = distinct_games(session, tournament_id=tid)
         header = {"tournament_id": t.id, "name": t.name, "format": t.format, "status": t.status}
         result = t.result
     db.dispose()
@@ -420,6 +460,7 @@ def report_tournament(
             "leaderboard": json.loads(board.to_json(orient="records")),
             "head_to_head_points": json.loads(points.to_json()),
             "head_to_head_goal_diff": json.loads(goals.to_json()),
+            "distinct_games": json.loads(repeats.to_json(orient="records")),
         }
         typer.echo(json.dumps(out, indent=2))
         return
@@ -433,3 +474,4 @@ def report_tournament(
         console.print(_table(goals.reset_index(names=""), title="goal difference, row vs column"))
     if result:
         print_sprt(result)
+    print_repeats(tid, table=True)

@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 
 from analytics.kpis import agent_kpi_summary
 from analytics.ratings import davidson_ratings, openskill_ratings, wdl_table
+from analytics.repeats import distinct_by_pairing
 from league.models import Agent, RatingSnapshot
 from league.queries import games_frame, team_kpi_frame
 
@@ -98,3 +99,11 @@ def snapshot_ratings(session: Session, *, tournament_id: int | None = None) -> i
 def _finite(value: float) -> float | None:
     value = float(value)
     return value if math.isfinite(value) else None
+
+
+def distinct_games(session: Session, *, tournament_id: int | None = None) -> pd.DataFrame:
+    """Per pairing (the two agents in label order): finished `games`, `distinct` games among
+    them (by trajectory), and `repeated` (games that replayed an earlier one), most repeated
+    first. Repeats come from deterministic teams on repeated starts: such a pairing has the
+    evidence of its distinct games only (see `analytics.repeats`)."""
+    return distinct_by_pairing(games_frame(session, tournament_id=tournament_id))

@@ -29,7 +29,8 @@ def _finished(query: Select, tournament_id: int | None) -> Select:
 
 def games_frame(session: Session, *, tournament_id: int | None = None) -> pd.DataFrame:
     """One row per finished match: blue, yellow (labels), goals_blue, goals_yellow,
-    points_blue (a forfeit loses), pair (colour-swapped pair id), order, match_id."""
+    points_blue (a forfeit loses), pair (colour-swapped pair id), order, match_id, and game
+    (the trajectory's sha256: equal for games that played out identically)."""
     labels = _labels(session)
     rows = session.execute(
         _finished(
@@ -42,6 +43,7 @@ def games_frame(session: Session, *, tournament_id: int | None = None) -> pd.Dat
                 Match.score_blue,
                 Match.score_yellow,
                 Match.winner,
+                Match.trajectory_sha256,
             ),
             tournament_id,
         ).order_by(Match.finished_at, Match.id)
@@ -56,11 +58,12 @@ def games_frame(session: Session, *, tournament_id: int | None = None) -> pd.Dat
             "points_blue": _POINTS[r.winner],
             "pair": None if r.pair is None else (r.tournament_id or 0) * PAIR_STRIDE + r.pair,
             "order": i,
+            "game": r.trajectory_sha256,
         }
         for i, r in enumerate(rows)
     ]
     columns = ["match_id", "blue", "yellow", "goals_blue", "goals_yellow", "points_blue"]
-    return pd.DataFrame.from_records(records, columns=[*columns, "pair", "order"])
+    return pd.DataFrame.from_records(records, columns=[*columns, "pair", "order", "game"])
 
 
 def team_kpi_frame(session: Session, *, tournament_id: int | None = None) -> pd.DataFrame:

@@ -5,7 +5,10 @@ that proves the trajectory is the match that was played.
 its trajectory file, in a fresh `Match`, and compares the trajectory it produces with the
 stored one: first the stored file against its recorded sha256 (tampering or damage), then the
 re-simulated file's sha256 against the same checksum (the physics, rules and recorded actions
-agree bit for bit). On a mismatch it names the first step where the two differ.
+agree bit for bit). On a mismatch it names the first step where the two differ. A match whose
+arena config carries an older dynamics version (`arena.config.DYNAMICS_VERSION`) was played by
+physics this arena no longer has: it is not re-simulated, and the result says so (`outdated`)
+rather than reporting a mismatch; its stored trajectory still replays.
 
 A trajectory file that is missing, damaged or truncated is a `ReplayError` that says so ("the
 trajectory file ... is corrupted"), for the command line and the web route to show as it is.
@@ -19,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from arena.config import ArenaConfig
+from arena.config import DYNAMICS_VERSION, ArenaConfig
 from arena.match import Match as ArenaMatch
 from arena.trajectory import Trajectory, TrajectoryError, TrajectoryRecorder
 from league.db import Database
@@ -48,9 +51,13 @@ class StoredMatch:
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class Verification:
+    """What `verify_match` found. `ok`: re-simulated identically. `outdated`: recorded by an
+    older arena's dynamics, so not re-simulated (`ok` is False, but it is no mismatch)."""
+
     ok: bool
     steps: int
     message: str
+    outdated: bool = False
 
 
 def load_stored_match(db: Database, match_id: int, *, data_dir: Path) -> StoredMatch:
@@ -95,14 +102,14 @@ def coach_track(stored: StoredMatch) -> list[dict | None] | None:
     its bundle, seeded as in play: blue on the match seed, yellow on seed + 1) sees every
     observation, and its coach's decision is kept. Returns one entry per trajectory row (the
     decision made from that row's observation; None for the last), or None when the match has
-    no P-HRL side or its bundle no longer loads.
+    no P-HRL side, its bundle no longer loads, or an older arena recorded it.
     """
     from agents.base import observe_team
     from agents.manifest import BundleError
     from agents.registry import make_team
 
-    if not stored.coach_sources:
-        return None
+    if not stored.coach_sources or stored.cfg.dynamics_version != DYNAMICS_VERSION:
+        return None  # an older arena's game cannot be re-simulated by this one
     try:
         teams = {side: make_team(src) for side, src in stored.coach_sources.items()}
     except (BundleError, ValueError, OSError):
@@ -168,6 +175,17 @@ def verify_match(db: Database, match_id: int, *, data_dir: Path) -> Verification
     except ReplayError as err:
         return Verification(False, 0, str(err))
     stored_traj = stored.trajectory
+    version = stored.cfg.dynamics_version
+    if version < DYNAMICS_VERSION:
+        checked = "matches its checksum and " if stored.sha256 is not None else ""
+        return Verification(
+            False,
+            0,
+            f"match {match_id}: recorded by an older arena (dynamics version {version}; this "
+            f"arena is version {DYNAMICS_VERSION}): it cannot be re-simulated. Its stored "
+            f"trajectory ({stored_traj.steps} steps) {checked}still replays.",
+            outdated=True,
+        )
     again = resimulate(stored.cfg, stored.seed, stored_traj.actions)
     if again.sha256 == stored.sha256:
         return Verification(

@@ -23,6 +23,7 @@ from typing import Any, Literal
 import numpy as np
 
 from arena.config import ArenaConfig, Mode
+from arena.variation import PROFILES
 
 Format = Literal["round-robin", "gauntlet", "sprt"]
 FORMATS: tuple[str, ...] = ("round-robin", "gauntlet", "sprt")
@@ -52,12 +53,23 @@ class TournamentConfig:
     alpha: float = 0.05
     beta: float = 0.05
     max_pairs: int = 500
+    # the arena.variation profile every match plays under; None: `standard` for match and
+    # official tournaments, `deterministic` in rsoccer mode (rSoccer's own random placement)
+    variation: str | None = None
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
             raise ScheduleError(f"unknown format {self.format!r}: expected one of {FORMATS}")
         object.__setattr__(self, "agents", tuple(int(a) for a in self.agents))
         object.__setattr__(self, "mode", Mode(self.mode))
+        if self.variation is None:
+            default = "deterministic" if self.mode is Mode.RSOCCER else "standard"
+            object.__setattr__(self, "variation", default)
+        if self.variation not in PROFILES:
+            raise ScheduleError(
+                f"unknown variation profile {self.variation!r}: expected one of "
+                f"{', '.join(PROFILES)}"
+            )
         if len(set(self.agents)) != len(self.agents):
             raise ScheduleError("an agent appears twice in the participant list")
         if len(self.agents) < 2:
@@ -83,7 +95,9 @@ class TournamentConfig:
 
     def arena_config(self) -> ArenaConfig:
         try:
-            return ArenaConfig(mode=self.mode, match_steps=self.match_steps)
+            return ArenaConfig(
+                mode=self.mode, match_steps=self.match_steps, variation=PROFILES[self.variation]
+            )
         except (TypeError, ValueError) as err:
             raise ScheduleError(f"bad arena settings: {err}") from None
 
@@ -112,6 +126,8 @@ class TournamentConfig:
         unknown = set(data) - fields
         if unknown:
             raise ScheduleError(f"unknown tournament settings: {sorted(unknown)}")
+        # a tournament stored before variation existed keeps playing as it was created
+        data = {"variation": "deterministic", **data}
         try:
             return cls(**data)
         except TypeError as err:

@@ -17,6 +17,7 @@ The invariants that make a tournament survive a killed runner:
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import os
 import socket
@@ -27,6 +28,7 @@ from pathlib import Path
 from sqlalchemy import func, insert, select, update
 from sqlalchemy.orm import Session
 
+from arena.config import DYNAMICS_VERSION, ArenaConfig
 from arena.trajectory import Trajectory, write_trajectory_file
 from league.db import Database
 from league.jobs import AgentSpec, MatchJob, MatchOutcome
@@ -259,6 +261,8 @@ def claim_batch(session: Session, tournament_id: int, runner_id: str, *, size: i
             )
         )
         if claimed:
+            for match in claimed:  # planned by an older arena: it is played by this one
+                match.arena = played_arena(match.arena)
             return claimed
 
 
@@ -291,6 +295,19 @@ def _pending_batch(session: Session, tournament_id: int, *, size: int) -> list[i
             .with_for_update(skip_locked=True)
         )
     )
+
+
+def played_arena(arena: dict) -> dict:
+    """The arena config a match planned with `arena` is played with now: the same, under this
+    arena's dynamics (a match planned before a physics change records the version that
+    actually played it, so that `vsss replay --verify` re-simulates it)."""
+    if arena.get("dynamics_version") == DYNAMICS_VERSION:
+        return arena
+    try:
+        cfg = ArenaConfig.from_dict(arena)
+    except (TypeError, ValueError):
+        return arena  # the worker reports the bad config as the match's failure
+    return dataclasses.replace(cfg, dynamics_version=DYNAMICS_VERSION).to_dict()
 
 
 def job_for(match: Match) -> MatchJob:

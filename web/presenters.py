@@ -18,6 +18,7 @@ from urllib.parse import urlencode
 
 from markupsafe import Markup
 
+from arena.variation import PROFILES
 from league.schedule import MAX_SEED
 from web.services import ServiceError
 
@@ -103,12 +104,17 @@ class ScheduleForm:
     mode: str = "match"
     format: str = "round-robin"
     name: str = ""
+    variation: str = ""  # "": the mode's default
 
     def arguments(self, *, max_id: int) -> dict[str, Any]:
         """Keyword arguments for `services.schedule_tournament`; ServiceError(422) with a
         message naming the field for anything that is not a usable number or choice."""
         if self.mode not in MODES:
             raise ServiceError(422, f"unknown mode {self.mode!r}: choose one of {', '.join(MODES)}")
+        if self.variation and self.variation not in PROFILES:
+            raise ServiceError(
+                422, f"unknown variation {self.variation!r}: choose one of {', '.join(PROFILES)}"
+            )
         if len(self.name.strip()) > MAX_NAME:
             raise ServiceError(422, f"the name is over {MAX_NAME} characters")
         return {
@@ -121,6 +127,7 @@ class ScheduleForm:
             "steps": _whole(self.steps, "steps", low=1, high=MAX_STEPS, optional=True),
             "seed": _whole(self.seed, "seed", low=0, high=MAX_SEED),
             "name": self.name.strip() or None,
+            "variation": self.variation or None,
         }
 
 

@@ -20,6 +20,7 @@ MAX_ID = 2**31 - 1  # ids are INTEGER columns: 32 bits on PostgreSQL (SQLite has
 MAX_REF_CHARS = 200  # an agent name@version: names are 64 characters, versions 32
 
 Mode = Literal["rsoccer", "match", "official"]  # arena.config.Mode's values
+VariationProfile = Literal["deterministic", "standard", "noisy"]  # arena.variation.PROFILES
 Side = Literal["blue", "yellow"]
 
 # the parameters of paths and query strings, bounded like the bodies
@@ -128,6 +129,12 @@ class TournamentCreate(BaseModel):
     steps: int | None = Field(None, ge=1, le=100_000, description="None: the mode's length")
     seed: int = Field(1, ge=0, le=MAX_SEED)
     name: str | None = Field(None, max_length=200, pattern=r"^[^\x00]*$")
+    variation: VariationProfile | None = Field(
+        None,
+        description="seeded opening perturbations and noise: deterministic, standard (opening "
+        "variation) or noisy (variation, wheel and vision noise); None: standard, or "
+        "deterministic in rsoccer mode",
+    )
 
     @field_validator("agents")
     @classmethod
@@ -141,6 +148,14 @@ class Progress(BaseModel):
     failed: int
     fraction: float
     eta_s: float | None = Field(description="seconds to go, while running")
+
+
+class PairingPublic(BaseModel):
+    agent_a: str
+    agent_b: str
+    games: int = Field(description="finished games between the two, both colours")
+    distinct: int = Field(description="distinct games among them (by trajectory)")
+    repeated: int = Field(description="games that replayed an earlier one")
 
 
 class TournamentPublic(BaseModel):
@@ -157,6 +172,9 @@ class TournamentPublic(BaseModel):
     result: dict[str, Any] | None = Field(description="e.g. the SPRT decision")
     progress: Progress
     entries: list[AgentRef] = Field(description="the participants in seat order")
+    pairings: list[PairingPublic] | None = Field(
+        None, description="distinct games per pairing (one tournament's view only)"
+    )
 
 
 class TournamentPage(BaseModel):

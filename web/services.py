@@ -177,6 +177,7 @@ def schedule_tournament(
     steps: int | None = None,
     seed: int = 1,
     name: str | None = None,
+    variation: str | None = None,
 ) -> int:
     """Store a pending tournament for the worker to run; returns its id. Agents are named by
     id, registered name or built-in, never by a path on the server."""
@@ -190,7 +191,7 @@ def schedule_tournament(
         scheduled = tournaments.schedule(
             db, agents, allow_paths=False, name=name, created_by=user.name,
             max_matches=MAX_WEB_MATCHES, format=format, matches_per_pair=matches_per_pair,
-            seed=seed, mode=mode, match_steps=steps,
+            seed=seed, mode=mode, match_steps=steps, variation=variation,
         )  # fmt: skip
     return scheduled.tournament_id
 

@@ -27,7 +27,8 @@ from sqlalchemy.orm import Session, selectinload
 
 from analytics.kpis import ROBOT_KPIS, TEAM_KPIS
 from analytics.ratings import fit_davidson, head_to_head
-from league.leaderboard import leaderboard
+from arena.variation import Variation, profile_name
+from league.leaderboard import distinct_games, leaderboard
 from league.models import (
     MATCH_STATUSES,
     TOURNAMENT_STATUSES,
@@ -131,6 +132,16 @@ def get_agent(session: Session, agent_id: int) -> dict[str, Any]:
     return agent_view(agent) | {"matches": int(played or 0)}
 
 
+def variation_label(arena: dict[str, Any]) -> str:
+    """The variation profile a match was played under: a profile's name, "custom" for other
+    scales; a match stored before variation existed was deterministic."""
+    try:
+        variation = Variation.from_dict(arena.get("variation") or {})
+    except (TypeError, ValueError):
+        return "unknown"
+    return profile_name(variation) or "custom"
+
+
 # --- tournaments ------------------------------------------------------------------------------
 
 
@@ -171,11 +182,13 @@ def list_tournaments(
 
 
 def get_tournament(session: Session, tournament_id: int) -> dict[str, Any]:
-    """One tournament (`tournament_view`)."""
+    """One tournament (`tournament_view`) with its distinct games per pairing."""
     tournament = session.get(Tournament, tournament_id)
     if tournament is None:
         raise ServiceError(404, f"no tournament with id {tournament_id}")
-    return tournament_view(tournament)
+    pairings = distinct_games(session, tournament_id=tournament_id)
+    rows = [{k: _plain(v) for k, v in r.items()} for r in pairings.to_dict("records")]
+    return tournament_view(tournament) | {"pairings": rows}
 
 
 def _check_status(status: str, allowed: Sequence[str]) -> None:
@@ -369,6 +382,7 @@ def get_match(
     )
     return _match_item(match) | {
         "arena": match.arena,
+        "variation": variation_label(match.arena),
         "error": match.error,
         "forfeited": match.forfeited,
         "faults": [match.faults_blue, match.faults_yellow],

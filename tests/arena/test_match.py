@@ -258,8 +258,9 @@ def test_free_ball_after_5_s_of_a_stopped_ball() -> None:
 def test_moving_ball_is_no_free_ball() -> None:
     match = Match(ArenaConfig(mode=Mode.MATCH))
     match.reset(seed=8)
-    # rolls at > 0.1 m/s for (0.5 - 0.1) / 0.14 = 2.9 s, then 5 s more before a free ball
-    teleport(match, (-0.6, -0.2), ball_v=(0.5, 0.0))
+    # released at 0.7 m/s it rolls at 5/7 of that, 0.5 m/s, and stays above 0.1 m/s for
+    # (0.5 - 0.1) / 0.14 = 2.9 s, then 5 s more before a free ball
+    teleport(match, (-0.6, -0.2), ball_v=(0.7, 0.0))
     for _ in range(2 * 40 + 200):
         assert not of_kind(match.step(ZERO, ZERO), FreeBall)
 

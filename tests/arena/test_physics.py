@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scenes import PARKED
 
-from arena.config import ArenaConfig, Mode
+from arena.config import DYNAMICS_VERSION, ArenaConfig, Mode
 from arena.match import Match
 from arena.physics import Physics, field_outline
 
@@ -172,8 +172,9 @@ def rolling_ball_match(ball_xy, ball_v) -> Match:
 
 
 def test_rolling_ball_decelerates_and_stops() -> None:
-    # along y = 0, far from every parked robot; 0.6 m/s rolls 1.29 m, from x = -0.65 to 0.64
-    match = rolling_ball_match((-0.65, 0.0), (0.6, 0.0))
+    # along y = 0, far from every parked robot: released at 0.84 m/s it slides for a step and
+    # rolls on at 0.6 m/s (5/7 of 0.84), which carries it 1.29 m, from x = -0.65 to about 0.66
+    match = rolling_ball_match((-0.65, 0.0), (0.6 * 7 / 5, 0.0))
     xy = [match._physics.read()[0, :2].copy()]
     body_v = []
     for _ in range(200):
@@ -182,8 +183,9 @@ def test_rolling_ball_decelerates_and_stops() -> None:
         body_v.append(match._physics.read()[0, 3:5].copy())
     xy, body_v = np.array(xy), np.array(body_v)
     speed = np.hypot(*np.diff(xy, axis=0).T) / DT
+    assert speed[1] == pytest.approx(0.6, abs=0.01)  # rolling from the second step on
     # constant deceleration: a straight-line fit of speed against time over the rolling phase
-    k = np.flatnonzero(speed > 0.05)
+    k = np.flatnonzero(speed > 0.05)[1:]
     slope = np.polyfit(k * DT, speed[k], 1)[0]
     print(f"rolling: deceleration {-slope:.4f} m/s^2")
     assert -slope == pytest.approx(0.14, rel=0.10)
@@ -196,47 +198,119 @@ def test_rolling_ball_decelerates_and_stops() -> None:
     assert np.all(body_speed[:first_zero] >= 0.01)
     assert np.all(body_speed[first_zero:] == 0.0)
     assert first_zero < 190  # 0.6 / 0.14 = 4.3 s = 171 steps, and no free ball yet (> 300)
-    # it stays put, bit for bit (xy[k + 1] is the pose after step k)
+    # it stays put, bit for bit (xy[k + 1] is the pose after step k): its roll stopped too
     assert np.all(xy[first_zero + 1 :] == xy[first_zero + 1])
-    # it stopped where a 0.14 m/s^2 deceleration predicts (0.6^2 / 0.28 = 1.29 m), within 10 %
-    assert xy[-1, 0] - xy[0, 0] == pytest.approx(0.6**2 / (2 * 0.14), rel=0.10)
+    # from the first rolling step it went as far as a 0.14 m/s^2 deceleration predicts
+    # (0.6^2 / 0.28 = 1.29 m), within 10 %
+    assert xy[-1, 0] - xy[1, 0] == pytest.approx(0.6**2 / (2 * 0.14), rel=0.10)
     assert abs(xy[-1, 1]) < 1e-9
     # the state's finite-difference velocity of a resting ball is exactly zero
     assert np.all(match.state.ball[2:] == 0.0)
 
 
+def test_released_ball_slides_then_rolls_like_rsim() -> None:
+    # rSim: released at 1.0 m/s, 0.85 over the first step, then about 0.71 m/s once rolling
+    # (a solid sphere keeps 5/7 of its speed), then 0.14 m/s^2 of rolling deceleration
+    physics = make_physics(ball_xy=(-0.6, 0.0), ball_v=(1.0, 0.0))
+    speed = fd_speed(run(physics, np.zeros((6, 2)), 60), row=0)
+    print(f"released: {speed[:6].round(4)}")
+    # the first step is the slide, the one number the kinetic friction is calibrated to; 0.02
+    # is a fifteenth of the 0.29 m/s the slide takes, and fails a slide half or twice as long
+    assert speed[0] == pytest.approx(0.85, abs=0.02)
+    # rolling: 5/7 = 0.714 less one step of rolling deceleration (0.0035); the spec's 0.71 is
+    # given to two decimals, so 0.01
+    assert speed[1] == pytest.approx(0.71, abs=0.01)
+    k = np.arange(1, 60)
+    slope, _ = np.polyfit(k * DT, speed[k], 1)
+    assert -slope == pytest.approx(0.14, rel=0.10)
+    # and it rolls: a straight line from the second step on, to within a solver's rounding
+    np.testing.assert_allclose(speed[k], speed[1] + slope * (k - 1) * DT, atol=1e-4)
+
+
+@pytest.mark.parametrize("release_mps", [0.3, 2.0])
+def test_released_ball_rolls_at_five_sevenths_at_any_speed(release_mps: float) -> None:
+    # the slide-to-roll loss of a sphere is a ratio, not an amount: 5/7 of any release speed,
+    # less the rolling deceleration of the steps since (1 % of the speed)
+    physics = make_physics(ball_xy=(-0.6, 0.0), ball_v=(release_mps, 0.0))
+    speed = fd_speed(run(physics, np.zeros((6, 2)), 6), row=0)
+    assert speed[5] + 0.14 * 5 * DT == pytest.approx(release_mps * 5 / 7, rel=0.01)
+
+
 def test_ball_rebounds_from_side_wall() -> None:
-    # a ball 3 steps from the +y wall, moving straight at it at 0.85 m/s
-    physics = make_physics(ball_xy=(0.0, 0.65 - BALL_R - 0.06), ball_v=(0.0, 0.85))
-    poses = run(physics, np.zeros((6, 2)), 20)
+    # a ball rolling straight at the +y wall at 0.85 m/s (released at 0.85 x 7/5 m/s, 0.2 m
+    # away: it slides for a step and rolls for about eight more before it gets there)
+    physics = make_physics(ball_xy=(0.0, 0.65 - BALL_R - 0.2), ball_v=(0.0, 0.85 * 7 / 5 + 0.03))
+    poses = run(physics, np.zeros((6, 2)), 30)
     vy = np.diff(poses[:, 0, 1]) / DT
-    bounce = int(np.flatnonzero(vy < 0)[0])
-    v_in = vy[bounce - 1]  # the last whole step before the impact
-    v_out = -vy[bounce + 1]  # the first whole step after it
+    top = int(np.argmax(poses[:, 0, 1]))  # the pose nearest the wall: the impact is within a
+    v_in = vy[top - 2]  # step of it, so this step is whole before it
+    v_out = -vy[top + 1]  # and this one whole after it, the slide included
     assert v_in == pytest.approx(0.85, abs=0.02)
     ratio = v_out / v_in
-    # rSim measured 0.33 (a rolling 3D sphere also loses its spin at the wall); its nominal
-    # ball-wall bounce is 0.5, which a 2D disc without spin gives. The band accepts either
-    # model, and fails a wall that is dead (< 0.30) or livelier than the nominal bounce.
-    assert 0.30 <= ratio <= 0.55, ratio
+    print(f"rebound: in {v_in:.4f} out {v_out:.4f} ratio {ratio:.3f} ({vy[top - 3 : top + 4]})")
+    # rSim: out at 0.28 m/s, a ratio of 0.33. Here, with the nominal bounce 0.5, a face that
+    # kept none of the roll would give 0.41, one that kept all of it 0.13, no slide 0.5: 10 %
+    assert ratio == pytest.approx(0.28 / 0.85, rel=0.10)
+    assert -vy[top + 2] == pytest.approx(v_out - 0.14 * DT, abs=1e-3)  # rolling on at once
     assert np.all(np.abs(np.diff(poses[:, 0, 0])) < 1e-9)  # no sideways kick from the wall
-    print(f"rebound: in {v_in:.3f} out {v_out:.3f} ratio {ratio:.3f}")
+
+
+def push(steps_pushing: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """A robot at full speed pushes a resting ball 0.4 m ahead of its start; it stops driving
+    `steps_pushing` steps after the ball starts to move (never if None). Returns the ball's and
+    the robot's speed per step and the step in which the ball starts to move."""
+    physics = make_physics({0: (-0.5, 0.0, 0.0)}, ball_xy=(-0.1, 0.0))
+    poses = run(physics, wheels_for(0, TOP, TOP), 30)
+    hit = int(np.flatnonzero(fd_speed(poses, 0) > 0)[0])
+    if steps_pushing is not None:
+        physics = make_physics({0: (-0.5, 0.0, 0.0)}, ball_xy=(-0.1, 0.0))
+        driving = run(physics, wheels_for(0, TOP, TOP), hit + steps_pushing)
+        poses = np.concatenate([driving, run(physics, np.zeros((6, 2)), 30)[1:]])
+    return fd_speed(poses, 0), fd_speed(poses, 1), hit
 
 
 def test_robot_at_full_speed_pushes_resting_ball_at_its_speed() -> None:
     # the robot starts 0.4 m behind the ball: top speed after ~0.2 m of run-up
-    physics = make_physics({0: (-0.5, 0.0, 0.0)}, ball_xy=(-0.1, 0.0))
-    poses = run(physics, wheels_for(0, TOP, TOP), 30)
-    robot_v, ball_v = fd_speed(poses, 1), fd_speed(poses, 0)
-    hit = int(np.flatnonzero(ball_v > 0)[0])
+    ball_v, robot_v, hit = push()
     assert robot_v[hit - 1] == pytest.approx(TOP, rel=0.01)  # at top speed when it hits
     # the impact is inelastic: robot and ball share the robot's momentum (0.153 / 0.196 of its
-    # speed), then the drive brings both back to top speed within two steps. From then on the
-    # ball leaves at the robot's speed (rSim: 1.20 m/s, a push, not a kick): 10 %
-    leave = ball_v[hit + 2 : hit + 8]
+    # speed), then the drive brings both back to top speed within three steps, spinning the
+    # ball's roll up as it pushes. From then on the ball moves at the robot's speed (rSim: 1.20
+    # m/s, a push, not a kick): 10 %
+    leave = ball_v[hit + 3 : hit + 8]
     np.testing.assert_allclose(leave, TOP, rtol=0.10)
-    assert np.all(np.abs(np.diff(poses[:, 0, 1])) < 1e-6)  # a square push: straight on
     print(f"push: ball {ball_v[hit : hit + 8].round(4)} robot {robot_v[hit : hit + 8].round(4)}")
+
+
+def test_a_pushed_ball_rolls_on_at_the_pushing_speed() -> None:
+    # pushed for three steps, the ball is rolling at the robot's speed: when the robot stops, it
+    # rolls on at ~1.18 m/s (rSim: leaves at 1.20 m/s; 3 %), not at 5/7 of it as a kicked ball
+    ball_v, robot_v, hit = push(steps_pushing=3)
+    assert robot_v[hit + 6] < 0.8  # braking: the ball has left it
+    print(f"pushed then left: ball {ball_v[hit : hit + 8].round(4)}")
+    assert ball_v[hit + 4] == pytest.approx(TOP, rel=0.03)
+    # a one-step tap leaves it sliding: it rolls on slower (0.82 m/s), but faster than 5/7 of
+    # the speed the impact alone gives it (the shared momentum, 0.153 / 0.196 of TOP)
+    tapped, _, _ = push(steps_pushing=1)
+    shared = CFG.robot_mass_kg / (CFG.robot_mass_kg + CFG.ball_mass_kg) * TOP
+    assert 5 / 7 * shared < tapped[hit + 4] < ball_v[hit + 4] - 0.2
+
+
+# --- dynamics version ------------------------------------------------------------------------
+
+
+def test_the_arena_config_carries_its_dynamics_version() -> None:
+    # the slide-to-roll ball is version 2; a config stored before the field existed was
+    # recorded by the first arena
+    assert DYNAMICS_VERSION == 2 and ArenaConfig().dynamics_version == DYNAMICS_VERSION
+    assert ArenaConfig.from_dict(CFG.to_dict()) == CFG
+    old = CFG.to_dict()
+    del old["dynamics_version"]
+    assert ArenaConfig.from_dict(old).dynamics_version == 1
+    assert ArenaConfig.from_dict({**old, "dynamics_version": 1}).dynamics_version == 1
+    for bad in (0, DYNAMICS_VERSION + 1, 1.0, True, "2"):
+        with pytest.raises(ValueError, match="dynamics_version must be an integer from 1 to 2"):
+            ArenaConfig(dynamics_version=bad)
 
 
 # --- robot-robot ------------------------------------------------------------------------------

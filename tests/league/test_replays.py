@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sqlalchemy import update
+from sqlalchemy import select, update
 from typer.testing import CliRunner
 
+from arena.config import DYNAMICS_VERSION
 from arena.trajectory import Trajectory
 from cli import app
 from league.batch import play_batch
@@ -96,6 +97,90 @@ def test_matches_without_a_replay_are_clear_errors(recorded):
     with db.session() as session:
         session.execute(update(Match).where(Match.id == 2).values(status="failed"))
     assert "has no replay: it is failed" in verify_match(db, 2, data_dir=data_dir).message
+
+
+def _store_arena(db, match_id, change) -> None:
+    """Rewrite match `match_id`'s stored arena config dict with `change(dict)`."""
+    with db.session() as session:
+        arena = dict(session.get(Match, match_id).arena)
+        change(arena)
+        session.execute(update(Match).where(Match.id == match_id).values(arena=arena))
+
+
+def test_a_match_recorded_by_an_older_arena_is_no_mismatch(recorded):
+    db, data_dir = recorded
+    assert load_stored_match(db, 1, data_dir=data_dir).cfg.dynamics_version == DYNAMICS_VERSION
+    _store_arena(db, 1, lambda arena: arena.pop("dynamics_version"))  # stored before it existed
+    _store_arena(db, 2, lambda arena: arena.update(dynamics_version=1))
+    for match_id in (1, 2):
+        assert load_stored_match(db, match_id, data_dir=data_dir).cfg.dynamics_version == 1
+        result = verify_match(db, match_id, data_dir=data_dir)
+        assert not result.ok and result.outdated and result.steps == 0
+        assert result.message == (
+            f"match {match_id}: recorded by an older arena (dynamics version 1; this arena is "
+            f"version {DYNAMICS_VERSION}): it cannot be re-simulated. Its stored trajectory (150 "
+            "steps) matches its checksum and still replays."
+        )
+    # a damaged file is still caught first, as such
+    with db.session() as session:
+        path = data_dir / session.get(Match, 1).trajectory_path
+    data = bytearray(path.read_bytes())
+    data[-40] ^= 0x01
+    path.write_bytes(bytes(data))
+    result = verify_match(db, 1, data_dir=data_dir)
+    assert not result.outdated and "does not match its recorded sha256" in result.message
+
+
+def test_a_match_recorded_by_an_older_arena_still_replays(recorded, tmp_path):
+    from rerun.chunk import RrdReader
+
+    db, data_dir = recorded
+    _store_arena(db, 1, lambda arena: arena.pop("dynamics_version"))
+    out = tmp_path / "old.rrd"
+    result = CliRunner().invoke(app, ["replay", "1", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    chunks = RrdReader(out).stream().to_chunks()
+    assert sum(c.num_rows for c in chunks if c.entity_path == "/ball" and not c.is_static) == 151
+    result = CliRunner().invoke(app, ["replay", "1", "--verify"])
+    assert result.exit_code == 3, result.output  # neither verified (0) nor a mismatch (1)
+    assert result.output.startswith("NOT RE-SIMULATED match 1: recorded by an older arena")
+    assert "verified" not in result.output
+
+
+def test_a_match_planned_before_a_physics_change_is_played_and_stored_by_this_arena(
+    league_env,
+):
+    from league.store import played_arena
+
+    db = open_database(get_settings().database)
+    with db.session() as session:
+        agents = resolve_participants(session, ["scripted", "random"])
+        config = TournamentConfig(format="round-robin", agents=(agents[0].id, agents[1].id),
+                                  matches_per_pair=2, match_steps=60)  # fmt: skip
+        tid = create_tournament(session, config).id
+        for match in session.scalars(select(Match).where(Match.tournament_id == tid)):
+            arena = dict(match.arena)
+            arena.pop("dynamics_version")  # as planned by the arena before version 2
+            match.arena = arena
+    with db.session() as session:
+        jobs = [job_for(m) for m in claim_batch(session, tid, "r", size=2)]
+    assert {j.arena["dynamics_version"] for j in jobs} == {DYNAMICS_VERSION}
+    for outcome in play_batch(jobs):
+        assert record_outcome(db, outcome, runner_id="r", data_dir=league_env)
+    for job in jobs:
+        assert verify_match(db, job.match_id, data_dir=league_env).ok
+    assert played_arena({"dynamics_version": DYNAMICS_VERSION}) == {
+        "dynamics_version": DYNAMICS_VERSION
+    }
+    db.dispose()
+
+
+def test_a_stored_arena_from_a_newer_arena_does_not_read(recorded):
+    db, data_dir = recorded
+    _store_arena(db, 1, lambda arena: arena.update(dynamics_version=DYNAMICS_VERSION + 1))
+    result = verify_match(db, 1, data_dir=data_dir)
+    assert not result.ok and not result.outdated
+    assert "its stored arena config does not read: dynamics_version must be" in result.message
 
 
 def test_replay_verify_from_the_command_line(recorded):

@@ -96,11 +96,13 @@ def bundle_zip(tmp_path) -> Callable[..., Path]:
 
 
 def play_small_tournament(db: Database, data_dir: Path, refs=("scripted", "random")) -> int:
-    """A finished 1-pair round robin of 100-step matches (2 matches), recorded; its id."""
+    """A finished 1-pair round robin of 100-step deterministic matches (2), recorded; its id."""
     with db.session() as session:
         agents = resolve_participants(session, list(refs))
+        # the nominal kickoffs: the page tests read this league's known results
         config = TournamentConfig(format="round-robin", agents=tuple(a.id for a in agents),
-                                  matches_per_pair=2, match_steps=100)  # fmt: skip
+                                  matches_per_pair=2, match_steps=100,
+                                  variation="deterministic")  # fmt: skip
         tid = create_tournament(session, config, name="small", created_by="alice").id
         jobs = [job_for(m) for m in claim_batch(session, tid, "test", size=10)]
     for outcome in play_batch(jobs):

@@ -202,6 +202,28 @@ def test_a_tournament_is_stored_pending_and_not_played_in_the_request(web):
     assert web.client.get(f"/api/tournaments/{tournament['id']}").json() == tournament
 
 
+def test_a_tournament_plays_the_variation_profile_asked_for(web):
+    default = schedule(web, web.alice).json()
+    assert default["config"]["variation"] == "standard"  # the default for match mode
+    rsoccer = schedule(web, web.alice, mode="rsoccer").json()
+    assert rsoccer["config"]["variation"] == "deterministic"
+    noisy = schedule(web, web.alice, variation="noisy").json()
+    assert noisy["config"]["variation"] == "noisy"
+    matches = web.client.get("/api/matches", params={"tournament": noisy["id"]}).json()
+    detail = web.client.get(f"/api/matches/{matches['items'][0]['id']}").json()
+    assert detail["arena"]["variation"]["wheel_noise_mps"] > 0
+    refused = schedule(web, web.alice, variation="wild")
+    assert refused.status_code == 422 and "variation" in refused.json()["detail"]
+
+
+def test_a_tournament_counts_the_distinct_games_of_each_pairing(web, played):
+    tournament = web.client.get(f"/api/tournaments/{played}").json()
+    # scripted vs random, 2 matches: random moves at random, so the two games differ
+    assert tournament["pairings"] == [
+        {"agent_a": "random", "agent_b": "scripted", "games": 2, "distinct": 2, "repeated": 0}
+    ]
+
+
 def test_participants_may_be_given_by_id(web, played):
     ids = [a["id"] for a in web.client.get("/api/agents").json()]
     response = schedule(web, web.bob, agents=ids, format="gauntlet", matches_per_pair=2)

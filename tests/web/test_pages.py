@@ -576,8 +576,12 @@ def test_the_schedule_form_parses_numbers_strictly():
     form = ScheduleForm(agents=("1", "scripted"), matches_per_pair=" 3 ", steps="", seed="0")
     assert form.arguments(max_id=2**62) == {
         "agents": [1, "scripted"], "format": "round-robin", "matches_per_pair": 3,
-        "mode": "match", "steps": None, "seed": 0, "name": None,
+        "mode": "match", "steps": None, "seed": 0, "name": None, "variation": None,
     }  # fmt: skip
+    chosen = ScheduleForm(agents=("1", "2"), variation="noisy").arguments(max_id=2**62)
+    assert chosen["variation"] == "noisy"
+    with pytest.raises(ServiceError, match="unknown variation 'wild'"):
+        ScheduleForm(agents=("1", "2"), variation="wild").arguments(max_id=2**62)
     with pytest.raises(ServiceError, match="steps must be a whole number"):
         ScheduleForm(agents=("1", "2"), steps="1e3").arguments(max_id=2**62)
     with pytest.raises(ServiceError, match="seed is required"):
@@ -650,3 +654,33 @@ def test_a_recorded_match_page_is_the_same_from_the_cache(web, played):
     again = web.client.get("/matches/1")
     assert first.status_code == again.status_code == 200 and first.text == again.text
     assert 'id="score"' in again.text
+
+
+def test_the_tournament_page_shows_its_variation_and_warns_of_repeated_games(web):
+    from league.batch import play_batch
+    from league.registration import resolve_participants
+    from league.schedule import TournamentConfig
+    from league.store import claim_batch, create_tournament, job_for, record_outcome
+
+    with web.db.session() as session:  # two deterministic teams from the nominal kickoffs
+        agents = resolve_participants(session, ["scripted", "still"])
+        config = TournamentConfig(
+            format="round-robin", agents=tuple(a.id for a in agents), matches_per_pair=6,
+            match_steps=60, variation="deterministic",
+        )  # fmt: skip
+        tid = create_tournament(session, config, name="repeats").id
+        jobs = [job_for(m) for m in claim_batch(session, tid, "test", size=10)]
+    for outcome in play_batch(jobs):
+        assert record_outcome(web.db, outcome, runner_id="test", data_dir=web.data_dir)
+    html = web.client.get(f"/tournaments/{tid}").text
+    assert "deterministic" in text_of(html, r"<dt>Variation</dt>\s*<dd>(.*?)</dd>")
+    rows = table(html, "distinct")
+    assert rows[0] == ["Pairing", "Games", "Distinct", "Repeats"]
+    (pairing,) = rows[1:]
+    games, distinct = int(pairing[1]), int(pairing[2])
+    assert games == 6 and distinct <= 4 and int(pairing[3]) == games - distinct
+    assert "replayed earlier games" in text_of(html, r'<p class="warning"[^>]*>(.*?)</p>')
+    with web.db.session() as session:
+        first = session.scalars(select(Match.id).where(Match.tournament_id == tid)).first()
+    page = web.client.get(f"/matches/{first}").text
+    assert text_of(page, r"<dt>Variation</dt>\s*<dd>(.*?)</dd>") == "deterministic"

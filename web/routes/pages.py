@@ -23,6 +23,7 @@ from fastapi.templating import Jinja2Templates
 from jinja2 import Environment, PackageLoader, select_autoescape
 from markupsafe import Markup
 
+from arena.variation import PROFILES
 from league.db import Database
 from league.models import User
 from league.queries import events_frame, team_kpi_frame
@@ -265,7 +266,7 @@ def _tournaments(
     choices += builtin_choices(a["label"] for a in agents)
     return _render(
         request, "tournaments.html", status=status, tournaments=tournaments, choices=choices,
-        form=form, modes=MODES, formats=services.FORMATS, **extra,
+        form=form, modes=MODES, formats=services.FORMATS, variations=PROFILES, **extra,
     )  # fmt: skip
 
 
@@ -287,11 +288,12 @@ def schedule_page(
     mode: Annotated[str, Form()] = "match",
     format: Annotated[str, Form()] = "round-robin",
     name: Annotated[str, Form()] = "",
+    variation: Annotated[str, Form()] = "",
 ) -> Response:
     """Schedule a tournament from the form; the worker plays it."""
     form = ScheduleForm(
         agents=tuple(agents or ()), matches_per_pair=matches_per_pair, steps=steps, seed=seed,
-        mode=mode, format=format, name=name,
+        mode=mode, format=format, name=name, variation=variation,
     )  # fmt: skip
     try:
         user = _user(db, token)

@@ -38,6 +38,7 @@ def create_tournament(
     tournament_id = services.schedule_tournament(
         db, user, agents=body.agents, format=body.format, matches_per_pair=body.matches_per_pair,
         mode=body.mode, steps=body.steps, seed=body.seed, name=body.name,
+        variation=body.variation,
     )  # fmt: skip
     with db.session() as session:
         return views.get_tournament(session, tournament_id)
