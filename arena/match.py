@@ -30,7 +30,7 @@ from arena.events import (
     Timeout,
     robot_label,
 )
-from arena.observe import action_to_wheels, observations, validate_actions
+from arena.observe import action_to_wheels, observation, observations, validate_actions
 from arena.physics import Physics
 from arena.state import TEAMS, Side, WorldState, other_team
 from arena.variation import Restart, VisionNoise, perturb
@@ -208,16 +208,13 @@ class Match:
         """The match's variation generators, one stream each, from the match seed alone (the
         first kicker's draw from `self._rng` is unchanged, so `deterministic` plays as before)."""
         variation = self.cfg.variation
-        opening, wheels, blue, yellow = np.random.SeedSequence(seed).spawn(4)
+        opening, wheels, vision = np.random.SeedSequence(seed).spawn(3)
         perturbs = variation.perturbs_openings and self.cfg.mode is not Mode.RSOCCER
         self._opening_rng = np.random.default_rng(opening) if perturbs else None
         self._wheel_rng = np.random.default_rng(wheels) if variation.noisy_wheels else None
-        self._vision: dict[Side, VisionNoise] | None = None
+        self._vision = None
         if variation.noisy_vision:
-            self._vision = {
-                "blue": VisionNoise(variation, np.random.default_rng(blue)),
-                "yellow": VisionNoise(variation, np.random.default_rng(yellow)),
-            }
+            self._vision = VisionNoise(variation, np.random.default_rng(vision))
 
     def _noisy_wheels(self, wheels: np.ndarray) -> np.ndarray:
         """The commanded rim speeds with the step's wheel noise, within the wheels' range."""
@@ -234,12 +231,13 @@ class Match:
             return StepResult(
                 state, obs_blue, obs_yellow, events, wheels, goal, terminated, truncated
             )
-        views = {}
-        for side, camera in self._vision.items():
-            ball, robots = camera.blur(state.ball, state.robots)
-            views[side] = dataclasses.replace(state, ball=ball, robots=robots)
-        obs_blue = observations(views["blue"])[0]
-        obs_yellow = observations(views["yellow"])[1]
+        (ball_b, robots_b), (ball_y, robots_y) = self._vision.blur(state.ball, state.robots)
+        views = {
+            "blue": dataclasses.replace(state, ball=ball_b, robots=robots_b),
+            "yellow": dataclasses.replace(state, ball=ball_y, robots=robots_y),
+        }
+        obs_blue = observation(views["blue"], "blue")
+        obs_yellow = observation(views["yellow"], "yellow")
         return StepResult(
             state, obs_blue, obs_yellow, events, wheels, goal, terminated, truncated,
             views["blue"], views["yellow"],

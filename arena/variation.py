@@ -202,21 +202,25 @@ def perturb(
 
 
 class VisionNoise:
-    """Adds each team's camera noise to the positions and headings it observes."""
+    """Each team's camera noise on the positions and headings it observes: one draw per step
+    for both teams, a row each, so the noise costs a few numpy calls however many robots."""
 
     def __init__(self, variation: Variation, rng: np.random.Generator) -> None:
-        self.xy_m = variation.vision_xy_m
-        self.angle_rad = variation.vision_angle_rad
+        # the state's values as one row: ball [x, y, vx, vy], then robots [x, y, theta, ...]
+        sigma = np.zeros(4 + 6 * 2 * ROBOTS_PER_TEAM)
+        sigma[:2] = variation.vision_xy_m
+        robots = sigma[4:].reshape(2 * ROBOTS_PER_TEAM, 6)
+        robots[:, :2] = variation.vision_xy_m
+        robots[:, 2] = variation.vision_angle_rad
+        self.sigma = sigma
+        self.angles = 4 + 6 * np.arange(2 * ROBOTS_PER_TEAM) + 2
         self.rng = rng
 
-    def blur(self, ball: np.ndarray, robots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Noisy copies of a state's `ball` (4,) and `robots` (6, 6) (positions, headings)."""
-        ball = ball.copy()
-        robots = robots.copy()
-        if self.xy_m > 0:
-            ball[:2] += self.rng.normal(0.0, self.xy_m, 2)
-            robots[:, :2] += self.rng.normal(0.0, self.xy_m, (2 * ROBOTS_PER_TEAM, 2))
-        if self.angle_rad > 0:
-            robots[:, 2] += self.rng.normal(0.0, self.angle_rad, 2 * ROBOTS_PER_TEAM)
-            robots[:, 2] = np.remainder(robots[:, 2] + math.pi, 2.0 * math.pi) - math.pi
-        return ball, robots
+    def blur(self, ball: np.ndarray, robots: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """[(ball (4,), robots (6, 6))] noisy copies of a state's arrays: blue's, then
+        yellow's. Velocities are left as they are."""
+        row = np.concatenate((ball, robots.ravel()))
+        seen = row + self.rng.standard_normal((2, row.size)) * self.sigma
+        angles = seen[:, self.angles]
+        seen[:, self.angles] = np.remainder(angles + math.pi, 2.0 * math.pi) - math.pi
+        return [(seen[k, :4], seen[k, 4:].reshape(robots.shape)) for k in range(2)]

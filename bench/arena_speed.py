@@ -2,6 +2,7 @@
 and two physics floors.
 
     .venv/bin/python bench/arena_speed.py [--steps 20000] [--repeats 3]
+    .venv/bin/python bench/arena_speed.py --profiles   # Match.step under each variation profile
 
 - match:      `Match.step` with both teams' observations, events and rules (match mode).
 - pettingzoo: `VsssParallelEnv.step`, all six robots controlled, rewards included.
@@ -141,13 +142,43 @@ def raw_floor_rate(actions: np.ndarray, cfg: ArenaConfig, repeats: int) -> float
     return len(actions) / best
 
 
+def compare_profiles(steps: int, repeats: int) -> None:
+    """Match.step under each variation profile; the profiles take turns in every round, so
+    a change in the machine's load falls on all of them alike."""
+    from arena.variation import PROFILES
+
+    actions = ou_actions(steps, seed=0)
+    runs = {
+        n: run_match(actions, ArenaConfig(mode=Mode.MATCH, variation=v))
+        for n, v in PROFILES.items()
+    }
+    best = dict.fromkeys(runs, float("inf"))
+    for _ in range(repeats):
+        for name, fn in runs.items():
+            started = time.perf_counter()
+            fn(steps)
+            best[name] = min(best[name], time.perf_counter() - started)
+    print(f"Match.step, {steps} steps, best of {repeats} alternating rounds, one core")
+    base = steps / best["deterministic"]
+    for name, spent in best.items():
+        rate = steps / spent
+        print(f"{name:16s} {rate:10,.0f} steps/s  {1e6 / rate:6.1f} us/step  {rate / base:5.2f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--profiles", action="store_true",
+        help="time Match.step under every arena.variation profile instead, alternating",
+    )  # fmt: skip
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    if args.profiles:
+        compare_profiles(args.steps, args.repeats)
+        return
     cfg = ArenaConfig(mode=Mode.MATCH)
     actions = ou_actions(args.steps, seed=0)
     wheels = wheels_of(actions, cfg)

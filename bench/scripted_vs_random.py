@@ -1,7 +1,7 @@
 """ScriptedTeam against RandomTeam (rSoccer's Ornstein-Uhlenbeck noise) in `match` mode.
 
     .venv/bin/python bench/scripted_vs_random.py            # 100 matches, seeds 0..99
-    .venv/bin/python bench/scripted_vs_random.py -n 20
+    .venv/bin/python bench/scripted_vs_random.py -n 20 --variation deterministic
 
 Scripted plays blue in even-seeded matches and yellow in odd ones, so both frames are used.
 Prints W/D/L, the win rate with a Wilson 95 % interval, the mean goal difference per match
@@ -19,13 +19,14 @@ from agents.scripted import ScriptedTeam
 from arena.config import ArenaConfig, Mode
 from arena.events import Goal
 from arena.match import Match
+from arena.variation import PROFILES
 
 Z95 = 1.96
 
 
-def play(seed: int, scripted_side: str) -> tuple[int, int, int]:
+def play(seed: int, scripted_side: str, variation: str) -> tuple[int, int, int]:
     """One match: (scripted goals, random goals, own goals by the scripted team)."""
-    match = Match(ArenaConfig(mode=Mode.MATCH))
+    match = Match(ArenaConfig(mode=Mode.MATCH, variation=PROFILES[variation]))
     scripted, random = ScriptedTeam(), RandomTeam()
     blue: Team = scripted if scripted_side == "blue" else random
     yellow: Team = random if scripted_side == "blue" else scripted
@@ -63,6 +64,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("-n", "--matches", type=int, default=100)
     parser.add_argument("-v", "--verbose", action="store_true", help="print every match")
+    parser.add_argument("--variation", choices=list(PROFILES), default="standard")
     args = parser.parse_args()
     n = args.matches
     start = time.perf_counter()
@@ -70,7 +72,7 @@ def main() -> None:
     diffs: list[int] = []
     for seed in range(n):
         side = "blue" if seed % 2 == 0 else "yellow"
-        ours, theirs, own = play(seed, side)
+        ours, theirs, own = play(seed, side, args.variation)
         own_goals += own
         diffs.append(ours - theirs)
         wins += ours > theirs
@@ -83,7 +85,10 @@ def main() -> None:
     sd = math.sqrt(sum((d - mean) ** 2 for d in diffs) / (n - 1)) if n > 1 else 0.0
     half = Z95 * sd / math.sqrt(n)
     low, high = wilson(wins, n)
-    print(f"scripted vs random, {n} matches of 2000 steps (match mode), seeds 0..{n - 1}")
+    print(
+        f"scripted vs random, {n} matches of 2000 steps (match mode, {args.variation} "
+        f"variation), seeds 0..{n - 1}"
+    )
     print(f"W/D/L: {wins}/{draws}/{losses}")
     print(f"win rate: {wins / n:.1%} (Wilson 95% CI {low:.1%} .. {high:.1%})")
     print(f"goal difference per match: {mean:+.2f} ± {half:.2f} (95% CI, sd {sd:.2f})")
