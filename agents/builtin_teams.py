@@ -13,10 +13,16 @@ from agents.base import RandomTeam, StillTeam, Team
 
 
 def _scripted(**params: Any) -> Team:
-    # imported on use: the rule-based team is the only built-in with modules of its own
+    # imported on use: the rule-based teams are the built-ins with modules of their own
     from agents.scripted import ScriptedTeam
 
     return ScriptedTeam(**params)
+
+
+def _chase(**params: Any) -> Team:
+    from agents.scripted import ChaseTeam
+
+    return ChaseTeam(**params)
 
 
 # name -> (factory taking the manifest's params, one-line description)
@@ -24,6 +30,7 @@ BUILTINS: dict[str, tuple[Callable[..., Team], str]] = {
     "still": (lambda **params: StillTeam(**params), "never moves"),
     "random": (lambda **params: RandomTeam(**params), "rSoccer's Ornstein-Uhlenbeck noise"),
     "scripted": (_scripted, "rule-based: keeper, defender, attacker"),
+    "chase": (_chase, "all three robots drive straight at the ball (a yardstick)"),
 }
 
 

@@ -5,6 +5,7 @@ in the team's frame and returns (left, right) wheel commands."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from agents.scripted import control
 from agents.scripted.control import Wheels
@@ -25,6 +26,8 @@ from agents.scripted.geometry import (
 
 BEHIND_M = 0.10  # where the robot lines up behind the ball before a push
 CLEARANCE_M = 0.10  # how wide of the ball a robot passes when going round it
+WALL_BALL_Y_M = 0.55  # a ball this far off the centre line is against a side wall
+WALL_PUSH_MAX_X_M = -0.35  # in the own third, where a waiting ball draws opponents to goal
 KEEPER_X_M = -0.70
 KEEPER_MAX_Y_M = GOAL_HALF_WIDTH_M - 0.025
 AIM_YS_M = (-0.12, 0.0, 0.12)  # candidate aim points across the opponent's goal mouth
@@ -63,6 +66,30 @@ def keeper_waypoint(x: float, y: float) -> tuple[float, float]:
     return clamp_to_field(x, y)
 
 
+def along_wall(
+    bx: float, by: float, ux: float, uy: float, place: Callable[[float, float], tuple]
+) -> tuple[float, float]:
+    """The direction to push a ball at (bx, by) that is wanted along (ux, uy).
+
+    A ball against a side wall may have its spot behind it (against the push) out of reach
+    beyond the wall: a robot sent there stops at the nearest reachable spot, is never lined up,
+    and waits beside the ball until the free-ball rule restarts play, while the other team's
+    robots gather at the own goal. So in the own third, push from that reachable spot
+    instead, if that still sends the ball forward: it then slides along the wall. (Further up
+    the field waiting costs less than pushing the ball along the wall into a corner.)
+    """
+    if bx > WALL_PUSH_MAX_X_M or abs(by) < WALL_BALL_Y_M:
+        return ux, uy
+    ideal = from_local(-BEHIND_M, 0.0, bx, by, ux, uy)
+    cx, cy = place(*ideal)
+    if math.hypot(cx - ideal[0], cy - ideal[1]) < 0.01:
+        return ux, uy
+    vx, vy = unit(bx - cx, by - cy)
+    if vx > 0.3 and vx * ux + vy * uy > 0.5:
+        return vx, vy
+    return ux, uy
+
+
 def push_ball(
     robot: list[float], ball: list[float], tx: float, ty: float, *, keeper: bool = False
 ) -> Wheels:
@@ -76,6 +103,7 @@ def push_ball(
     rx, ry = robot[0], robot[1]
     bx, by = intercept_point(ball, rx, ry)
     ux, uy = unit(tx - bx, ty - by)
+    ux, uy = along_wall(bx, by, ux, uy, place)
     s, p = to_local(rx, ry, bx, by, ux, uy)
     if -0.2 < s < -0.03 and abs(p) < 0.3 * -s + 0.012:  # lined up: drive through the ball
         ax, ay = from_local(0.15, 0.0, bx, by, ux, uy)

@@ -1,7 +1,8 @@
 """`ScriptedTeam`: a rule-based team of goalkeeper (robot 0), defender and attacker.
 
 Robots 1 and 2 share the defender and attacker roles: the one better placed to push the ball
-toward the opponent goal attacks, with some hysteresis so the roles do not flicker. Every
+toward the opponent goal attacks, with some hysteresis so the roles do not flicker. At the
+other team's kickoff both of them first wall off the centre (`kickoff.KickoffWall`). Every
 command goes through a per-robot `StuckGuard`, which backs a robot off a wall or another robot
 when it has been pushing without moving.
 """
@@ -16,6 +17,7 @@ from agents.base import BaseTeam, TeamObservation
 from agents.scripted import roles
 from agents.scripted.control import StuckGuard
 from agents.scripted.geometry import HALF_LENGTH_M
+from agents.scripted.kickoff import KickoffWall
 
 SWITCH_MARGIN_M = 0.12  # how much better placed the defender must be to take over the attack
 
@@ -29,6 +31,7 @@ class ScriptedTeam(BaseTeam):
     def __init__(self, switch_margin_m: float = SWITCH_MARGIN_M) -> None:
         self.switch_margin_m = float(switch_margin_m)
         self._guards = [StuckGuard() for _ in range(3)]
+        self.kickoff_wall = KickoffWall()
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -36,6 +39,7 @@ class ScriptedTeam(BaseTeam):
         self.attacker = 2
         self.aim_y = 0.0
         self._last_step = -1
+        self.kickoff_wall.reset()
         for guard in self._guards:
             guard.reset()
 
@@ -67,6 +71,11 @@ class ScriptedTeam(BaseTeam):
         att, dfd = self.attacker, 3 - self.attacker
         commands = [(0.0, 0.0)] * 3
         commands[0] = roles.goalkeeper(own[0], ball)
+        self.kickoff_wall.update(robots, ball)
+        if self.kickoff_wall.active:  # the other team's kickoff: both field players wall it off
+            commands[1] = self.kickoff_wall.plan(1, own[1])
+            commands[2] = self.kickoff_wall.plan(2, own[2])
+            return commands
         commands[att] = roles.attacker(own[att], ball, self.aim_y)
         commands[dfd] = roles.defender(own[dfd], ball, self._defender_intercepts(own, ball))
         return commands

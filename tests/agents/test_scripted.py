@@ -1,5 +1,6 @@
 """ScriptedTeam: the keeper blocks, the attacker pushes toward the opponent goal, both frames
-work, actions are valid, no own goals, stuck robots get free, and it beats random."""
+work, actions are valid, no own goals, stuck robots get free, the other team's kickoff meets a
+wall, a ball on the side wall is pushed along it, and it beats random and chase (ChaseTeam)."""
 
 from __future__ import annotations
 
@@ -9,13 +10,16 @@ import numpy as np
 import pytest
 
 from agents.base import RandomTeam, StillTeam, Team, observe_team
-from agents.registry import make_builtin
-from agents.scripted import ScriptedTeam
+from agents.play import Fixture, play_match, play_matches
+from agents.registry import BUILTINS, make_builtin
+from agents.scripted import ChaseTeam, ScriptedTeam, kickoff, roles
 from agents.scripted.control import StuckGuard
+from agents.scripted.geometry import BALL_RADIUS_M, HALF_WIDTH_M, ROBOT_HALF_M
 from arena.config import ArenaConfig, Mode
-from arena.events import Goal
+from arena.events import Goal, Kickoff
 from arena.match import Match, StepResult
 from arena.state import Side, other_team
+from arena.variation import PROFILES
 
 ZERO = np.zeros((3, 2), dtype=np.float32)
 # team-frame poses of the robots a scene does not care about: clear of the ball paths used
@@ -237,3 +241,129 @@ def test_beats_random_by_more_than_three_goals() -> None:
     assert sum(d > 0 for d in diffs) >= 9
     assert np.mean(diffs) > 3.0
     assert sum(own for _, _, own in results) == 0
+
+
+# --- the other team's kickoff, a ball against the side wall, and the `chase` yardstick --------
+
+
+def kickoff_against(kicker_team: Team, seed: int, *, steps: int, window_steps=None):
+    """A deterministic match (no opening variation) whose first kickoff is `kicker_team`'s,
+    against ScriptedTeam: (scripted's side, scripted, every result)."""
+    match = Match(ArenaConfig(mode=Mode.MATCH, match_steps=steps))
+    result = match.reset(seed=seed)
+    (kicker,) = [e.team for e in result.events if isinstance(e, Kickoff)]
+    side = other_team(kicker)
+    team = ScriptedTeam()
+    results = []
+    for _ in range(steps):
+        ours = team.act(observe_team(result, side, privileged=True))
+        theirs = kicker_team.act(observe_team(result, kicker, privileged=True))
+        result = match.step(*((ours, theirs) if side == "blue" else (theirs, ours)))
+        results.append(result)
+    return side, team, results
+
+
+def first_goal(results: list[StepResult]) -> tuple[int, Side] | None:
+    """(step, scoring team) of the first goal, or None."""
+    return next(((r.state.step, r.goal) for r in results if r.goal is not None), None)
+
+
+def test_chase_is_registered_and_drives_at_the_ball() -> None:
+    team = make_builtin("chase")
+    assert isinstance(team, ChaseTeam) and team.privileged and team.name == "chase"
+    assert "chase" in BUILTINS and BUILTINS["chase"][1]
+    # every robot closes on a ball resting in the middle of its half
+    match, first = scene("blue", (0.20, 0.10))
+    start = team_state(first, "blue")
+    gaps = np.hypot(*(start.robots[:3, :2] - start.ball[:2]).T)
+    *_, last = play(match, first, "blue", team, 20)
+    state = team_state(last, "blue")
+    assert (np.hypot(*(state.robots[:3, :2] - state.ball[:2]).T) < gaps - 0.1).all()
+
+
+def test_chase_plays_a_match_without_faults() -> None:
+    cfg = ArenaConfig(mode=Mode.MATCH, match_steps=300)
+    report = play_match(make_builtin("chase"), make_builtin("scripted"), cfg=cfg, seed=1)
+    assert report.ended == "full_time" and report.steps == 300
+    assert report.faults == {"blue": 0, "yellow": 0}
+
+
+@pytest.mark.parametrize(
+    "seed", [0, 1]
+)  # the first kickoff is blue's on one, yellow's on the other
+def test_kickoff_wall_closes_the_centre_and_stops_a_straight_kickoff(seed: int) -> None:
+    """A striker that drives straight on from its kickoff spot scores at step 51 when the
+    defending field players keep their ordinary roles (next test); the wall stops it."""
+    side, _, results = kickoff_against(ChaseTeam(), seed, steps=150)
+    state = team_state(results[13], side)  # step 14: the ball is 0.06 m from the wall
+    (x1, y1), (x2, y2) = state.robots[1, :2], state.robots[2, :2]
+    assert state.ball[0] > max(x1, x2) + 0.08  # the ball has not reached the wall yet
+    assert -0.30 < x1 < -0.18 and -0.30 < x2 < -0.18
+    assert y1 > 0.0 > y2  # one each side of the ball's line...
+    assert y1 - y2 - 2 * ROBOT_HALF_M < 2 * BALL_RADIUS_M  # ...too close for the ball to pass
+    assert first_goal(results) is None
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_without_the_wall_the_straight_kickoff_scores(seed: int, monkeypatch) -> None:
+    monkeypatch.setattr(kickoff, "WINDOW_STEPS", 0)  # the wall stands for the whistle only
+    side, _, results = kickoff_against(ChaseTeam(), seed, steps=150)
+    assert first_goal(results) == (51, other_team(side))
+
+
+def test_kickoff_wall_stands_only_for_the_other_teams_played_kickoff() -> None:
+    # a kicker that does not go for the ball: the wall comes down after the first look
+    _, team, results = kickoff_against(StillTeam(), 0, steps=kickoff.LOOK_STEPS + 2)
+    assert not team.kickoff_wall.active
+    # the wall never goes up at the team's own kickoff
+    match = Match(ArenaConfig(mode=Mode.MATCH, match_steps=20))
+    result = match.reset(seed=0)
+    (kicker,) = [e.team for e in result.events if isinstance(e, Kickoff)]
+    team = ScriptedTeam()
+    for _ in range(20):
+        ours = team.act(observe_team(result, kicker, privileged=True))
+        assert not team.kickoff_wall.active
+        result = match.step(*((ours, ZERO) if kicker == "blue" else (ZERO, ours)))
+
+
+def test_kickoff_kicker_reads_the_placement() -> None:
+    ball = [0.0, 0.0, 0.0, 0.0]
+    own = [[-0.675, 0.0], [-0.30, 0.15], [-0.30, -0.15]]
+    striker = [[0.675, 0.0], [0.10, 0.0], [0.35, 0.20]]
+    assert kickoff.kickoff_kicker(own + striker, ball) == "them"
+    mirrored = [[-x, y] for x, y in striker] + [[-x, y] for x, y in own]
+    assert kickoff.kickoff_kicker(mirrored, ball) == "us"
+    assert kickoff.kickoff_kicker(own + striker, [0.0, 0.0, -0.5, 0.0]) is None  # moving
+    assert kickoff.kickoff_kicker(own + striker, [0.2, 0.0, 0.0, 0.0]) is None  # off the spot
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_pushes_a_ball_along_the_side_wall_out_of_its_own_corner(side: Side) -> None:
+    """The spot behind a ball resting on the side wall is beyond the wall: the attacker used to
+    stop short of it and wait there until the free-ball rule restarted play."""
+    own = [KEEPER, (-0.40, 0.0, 0.0), (-0.64, 0.58, 0.0)]
+    match, first = scene(side, (-0.54, HALF_WIDTH_M - BALL_RADIUS_M - 0.001), own=own)
+    xs = [float(team_state(r, side).ball[0]) for r in play(match, first, side, ScriptedTeam(), 80)]
+    assert max(xs) > -0.35  # 0.19 m up the wall in 2 s
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_without_the_wall_push_the_attacker_waits_beside_the_ball(side: Side, monkeypatch):
+    monkeypatch.setattr(roles, "WALL_PUSH_MAX_X_M", -10.0)
+    own = [KEEPER, (-0.40, 0.0, 0.0), (-0.64, 0.58, 0.0)]
+    match, first = scene(side, (-0.54, HALF_WIDTH_M - BALL_RADIUS_M - 0.001), own=own)
+    xs = [float(team_state(r, side).ball[0]) for r in play(match, first, side, ScriptedTeam(), 80)]
+    assert max(xs) < -0.50
+
+
+@pytest.mark.slow
+def test_beats_chase_in_colour_swapped_pairs_with_perturbed_kickoffs() -> None:
+    """Ten colour-swapped pairs, seeds 0..9, under the `standard` opening variation."""
+    cfg = ArenaConfig(mode=Mode.MATCH, variation=PROFILES["standard"])
+    fixtures = [Fixture(blue, 1 - blue, seed) for seed in range(10) for blue in (0, 1)]
+    reports = play_matches([ScriptedTeam(), ChaseTeam()], fixtures, cfg=cfg)
+    diff = 0
+    for fixture, report in zip(fixtures, reports, strict=True):
+        blue, yellow = report.score
+        diff += blue - yellow if fixture.blue == 0 else yellow - blue
+    assert diff > 0

@@ -43,6 +43,9 @@ CONFIGS = {
 PAIRS = [("scripted", "random"), ("random", "scripted"), ("scripted", "scripted")]
 SHORT = ("rsoccer", "match", "official")
 PLAYED = [(mode, pair, seed) for mode in SHORT for pair in PAIRS for seed in (0, 1)]
+# the scripted team now pushes a ball off the side walls, so these rarely stall: one match that
+# does (found by trying seeds 0..2 of these pairs), for a free ball among the restarts
+PLAYED.append(("match", ("chase", "random"), 2))
 
 
 @functools.cache
