@@ -58,13 +58,12 @@ def resampling_units(games: pd.DataFrame) -> np.ndarray:
     keys = _game_keys(games)
     if "pair" in games.columns and games["pair"].notna().any():
         has_pair = games["pair"].notna()
-        # a pair's content: the sorted content keys of its games
-        content = (
-            keys[has_pair].groupby(games.loc[has_pair, "pair"]).agg(lambda k: "|".join(sorted(k)))
-        )
-        paired = games.loc[has_pair, "pair"].map(content)
-        if GAME_COLUMN not in games.columns:  # no content ids: each pair is its own unit
-            paired = games.loc[has_pair, "pair"].map(lambda p: f"pair:{p}")
+        pairs = games.loc[has_pair, "pair"]
+        if GAME_COLUMN in games.columns:  # a pair's content: its games' sorted content keys
+            content = keys[has_pair].groupby(pairs).agg(lambda k: "|".join(sorted(k)))
+            paired = pairs.map(content)
+        else:  # no content ids: each pair is its own unit
+            paired = pairs.map(lambda p: f"pair:{p}")
         keys = paired.reindex(games.index).where(has_pair, keys)
     return pd.factorize(keys)[0]
 
