@@ -25,6 +25,9 @@ def paper_command(
     ] = None,
     workers: Annotated[int | None, typer.Option(help="worker processes")] = None,
     steps: Annotated[int | None, typer.Option(help="match length (default 2000)")] = None,
+    variation: Annotated[
+        str, typer.Option(help="variation profile: deterministic, standard or noisy")
+    ] = "standard",
 ) -> None:
     """RQ1 (P-HRL vs MATD3), RQ2 (adapting to MADDPG after 0, 5, 10 matches) and RQ3 (the
     SPPN, NN and RN coaches), each as league tournaments, written with figures to OUT."""
@@ -39,7 +42,14 @@ def paper_command(
         console.print("--matches must be an even number of at least 2 (colour-swapped pairs)",
                       style="red", markup=False)  # fmt: skip
         raise typer.Exit(2)
-    setup = PaperSetup(matches=matches, seed=seed, workers=workers, match_steps=steps)
+    from arena.variation import PROFILES
+
+    if variation not in PROFILES:
+        console.print(f"unknown variation profile {variation!r}: expected one of "
+                      f"{', '.join(PROFILES)}", style="red", markup=False)  # fmt: skip
+        raise typer.Exit(2)
+    setup = PaperSetup(matches=matches, seed=seed, workers=workers, match_steps=steps,
+                       variation=variation)  # fmt: skip
     missing = [p for p in (setup.phrl, setup.phrl_nn, setup.phrl_rn, setup.matd3, setup.maddpg)
                if not p.exists()]  # fmt: skip
     if missing:

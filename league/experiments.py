@@ -27,6 +27,7 @@ import pandas as pd
 
 from analytics.kpis import bootstrap_mean
 from analytics.matchups import matchup_table
+from analytics.repeats import distinct_count
 from analytics.stats import wilson_interval
 
 BUNDLES = Path(__file__).resolve().parent.parent / "agents" / "bundles"
@@ -46,12 +47,14 @@ class PaperSetup:
     seed: int = 1
     workers: int | None = None
     match_steps: int | None = None  # None: the mode's 2000
+    variation: str = "standard"  # the arena.variation profile of every game, played or collected
 
     @property
     def arena(self):
         from arena.config import ArenaConfig
+        from arena.variation import profile
 
-        return ArenaConfig(match_steps=self.match_steps)
+        return ArenaConfig(match_steps=self.match_steps, variation=profile(self.variation))
 
 
 @dataclasses.dataclass(slots=True)
@@ -64,6 +67,7 @@ class Gauntlet:
     kpis: pd.DataFrame  # team KPI rows of the agent, one per match
     opponent_kpis: pd.DataFrame
     goal_diff: np.ndarray  # per match, the agent's goals minus the opponent's
+    distinct: int  # distinct trajectories among the games (analytics.repeats)
 
 
 def gauntlet(agent: Path | str, opponent: Path | str, setup: PaperSetup, name: str) -> Gauntlet:
@@ -79,6 +83,7 @@ def gauntlet(agent: Path | str, opponent: Path | str, setup: PaperSetup, name: s
         tid, _ = schedule(
             db, [str(agent), str(opponent)], name=name, format="gauntlet",
             matches_per_pair=setup.matches, seed=setup.seed, match_steps=setup.match_steps,
+            variation=setup.variation,
         )  # fmt: skip
         run(db, tid, data_dir=get_settings().data_dir, workers=setup.workers)
         with db.session() as session:
@@ -96,7 +101,7 @@ def gauntlet(agent: Path | str, opponent: Path | str, setup: PaperSetup, name: s
     diff = np.where(blue, games["goals_blue"] - games["goals_yellow"],
                     games["goals_yellow"] - games["goals_blue"])  # fmt: skip
     return Gauntlet(me, them, table, kpis[kpis["agent"] == me], kpis[kpis["agent"] == them],
-                    diff.astype(np.float64))  # fmt: skip
+                    diff.astype(np.float64), distinct_count(games))  # fmt: skip
 
 
 def mean_ci(values: np.ndarray | pd.Series, seed: int = 0) -> tuple[float, float, float]:

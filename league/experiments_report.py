@@ -86,14 +86,23 @@ def write_report(
     _plot_rq1(rq1, figures / "rq1-kpis.png")
     _plot_rq2(rq2, figures / "rq2-goal-difference.png")
     n = setup.matches
+    every = [rq1, *(g for by_n in rq2.values() for g in by_n.values()),
+             *(r["games"] for r in rq3.values())]  # fmt: skip
+    counts = sorted({g.distinct for g in every})
+    distinct = (f"all {n} in every one" if counts == [n] else
+                f"from {counts[0]} to {counts[-1]} of {n}: where games repeat, the intervals "
+                "are narrower than the evidence")  # fmt: skip
     lines = [
         "# The paper's experiments on our arena",
         "",
-        f"Written by `vsss experiment paper --matches {n} --seed {setup.seed}` on "
-        f"{dt.date.today().isoformat()}. Every comparison is a gauntlet tournament in the league "
-        f"database ({n} games of 2000 steps in `match` mode, colours swapped in pairs); "
-        "intervals are 95 %: Wilson for rates, bootstrap for means. The paper's figures are "
-        "from its section III.",
+        f"Written by `vsss experiment paper --matches {n} --seed {setup.seed} --variation "
+        f"{setup.variation}` on {dt.date.today().isoformat()}. Every comparison is a gauntlet "
+        f"tournament in the league database ({n} games of {setup.arena.steps_per_match} steps "
+        f"in `match` mode under the `{setup.variation}` variation profile, colours swapped in "
+        "pairs); intervals are 95 %: Wilson for rates, bootstrap for means. The paper's "
+        "figures are from its section III.",
+        "",
+        f"Distinct games (different trajectories) per comparison: {distinct}.",
         "",
         "## RQ1: P-HRL against MATD3",
         "",

@@ -35,6 +35,7 @@ def test_the_paper_experiments_run_and_write_their_document(league_env, tmp_path
     first = rq1(setup)
     assert first.table["wins"] + first.table["draws"] + first.table["losses"] == 2
     assert len(first.kpis) == 2 and len(first.goal_diff) == 2
+    assert 1 <= first.distinct <= 2  # the standard profile by default
     second = rq2(setup, tmp_path / "work")
     for method in ("P-HRL (coach adapted)", "MATD3 (fine-tuned)"):
         assert sorted(second[method]) == [0, 5, 10]
@@ -48,6 +49,8 @@ def test_the_paper_experiments_run_and_write_their_document(league_env, tmp_path
     text = doc.read_text()
     for heading in ("## RQ1", "## RQ2", "## RQ3 (Table II)", "Because the bundles are tiny."):
         assert heading in text
+    assert "--variation standard" in text and "under the `standard` variation profile" in text
+    assert "Distinct games (different trajectories) per comparison: " in text
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
             for line in text.splitlines() if line.startswith("| ")}  # fmt: skip
     for coach, result in third.items():  # our measured accuracy, each beside the paper's
