@@ -11,15 +11,17 @@ any bundle it is given finds its kind.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
+import io
 import os
 import re
 import stat
 import tempfile
 import zipfile
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -108,22 +110,38 @@ def read_bundle_files(path: str | os.PathLike[str]) -> dict[str, bytes]:
             return _read_dir(source)
         if not source.is_file() or not zipfile.is_zipfile(source):
             raise ArchiveError(f"{source}: not a bundle: expected a directory or a .zip file")
-        return _read_zip(source)
+        return _read_zip(source, source, source.stat().st_size)
     except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError) as err:
         raise ArchiveError(f"{source}: corrupt zip: {type(err).__name__}: {err}") from None
     except OSError as err:
         raise ArchiveError(f"{source}: cannot read: {err}") from None
 
 
-def _reject(source: Path, name: str, rule: str) -> ArchiveError:
+def read_bundle_data(data: bytes, label: str = "upload.zip") -> dict[str, bytes]:
+    """Read a bundle .zip held in memory (an upload) as `read_bundle_files` reads a file;
+    messages name it `label`, never a path on this machine.
+
+    Raises:
+        ArchiveError: Not a zip, a corrupt or encrypted one, or an entry that breaks a rule.
+    """
+    buf = io.BytesIO(data)
+    try:
+        if not zipfile.is_zipfile(buf):
+            raise ArchiveError(f"{label}: not a bundle: expected a .zip file")
+        return _read_zip(label, buf, len(data))
+    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError) as err:
+        raise ArchiveError(f"{label}: corrupt zip: {type(err).__name__}: {err}") from None
+
+
+def _reject(source: Path | str, name: str, rule: str) -> ArchiveError:
     return ArchiveError(f"{source}: entry {name!r}: {rule}")
 
 
-def _too_large(source: Path, name: str) -> ArchiveError:
+def _too_large(source: Path | str, name: str) -> ArchiveError:
     return _reject(source, name, f"too large: the bundle exceeds {MAX_TOTAL_BYTES:,} bytes")
 
 
-def _check_name(source: Path, name: str) -> None:
+def _check_name(source: Path | str, name: str) -> None:
     """Raise unless `name` is a plain relative posix path inside the bundle."""
     if not name:
         raise _reject(source, name, "empty name")
@@ -144,7 +162,7 @@ def _check_name(source: Path, name: str) -> None:
         raise _reject(source, name, f"nested deeper than {MAX_DEPTH} levels")
 
 
-def _add(source: Path, files: dict[str, bytes], folded: set[str], name: str) -> None:
+def _add(source: Path | str, files: dict[str, bytes], folded: set[str], name: str) -> None:
     """Check that `name` may join `files` (count, duplicates); `folded` holds casefolded names."""
     if name in files or name.casefold() in folded:
         # a case-insensitive file system would unpack the two onto one file
@@ -195,13 +213,14 @@ def _read_regular(root: Path, name: str, path: str, budget: int) -> bytes:
     return data
 
 
-def _read_zip(source: Path) -> dict[str, bytes]:
-    """Every file member of the zip at `source`, checked before and while it is read."""
-    if source.stat().st_size > MAX_TOTAL_BYTES + ZIP_SLACK_BYTES:
+def _read_zip(source: Path | str, zip_file: Path | io.BytesIO, size: int) -> dict[str, bytes]:
+    """Every file member of the zip `zip_file` (`size` bytes; `source` names it in messages),
+    checked before and while it is read."""
+    if size > MAX_TOTAL_BYTES + ZIP_SLACK_BYTES:
         raise ArchiveError(f"{source}: the zip is larger than {MAX_TOTAL_BYTES:,} bytes")
     files: dict[str, bytes] = {}
     folded: set[str] = set()
-    with zipfile.ZipFile(source) as zf:
+    with zipfile.ZipFile(zip_file) as zf:
         members = [info for info in zf.infolist() if not _zip_entry_is_dir(source, info)]
         if len(members) > MAX_FILES:
             raise ArchiveError(f"{source}: too many files: {len(members)}; limit {MAX_FILES}")
@@ -218,7 +237,7 @@ def _read_zip(source: Path) -> dict[str, bytes]:
     return files
 
 
-def _zip_entry_is_dir(source: Path, info: zipfile.ZipInfo) -> bool:
+def _zip_entry_is_dir(source: Path | str, info: zipfile.ZipInfo) -> bool:
     """Check a member's name and type; True for a directory entry (skipped)."""
     name = info.filename
     _check_name(source, name.removesuffix("/") if name.endswith("/") else name)
@@ -236,7 +255,9 @@ def _zip_entry_is_dir(source: Path, info: zipfile.ZipInfo) -> bool:
     return False
 
 
-def _read_member(source: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, budget: int) -> bytes:
+def _read_member(
+    source: Path | str, zf: zipfile.ZipFile, info: zipfile.ZipInfo, budget: int
+) -> bytes:
     """A member's bytes, read in chunks and checked as they come: the header sizes may lie."""
     name, packed = info.filename, max(info.compress_size, 1)
     if info.file_size > RATIO_MIN_BYTES and info.file_size > MAX_RATIO * packed:
@@ -260,21 +281,49 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
     Raises:
         ArchiveError, ManifestError, WeightsError, OnnxModelError, UnsupportedKindError.
     """
-    files = read_bundle_files(path)
+    return _bundle(read_bundle_files(path), str(path), Path(path).absolute(), check=True)
+
+
+def load_bundle_data(data: bytes, *, label: str = "upload.zip", check: bool = True) -> Bundle:
+    """A bundle .zip held in memory, read and checked as `load_bundle` does; its `source` is
+    Path(label). With `check` False the kind's checks are skipped (the archive and the
+    manifest are still checked): for bytes that `agents.sandbox` has already validated, which
+    must not run a model in this process."""
+    return _bundle(read_bundle_data(data, label), label, Path(label), check=check)
+
+
+def _bundle(files: dict[str, bytes], label: str, source: Path, *, check: bool) -> Bundle:
     if MANIFEST_NAME not in files:
         nested = sorted(n for n in files if n.endswith("/" + MANIFEST_NAME))
         hint = f" (found {nested[0]}: pack the folder's contents, not the folder)" if nested else ""
-        raise ManifestError(f"{path}: no {MANIFEST_NAME} at the top of the bundle{hint}")
+        raise ManifestError(f"{label}: no {MANIFEST_NAME} at the top of the bundle{hint}")
     manifest = parse_manifest(files[MANIFEST_NAME])
     view = MappingProxyType(files)
-    get_handler(manifest.kind).check(manifest, view)
-    return Bundle(manifest, view, content_hash(files), Path(path).absolute())
+    if check:
+        with _crafted_data_refused(manifest.kind):
+            get_handler(manifest.kind).check(manifest, view)
+    return Bundle(manifest, view, content_hash(files), source)
+
+
+@contextlib.contextmanager
+def _crafted_data_refused(kind: str) -> Iterator[None]:
+    """A parser driven past Python's recursion limit or a number past a float's range, in a
+    kind's checks, refused as a BundleError: real weights are flat tables of small numbers,
+    so only crafted data gets there, and it must not become a server error."""
+    try:
+        yield
+    except (RecursionError, OverflowError) as err:
+        raise BundleError(
+            f"the {kind} bundle's data cannot be checked: {type(err).__name__} ({err}): "
+            "something in it nests too deeply or holds a number too large"
+        ) from None
 
 
 def build_team(bundle: Bundle) -> Team:
     """The bundle's Team, named after its manifest."""
     manifest = bundle.manifest
-    team = get_handler(manifest.kind).build(manifest, bundle.files)
+    with _crafted_data_refused(manifest.kind):
+        team = get_handler(manifest.kind).build(manifest, bundle.files)
     if not isinstance(team, Team):
         raise BundleError(f"the {manifest.kind} handler built {type(team).__name__}, not a Team")
     # only our own built-in code (kind "scripted") may read the world state; a network or
@@ -385,8 +434,17 @@ def smoke_test(team: Team, *, steps: int = SMOKE_STEPS, seed: int = 0) -> None:
 
 
 def validate_bundle(path: str | os.PathLike[str]) -> Bundle:
-    """Load a bundle, build its Team and smoke test it; returns the Bundle."""
+    """Load a bundle, build its Team and smoke test it; returns the Bundle. This runs the
+    model in this process, with no limits: for the operator's own files; an upload is
+    validated by `agents.sandbox.validate_in_sandbox`."""
     bundle = load_bundle(path)
+    smoke_test(build_team(bundle))
+    return bundle
+
+
+def validate_bundle_data(data: bytes, *, label: str = "upload.zip") -> Bundle:
+    """`validate_bundle` for a .zip held in memory (what the sandbox runs)."""
+    bundle = load_bundle_data(data, label=label)
     smoke_test(build_team(bundle))
     return bundle
 

@@ -56,6 +56,20 @@ def _file_name(arch: dict[str, Any], key: str, default: str) -> str:
     return value
 
 
+def checked_tensors(
+    data: bytes, name: str, expected: Mapping[str, tuple[int, ...]]
+) -> dict[str, np.ndarray]:
+    """`agents.nets.load_tensors`, with a header nested too deeply for the JSON parser (a
+    crafted file: a real header is one flat table) refused as a WeightsError."""
+    try:
+        return load_tensors(data, name, expected)
+    except RecursionError:
+        raise WeightsError(
+            f"not a safetensors file: {name}'s JSON header nests too deeply (a real header is "
+            "a flat table of tensors)"
+        ) from None
+
+
 def bundle_file(
     files: Mapping[str, bytes], name: str, *, error: type[Exception], what: str
 ) -> bytes:
@@ -168,7 +182,7 @@ class MlpHandler:
         for prefix in prefixes:
             expected |= mlp_tensor_shapes(hidden, prefix)
         data = bundle_file(files, weights, error=WeightsError, what="weights")
-        arrays = load_tensors(data, weights, expected)
+        arrays = checked_tensors(data, weights, expected)
         layers = []
         for i in range(len(hidden) + 1):
             wt = np.stack([arrays[f"{p}layers.{i}.weight"].T for p in prefixes])
@@ -182,23 +196,32 @@ class MlpHandler:
 _STANDARD_DOMAINS = ("", "ai.onnx")
 
 
-def _graphs(graph: Any) -> list[Any]:
-    """A graph and every subgraph in its nodes' attributes (If, Loop, Scan bodies)."""
-    found = [graph]
+# operators that loop, branch or run a subgraph: a policy (a fixed feed-forward map from an
+# observation to an action) needs none of them, and a Loop's trip count can make one call
+# run for ever (SequenceMap maps a subgraph over a sequence, so it loops too)
+CONTROL_FLOW_OPS = frozenset({"Loop", "Scan", "If", "SequenceMap"})
+
+
+def _refuse_control_flow(path: str, graph: Any) -> None:
+    """Refuse control-flow operators and any node carrying a subgraph (no nesting to walk)."""
+    import onnx
+
+    kinds = (onnx.AttributeProto.GRAPH, onnx.AttributeProto.GRAPHS)
+    for node in graph.node:
+        subgraph = any(a.type in kinds or a.HasField("g") or len(a.graphs) for a in node.attribute)
+        if node.op_type in CONTROL_FLOW_OPS or subgraph:
+            label = f"{node.op_type} node {node.name!r}" if node.name else f"a {node.op_type} node"
+            raise OnnxModelError(
+                f"{path}: {label} is control flow (Loop, Scan, If and SequenceMap, or any "
+                "operator with a subgraph, are refused): export a feed-forward policy"
+            )
+
+
+def _tensors(graph: Any) -> list[Any]:
+    out = list(graph.initializer) + [s.values for s in graph.sparse_initializer]
     for node in graph.node:
         for attr in node.attribute:
-            for sub in ([attr.g] if attr.HasField("g") else []) + list(attr.graphs):
-                found += _graphs(sub)
-    return found
-
-
-def _tensors(graphs: Sequence[Any]) -> list[Any]:
-    out = []
-    for g in graphs:
-        out += list(g.initializer) + [s.values for s in g.sparse_initializer]
-        for node in g.node:
-            for attr in node.attribute:
-                out += ([attr.t] if attr.HasField("t") else []) + list(attr.tensors)
+            out += ([attr.t] if attr.HasField("t") else []) + list(attr.tensors)
     return out
 
 
@@ -243,8 +266,8 @@ def _onnx_session(manifest: Manifest, files: Mapping[str, bytes]) -> tuple[Any, 
         raise OnnxModelError(f"{path} is not an ONNX model: {err}") from None
     if not model.HasField("graph") or not model.opset_import:
         raise OnnxModelError(f"{path} is not an ONNX model: it has no graph or no opset")
-    graphs = _graphs(model.graph)
-    for t in _tensors(graphs):
+    _refuse_control_flow(path, model.graph)
+    for t in _tensors(model.graph):
         if t.data_location == onnx.TensorProto.EXTERNAL or len(t.external_data):
             raise OnnxModelError(
                 f"{path}: tensor {t.name!r} uses external data; save the model with all "
@@ -252,7 +275,7 @@ def _onnx_session(manifest: Manifest, files: Mapping[str, bytes]) -> tuple[Any, 
                 "False))"
             )
     custom = sorted(
-        {n.domain for g in graphs for n in g.node if n.domain not in _STANDARD_DOMAINS}
+        {n.domain for n in model.graph.node if n.domain not in _STANDARD_DOMAINS}
         | {o.domain for o in model.opset_import if o.domain not in _STANDARD_DOMAINS}
     )
     if custom:
@@ -362,6 +385,8 @@ class ScriptedHandler:
             return make_builtin(team, params)
         except ValueError as err:
             raise ManifestError(f"architecture.params: {err}") from None
+        except (TypeError, ArithmeticError) as err:  # float(10**400) is an OverflowError
+            raise ManifestError(f"architecture.params: {type(err).__name__}: {err}") from None
 
 
 register_kind("mlp", MlpHandler())

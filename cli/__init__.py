@@ -1,6 +1,7 @@
 """The `vsss` command line: the top layer, one module per command group.
 
 - `play`: `vsss demo`, `vsss match`, `vsss agents validate|pack|list`
+- `names`: `vsss agents owners|transfer` (who may register under a name)
 - `tournaments`: `vsss tournament ...`, `vsss leaderboard`, `vsss report ...`
 - `train`: `vsss train ...`, `vsss evaluate`
 - `users`: `vsss users ...`
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import experiment, play, replay, serve, tournaments, train, users
+from cli import experiment, names, play, replay, serve, tournaments, train, users
 
 app = typer.Typer(
     help="vsss-league: VSSS 3v3 simulation, agents and tournaments.", no_args_is_help=True
@@ -29,6 +30,8 @@ def main() -> None:
 
 app.command("demo")(play.demo)
 app.command("match")(play.match_command)
+play.agents_app.command("owners")(names.agents_owners)
+play.agents_app.command("transfer")(names.agents_transfer)
 app.add_typer(play.agents_app, name="agents")
 app.add_typer(tournaments.tournament_app, name="tournament")
 app.add_typer(tournaments.report_app, name="report")

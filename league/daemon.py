@@ -1,23 +1,29 @@
 """The tournament worker: plays the tournaments that the web service (or anyone) stores.
 
-`TournamentDaemon.run()` picks up tournaments with status `pending`, oldest first, and plays
-each to its end with a `TournamentRunner` on one executor, local worker processes or a Ray
-cluster (it lives as long as the worker, so a new tournament starts at once); when nothing is
-pending it polls the database every `poll_s` seconds. It also resumes a `running` tournament
-whose runner is gone: one with a match claimed by a dead runner (`store.claim_is_dead`, whose
-claims the runner releases), or one holding no claims at all and untouched for
-`orphan_after_s` (a runner that died before its first claim; a live one claims within the
-executor's start-up limit).
+`TournamentDaemon.run()` picks up tournaments with status `pending` and plays them side by
+side with a `TournamentRunner` on one executor, local worker processes or a Ray cluster (it
+lives as long as the worker, so a new tournament starts at once): the workers are shared
+fairly between the tournaments' owners, round-robin by batch (`runner.FairShare`), so one
+user's 20,000 matches delay another user's tournament by one batch at most, not until they
+end. A tournament that becomes runnable while others play is taken on at the next claim;
+when nothing is pending it polls the database every `poll_s` seconds. It also resumes a
+`running` tournament whose runner is gone: one with a match claimed by a dead runner
+(`store.claim_is_dead`, whose claims the runner releases), or one holding no claims at all
+and untouched for `orphan_after_s` (a runner that died before its first claim; a live one
+claims within the executor's start-up limit).
 
-- **Cancelled** (status set by the API): the runner looks before every claim, so the worker
-  stops at the next batch, keeps what was played, and moves on.
+- **Cancelled** (status set by the API): the runner looks before every claim and, while
+  batches play, every second or so: the tournament's batches in flight are stopped (their
+  worker terminated, their Ray task cancelled) and nothing of them is recorded; what was
+  played before stays, and the other tournaments' batches go on.
 - **Stop** (`stop()`, from SIGTERM or SIGINT in `vsss worker`): no new batch is claimed, the
-  batches in flight finish and are recorded, and the tournament goes back to `pending`, so
-  the next worker resumes it. A second signal abandons the batches in flight; their claims
+  batches in flight finish and are recorded, and the tournaments go back to `pending`, so
+  the next worker resumes them. A second signal abandons the batches in flight; their claims
   are released the same way.
 - **Errors** in one tournament never end the worker: one that cannot be run at all (a stored
   config that no longer reads) is marked `failed`; any other error is logged, the tournament
-  goes back to `pending`, and this worker retries it after `retry_s`.
+  goes back to `pending`, and this worker retries it after `retry_s` (an error that concerns
+  every tournament, a database that refuses, puts all those in play back to `pending`).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ import datetime as dt
 import logging
 import os
 import time
+from collections.abc import Collection
 from pathlib import Path
 from typing import Self
 
@@ -39,6 +46,7 @@ from league.executors import Executor, make_executor
 from league.models import Match, Tournament
 from league.runner import (
     DEFAULT_LEASE_S,
+    FairShare,
     ProgressCallback,
     RunInterrupted,
     TournamentError,
@@ -69,9 +77,11 @@ def runnable_tournaments(
     *,
     lease_s: float = DEFAULT_LEASE_S,
     orphan_after_s: float = ORPHAN_AFTER_S,
+    exclude: Collection[int] = (),
 ) -> list[int]:
     """Ids of the tournaments a worker should run now, oldest first: every pending one, and
-    every running one whose runner is gone (see the module docstring)."""
+    every running one whose runner is gone (see the module docstring), but those in
+    `exclude` (the ones it plays already)."""
     rows = session.scalars(
         select(Tournament)
         .where(Tournament.status.in_(("pending", "running")))
@@ -80,7 +90,8 @@ def runnable_tournaments(
     return [
         t.id
         for t in rows
-        if t.status == "pending" or _orphaned(session, t, lease_s, orphan_after_s)
+        if t.id not in exclude
+        and (t.status == "pending" or _orphaned(session, t, lease_s, orphan_after_s))
     ]
 
 
@@ -101,8 +112,8 @@ def _orphaned(session: Session, tournament: Tournament, lease_s: float, idle_s: 
 
 
 class TournamentDaemon:
-    """Runs stored tournaments one after another (see the module docstring); closes its
-    executor on `close()` or when used as a context manager.
+    """Runs stored tournaments, sharing its workers between them (see the module
+    docstring); closes its executor on `close()` or when used as a context manager.
 
     It plays on `executor` if given, else on one it makes with `make_executor(executor_kind,
     workers=workers, address=address)`: "local" worker processes, or "ray" tasks on the
@@ -142,6 +153,7 @@ class TournamentDaemon:
         # started by `vsss serve`: a worker whose parent is gone stops (it would serve nobody)
         self._parent = os.getppid() if exit_with_parent else None
         self._retry_at: dict[int, float] = {}
+        self._fair = FairShare()  # whose turn it is, kept from one share to the next
         # made last, so that no error here leaves a pool running or a Ray connection open
         self.executor = executor or make_executor(executor_kind, workers=workers, address=address)
 
@@ -171,7 +183,8 @@ class TournamentDaemon:
     # --- the loop ----------------------------------------------------------------------------
     def run(self, *, once: bool = False) -> list[RunResult]:
         """Run tournaments until stopped; with `once`, run each tournament that is runnable
-        now (and any that becomes so meanwhile) once, then return. Returns what was run."""
+        now (and any that becomes so meanwhile) once, then return. Returns what was run, in
+        the order the tournaments ended."""
         results: list[RunResult] = []
         tried: set[int] = set()
         log.info(
@@ -181,10 +194,8 @@ class TournamentDaemon:
         )
         while not self.stopping:
             try:
-                tid = self._next(skip=tried if once else set())
-                if tid is not None:
-                    tried.add(tid)
-                    results.append(self.run_one(tid))
+                skip = tried if once else set()
+                if self._runnable(skip, ()) and self._share(results, tried if once else None):
                     continue
             except Exception:  # the database unreachable, say: the next poll tries again
                 log.exception("tournament worker: error between tournaments")
@@ -200,20 +211,20 @@ class TournamentDaemon:
         while not self.stopping and (left := until - time.monotonic()) > 0:
             time.sleep(min(left, IDLE_SLICE_S))
 
-    def _next(self, *, skip: set[int]) -> int | None:
+    def _runnable(self, skip: Collection[int], playing: Collection[int]) -> list[int]:
+        """The runnable tournaments not in `skip` nor `playing`, nor waiting for a retry."""
         now = time.monotonic()
         with self.db.session() as session:
             ids = runnable_tournaments(
-                session, lease_s=self.lease_s, orphan_after_s=self.orphan_after_s
-            )
-        for tid in ids:
-            if tid not in skip and self._retry_at.get(tid, 0.0) <= now:
-                return tid
-        return None
+                session, lease_s=self.lease_s, orphan_after_s=self.orphan_after_s,
+                exclude=playing,
+            )  # fmt: skip
+        return [t for t in ids if t not in skip and self._retry_at.get(t, 0.0) <= now]
 
-    def run_one(self, tournament_id: int) -> RunResult:
-        """Run one tournament to its end, its cancellation or a stop; never raises for a
-        problem of the tournament's own (a KeyboardInterrupt still propagates)."""
+    def _share(self, results: list[RunResult], tried: set[int] | None) -> int:
+        """Play every runnable tournament side by side (and those that become runnable
+        meanwhile) until none is left; append a result per tournament as it ends. Returns
+        how many were taken on."""
         runner = TournamentRunner(
             self.db,
             self.executor,
@@ -222,51 +233,83 @@ class TournamentDaemon:
             lease_s=self.lease_s,
             progress=self.progress,
             should_stop=lambda: self.stopping,
+            fair=self._fair,
         )
-        log.info("tournament %d: running", tournament_id)
-        started = time.perf_counter()
+        started: dict[int, float] = {}
+
+        def admit(playing: Collection[int]) -> list[int]:
+            if self.stopping:
+                return []
+            ids = self._runnable(tried or (), playing)
+            for tid in ids:
+                started[tid] = time.perf_counter()
+                if tried is not None:
+                    tried.add(tid)
+            return ids
+
+        def on_end(tid: int, result: Tournament | Exception) -> None:
+            results.append(self._ended(tid, result, runner.runner_id, started.get(tid)))
+
         try:
-            tournament = runner.run(tournament_id)
-        except TournamentError as err:
-            log.error("tournament %d cannot be run, marked failed: %s", tournament_id, err)
-            return self._mark_failed(tournament_id)
+            return runner.share(admit, on_end)
         except RunInterrupted as err:  # a known stop (database refused, disk full): one line
             log.error("%s; retried in %.0f s", err, self.retry_s)
-            self._retry_at[tournament_id] = time.monotonic() + self.retry_s
-            return self._requeue(tournament_id, runner.runner_id, status="error")
+            results.extend(self._broke_off(runner))
         except Exception:
             log.exception(
-                "tournament %d: the run broke off; back to pending, retried in %.0f s",
-                tournament_id,
+                "tournaments %s: the run broke off; back to pending, retried in %.0f s",
+                ", ".join(map(str, runner.open_ids)),
                 self.retry_s,
             )
-            self._retry_at[tournament_id] = time.monotonic() + self.retry_s
-            return self._requeue(tournament_id, runner.runner_id, status="error")
+            results.extend(self._broke_off(runner))
         except BaseException:  # a second signal: abandon the batches in flight
-            self._requeue(tournament_id, runner.runner_id)
+            for tid in runner.open_ids:
+                self._requeue(tid, runner.runner_id)
             raise
-        self._retry_at.pop(tournament_id, None)
-        if tournament.status == "running" and self.stopping:
-            result = self._requeue(tournament_id, runner.runner_id)
+        return len(started)
+
+    def _broke_off(self, runner: TournamentRunner) -> list[RunResult]:
+        retry_at = time.monotonic() + self.retry_s
+        ended = []
+        for tid in runner.open_ids:
+            self._retry_at[tid] = retry_at
+            ended.append(self._requeue(tid, runner.runner_id, status="error"))
+        return ended
+
+    def _ended(
+        self, tid: int, result: Tournament | Exception, runner_id: str, started: float | None
+    ) -> RunResult:
+        """What a tournament that the runner stopped playing ends as (see the docstring)."""
+        if isinstance(result, TournamentError):
+            log.error("tournament %d cannot be run, marked failed: %s", tid, result)
+            return self._mark_failed(tid)
+        if isinstance(result, Exception):
+            log.error("tournament %d: the run broke off (%s); back to pending, retried in "
+                      "%.0f s", tid, result, self.retry_s)  # fmt: skip
+            self._retry_at[tid] = time.monotonic() + self.retry_s
+            return self._requeue(tid, runner_id, status="error")
+        self._retry_at.pop(tid, None)
+        if result.status == "running" and self.stopping:
+            ended = self._requeue(tid, runner_id)
             log.info("tournament %d: stopped after %d matches, back to pending",
-                     tournament_id, result.finished)  # fmt: skip
-            return result
+                     tid, ended.finished)  # fmt: skip
+            return ended
         log.info(
             "tournament %d: %s, %d/%d matches (%d failed) in %.1f s",
-            tournament_id,
-            tournament.status,
-            tournament.finished,
-            tournament.planned,
-            tournament.failed,
-            time.perf_counter() - started,
+            tid,
+            result.status,
+            result.finished,
+            result.planned,
+            result.failed,
+            time.perf_counter() - (started or time.perf_counter()),
         )
-        return RunResult(tournament_id, tournament.status, tournament.finished, tournament.planned)
+        return RunResult(tid, result.status, result.finished, result.planned)
 
     def _requeue(self, tournament_id: int, runner_id: str, *, status: str = "") -> RunResult:
         """Release this runner's claims and, unless another runner holds some, put a running
         tournament back to pending (a cancelled one stays cancelled)."""
         with self.db.session() as session:
-            store.release_claims(session, runner_id)
+            store.release_claims(session, runner_id, tournament_id=tournament_id)
             held = exists().where(Match.tournament_id == tournament_id, Match.status == "running")
             session.execute(
                 update(Tournament)

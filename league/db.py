@@ -1,8 +1,9 @@
 """The database: engine, sessions and migrations.
 
 `open_database(url)` creates the engine, brings the schema to the newest Alembic revision
-(every start, so an upgraded install migrates itself) and returns a `Database` holding the
-engine and a session factory. There is no module-level engine: each process opens its own.
+(every start, so an upgraded install migrates itself), registers the built-in teams not yet
+registered and returns a `Database` holding the engine and a session factory. There is no
+module-level engine: each process opens its own.
 
 SQLite (the embedded default) runs in WAL mode, so readers (the web pages) never block the
 writer (the runner), with foreign keys enforced and a busy timeout so that two writers queue
@@ -111,7 +112,10 @@ def migrate(engine: Engine, revision: str = "head") -> None:
     """Upgrade the schema to `revision` inside one transaction, holding the database's
     migration lock, so that processes opening a new database at once (a web service and its
     worker, two runners) migrate it one after the other: the first builds, the others find it
-    built."""
+    built. At the newest revision, the built-in teams not registered yet are registered in the
+    same transaction, so a league has them, and their names, from its creation on."""
+    from league.registration import register_builtins
+
     config = alembic_config()
     try:
         with engine.connect() as connection:
@@ -125,6 +129,10 @@ def migrate(engine: Engine, revision: str = "head") -> None:
                     command.upgrade(config, revision)
                     if sqlite:
                         _check_foreign_keys(connection)
+                    if revision == "head":
+                        with Session(bind=connection) as session:  # joins the transaction
+                            register_builtins(session)
+                            session.flush()
             finally:
                 if sqlite:
                     _sqlite_foreign_keys(connection, on=True)

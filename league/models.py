@@ -82,7 +82,8 @@ class Agent(Base):
     """A team the league can play: a built-in (`source` is its name, no sha256) or a bundle
     (`source` is its path, `sha256` its content hash, unique: one agent per bundle).
     `owner_id` is the user who uploaded it over HTTP (None for built-ins and bundles
-    registered from the command line)."""
+    registered from the command line); who may register more versions of its name is
+    `AgentName`'s."""
 
     __tablename__ = "agents"
     __table_args__ = (UniqueConstraint("name", "version"),)
@@ -103,6 +104,38 @@ class Agent(Base):
     def label(self) -> str:
         """name@version, or the name alone for a built-in."""
         return self.name if self.sha256 is None else f"{self.name}@{self.version}"
+
+
+class AgentName(Base):
+    """Who may register agents under a name: its owner, the first user to register it (None:
+    the league's operator, for names registered from the command line, by a migration or by
+    an admin for the operator). A `builtin` name is a built-in team's: no bundle may take it.
+    A name stays owned when its agents are retired or deleted; an admin may transfer it."""
+
+    __tablename__ = "agent_names"
+
+    name: Mapped[str] = mapped_column(String(64), primary_key=True)
+    owner_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), index=True)
+    builtin: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    transferred_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
+
+    owner: Mapped[User | None] = relationship()
+
+
+class Upload(Base):
+    """One bundle a user uploaded and the league registered, kept when its agent is deleted:
+    the uploads-per-day quota (`league.quotas`) counts these, so deleting an agent does not
+    give an upload back."""
+
+    __tablename__ = "uploads"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"), index=True)
+    sha256: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[dt.datetime] = mapped_column(
+        DateTime(timezone=True), default=utcnow, index=True
+    )
 
 
 class Tournament(Base):

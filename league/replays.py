@@ -12,12 +12,23 @@ rather than reporting a mismatch; its stored trajectory still replays.
 
 A trajectory file that is missing, damaged or truncated is a `ReplayError` that says so ("the
 trajectory file ... is corrupted"), for the command line and the web route to show as it is.
+
+`ReplayCache` keeps the .rrd files the web service builds on request (anyone may ask for any
+match's): one build per replay at a time, a few builds at once in all, and a cap on the
+directory with least-recently-used eviction that never removes a file being sent.
 """
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import dataclasses
 import hashlib
+import os
+import re
+import threading
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -207,21 +218,184 @@ def _first_difference(stored: Trajectory, again: Trajectory) -> str:
     return "re-simulation differs from the trajectory (same arrays, different file)"
 
 
-def replay_file(db: Database, match_id: int, data_dir: Path) -> Path:
-    """The match's .rrd, written from its stored trajectory if not cached yet."""
-    from arena.replay import write_rrd
+# --- the .rrd files the web service builds on request ------------------------------------------
 
-    target = data_dir / "replays" / f"m{match_id}.rrd"
-    stored = load_stored_match(db, match_id, data_dir=data_dir)
-    newest = stored.trajectory_file.stat().st_mtime
-    if not target.is_file() or target.stat().st_mtime < newest:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        write_rrd(
-            target,
-            stored.trajectory,
-            stored.events,
-            stored.cfg,
-            recording_id=f"match-{match_id}",
-            coach=coach_track(stored),
-        )  # fmt: skip (written atomically)
-    return target
+REPLAY_DIR = "replays"  # under the data directory
+MAX_BUILDS = 2  # replays built at once, whichever matches: each costs seconds of CPU
+BUILD_WAIT_S = 30.0  # how long a request waits for a build slot or another's build
+STALE_TMP_S = 3600.0  # a temporary file this old was left by a build that died
+_RRD_NAME = re.compile(r"m\d+\.rrd")
+
+
+class ReplayBusy(RuntimeError):
+    """No build slot came free in time (the web service answers 503, to be tried again)."""
+
+
+@dataclasses.dataclass(eq=False)
+class ReplayLease:
+    """A cached replay file, kept from eviction until `release` (which may be called twice)."""
+
+    path: Path
+    cache: ReplayCache
+    released: bool = False
+
+    def release(self) -> None:
+        self.cache.release(self)
+
+
+class ReplayCache:
+    """The .rrd files built from stored trajectories on request, in `<data dir>/replays/`.
+
+    Anyone may ask for any finished match's replay, and a long match costs seconds of CPU to
+    write, so: concurrent requests for one replay wait for a single build; at most
+    `max_builds` builds run at once (a request that cannot get a slot within `wait_s` gets
+    `ReplayBusy`); and past `cap_bytes` the files are evicted, least recently used first
+    (the last use is each file's atime, set on every lease, so the order survives restarts),
+    never one leased out to a request that is sending it. Files are written to a temporary
+    name beside the target and renamed (`arena.replay.write_rrd`), so another process
+    building the same replay wastes work but never exposes half a file. One per app: its
+    locks are per process.
+    """
+
+    def __init__(self, *, max_builds: int = MAX_BUILDS, wait_s: float = BUILD_WAIT_S) -> None:
+        self.wait_s = wait_s
+        self.builds = 0  # replays written by this cache (a figure for tests and logs)
+        self._lock = threading.Lock()
+        self._slots = threading.BoundedSemaphore(max_builds)
+        self._file_locks: dict[Path, list] = {}  # path -> [lock, requests using it]
+        self._leases: collections.Counter[Path] = collections.Counter()
+
+    def lease(self, db: Database, match_id: int, *, data_dir: Path, cap_bytes: int) -> ReplayLease:
+        """The match's .rrd, built if it is not cached or older than its trajectory, leased
+        to the caller (call `release` once it is sent). `ReplayError` for a match with no
+        replay, `ReplayBusy` when the builds in flight leave no room in time."""
+        target = Path(data_dir) / REPLAY_DIR / f"m{match_id}.rrd"
+        built = False
+        with self._file_lock(target):
+            lease = self._take(target)  # leased first: from here on, not evicted
+            try:
+                if not _up_to_date(db, match_id, data_dir=Path(data_dir), target=target):
+                    stored = load_stored_match(db, match_id, data_dir=Path(data_dir))
+                    self._build(stored, target)
+                    built = True
+                _touch(target)
+            except BaseException:
+                lease.release()
+                raise
+        if built:
+            self.evict(target.parent, cap_bytes=cap_bytes)
+        return lease
+
+    def leased(self) -> dict[Path, int]:
+        """The files leased out now, and to how many requests."""
+        with self._lock:
+            return dict(self._leases)
+
+    def release(self, lease: ReplayLease) -> None:
+        with self._lock:
+            if lease.released:
+                return
+            lease.released = True
+            self._leases[lease.path] -= 1
+            if self._leases[lease.path] <= 0:
+                del self._leases[lease.path]
+
+    def evict(self, directory: Path, *, cap_bytes: int) -> list[Path]:
+        """Remove replay files, least recently used first, until the rest fit in
+        `cap_bytes` (files leased out stay, even past it); and temporary files left by
+        builds that died. The files removed."""
+        removed: list[Path] = []
+        entries: list[tuple[int, str, Path, int]] = []
+        now = time.time()
+        try:
+            children = list(Path(directory).iterdir())
+        except FileNotFoundError:
+            return removed
+        for path in children:
+            try:
+                st = path.stat()
+            except FileNotFoundError:
+                continue  # another request removed or renamed it
+            if path.name.endswith(".tmp") and now - st.st_mtime > STALE_TMP_S:
+                path.unlink(missing_ok=True)
+            elif _RRD_NAME.fullmatch(path.name):
+                entries.append((st.st_atime_ns, path.name, path, st.st_size))
+        total = sum(size for *_, size in entries)
+        with self._lock:  # a lease is taken under this lock: none can start mid-decision
+            for _, _, path, size in sorted(entries):
+                if total <= cap_bytes:
+                    break
+                if self._leases[path] > 0:
+                    continue
+                path.unlink(missing_ok=True)
+                removed.append(path)
+                total -= size
+        return removed
+
+    def _take(self, path: Path) -> ReplayLease:
+        with self._lock:
+            self._leases[path] += 1
+        return ReplayLease(path, self)
+
+    def _build(self, stored: StoredMatch, target: Path) -> None:
+        from arena.replay import write_rrd
+
+        if not self._slots.acquire(timeout=self.wait_s):
+            raise ReplayBusy(
+                "the server is building other replays right now: try again in a few seconds"
+            )
+        try:
+            write_rrd(
+                target,
+                stored.trajectory,
+                stored.events,
+                stored.cfg,
+                recording_id=f"match-{stored.match_id}",
+                coach=coach_track(stored),
+            )  # fmt: skip (written to a temporary file beside target, then renamed)
+            with self._lock:
+                self.builds += 1
+        finally:
+            self._slots.release()
+
+    @contextlib.contextmanager
+    def _file_lock(self, path: Path) -> Iterator[None]:
+        """One build at a time per file: later requests wait for the first one's file."""
+        with self._lock:
+            entry = self._file_locks.setdefault(path, [threading.Lock(), 0])
+            entry[1] += 1
+        try:
+            if not entry[0].acquire(timeout=self.wait_s):
+                raise ReplayBusy(
+                    "this replay is still being built for another request: try again in a "
+                    "few seconds"
+                )
+            try:
+                yield
+            finally:
+                entry[0].release()
+        finally:
+            with self._lock:
+                entry[1] -= 1
+                if entry[1] == 0:
+                    del self._file_locks[path]
+
+
+def _up_to_date(db: Database, match_id: int, *, data_dir: Path, target: Path) -> bool:
+    """Whether `target` holds the finished match's replay, at least as new as its
+    trajectory (a cache hit costs one row and two stats, not reading the trajectory)."""
+    with db.session() as session:
+        m = session.get(Match, match_id)
+        if m is None or m.status != "finished" or not m.trajectory_path:
+            return False  # load_stored_match says why
+        trajectory = data_dir / m.trajectory_path
+    try:
+        return target.stat().st_mtime >= trajectory.stat().st_mtime
+    except OSError:
+        return False
+
+
+def _touch(path: Path) -> None:
+    """Mark the file used now (its atime; its mtime stays the time it was built)."""
+    st = path.stat()
+    os.utime(path, ns=(time.time_ns(), st.st_mtime_ns))

@@ -10,27 +10,35 @@ tried again `DB_ATTEMPTS` times; if it still refuses, or a trajectory cannot be 
 disk), the run stops with `RunInterrupted`: what was recorded stays, the matches in flight go
 back to pending, and running the tournament again resumes it. `run(id, retry_failed=True)`
 plays a tournament's failed matches again (a bundle restored, say).
+
+`share(admit, on_end)` plays several tournaments side by side on one executor (the worker
+daemon's way): each free worker gets a batch of the owner served least recently, so users'
+tournaments take turns batch by batch, however many matches each planned (`FairShare`).
+A cancelled tournament's batches in flight are stopped within `CANCEL_CHECK_S` or so (the
+executor terminates their worker or cancels their task) and nothing of them is recorded:
+their matches stay pending in the cancelled tournament.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import logging
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterable, Sequence
 from pathlib import Path
 from typing import TypeVar
 
-from sqlalchemy import func, update
+from sqlalchemy import func, select, update
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from league import store
 from league.db import Database
 from league.executors import Executor
-from league.jobs import MatchJob
+from league.jobs import MatchJob, MatchOutcome
 from league.models import Tournament
 from league.schedule import TournamentConfig, plan_sprt_pairs
 
@@ -59,6 +67,9 @@ class Progress:
 
 
 ProgressCallback = Callable[[Progress], None]
+EndCallback = Callable[[int, "Tournament | Exception"], None]
+"""Told of each tournament a `share` stops playing: its final row, or what broke it."""
+CANCELLED_LOOK_S = 0.5  # between looks at the open tournaments' status while batches play
 
 
 class TournamentError(RuntimeError):
@@ -68,6 +79,45 @@ class TournamentError(RuntimeError):
 class RunInterrupted(RuntimeError):
     """A run that stopped because a result could not be recorded (the database refused, the
     disk is full); nothing recorded is lost and running the tournament again resumes it."""
+
+
+class FairShare:
+    """Whose batch is next: the owner (a tournament's creator) served least recently, one
+    never served first (ties: the owner of the oldest tournament); then, among that owner's
+    tournaments, the one served least recently. So owners take turns batch by batch, and a
+    user's several tournaments share that user's turn."""
+
+    def __init__(self) -> None:
+        self._turns = itertools.count()
+        self._owner_served: dict[str | None, int] = {}
+        self._served: dict[int, int] = {}
+
+    def order(self, candidates: Iterable[tuple[int, str | None]]) -> list[int]:
+        """The (tournament id, owner) candidates' ids, in the order they get a batch."""
+
+        def turn(candidate: tuple[int, str | None]) -> tuple[int, int, int]:
+            tid, owner = candidate
+            return self._owner_served.get(owner, -1), self._served.get(tid, -1), tid
+
+        return [tid for tid, _ in sorted(candidates, key=turn)]
+
+    def served(self, tournament_id: int, owner: str | None) -> None:
+        turn = next(self._turns)
+        self._owner_served[owner] = turn
+        self._served[tournament_id] = turn
+
+
+@dataclasses.dataclass(eq=False)
+class _Open:
+    """A tournament being played: what the runner knows of it between batches."""
+
+    tournament_id: int
+    config: TournamentConfig
+    owner: str | None
+    in_flight: int = 0  # batches claimed and not yet answered
+    drained: bool = False  # nothing was pending at its last claim
+    recorded: int = 0
+    started_s: float = dataclasses.field(default_factory=time.perf_counter)
 
 
 class TournamentRunner:
@@ -81,6 +131,7 @@ class TournamentRunner:
         lease_s: float = DEFAULT_LEASE_S,
         progress: ProgressCallback | None = None,
         should_stop: Callable[[], bool] | None = None,
+        fair: FairShare | None = None,
     ) -> None:
         if batch_size < 1:
             raise ValueError("batch_size must be at least 1")
@@ -93,7 +144,14 @@ class TournamentRunner:
         # asked before each claim: True stops claiming, the batches in flight still finish and
         # the tournament is left resumable (its unclaimed matches pending)
         self.should_stop = should_stop or (lambda: False)
+        self.fair = fair or FairShare()  # a daemon passes its own, kept between shares
         self.runner_id = store.new_runner_id()
+        self._play: _Play | None = None
+
+    @property
+    def open_ids(self) -> list[int]:
+        """The tournaments the current (or last) run or share was playing when it ended."""
+        return [] if self._play is None else list(self._play.open)
 
     def run(self, tournament_id: int, *, retry_failed: bool = False) -> Tournament:
         """Play the tournament to its end (or until it is cancelled); returns its final row.
@@ -104,15 +162,50 @@ class TournamentRunner:
             TournamentError: The tournament cannot be run (unknown, or a bad stored config).
             RunInterrupted: A result could not be recorded (see the module docstring).
         """
+        ended: dict[int, Tournament | Exception] = {}
         self.runner_id = store.new_runner_id()  # one per run: an ended run's claims are dead
+        self._play = play = _Play(self, admit=None, on_end=ended.__setitem__, isolate=False)
         try:
-            return self._run(tournament_id, retry_failed=retry_failed)
+            opened = self._open(tournament_id, retry_failed=retry_failed)
+            if isinstance(opened, Tournament):
+                return opened
+            play.open[tournament_id] = opened
+            play.play()
         except (OperationalError, store.RecordingError) as err:
             raise RunInterrupted(_interrupted(tournament_id, err)) from err
         finally:
             self._release_claims()
+        result = ended[tournament_id]
+        if isinstance(result, Exception):
+            raise result
+        return result
 
-    def _run(self, tournament_id: int, *, retry_failed: bool) -> Tournament:
+    def share(self, admit: Callable[[Collection[int]], Sequence[int]], on_end: EndCallback) -> int:
+        """Play tournaments side by side, sharing the executor's workers fairly between their
+        owners (`FairShare`), until none is left to play or `should_stop`; returns how many
+        were taken on.
+
+        `admit(open_ids)` is asked before each claim for the ids of tournaments to take on
+        (the daemon: the runnable ones); `on_end(id, result)` is told of each one this stops
+        playing: its final row (finished, cancelled, or still running after a stop), or the
+        exception that broke it (a `TournamentError`: it cannot be run at all). Errors that
+        concern every tournament (the database refused, a disk full: `RunInterrupted`; the
+        executor broke) are raised; `open_ids` then says which tournaments were in play.
+        """
+        self.runner_id = store.new_runner_id()
+        self._play = play = _Play(self, admit=admit, on_end=on_end, isolate=True)
+        try:
+            play.play()
+        except (OperationalError, store.RecordingError) as err:
+            ids = ", ".join(map(str, play.open)) or "?"
+            raise RunInterrupted(_interrupted(ids, err)) from err
+        finally:
+            self._release_claims()
+        return play.admitted
+
+    # --- one tournament's steps --------------------------------------------------------------
+    def _open(self, tournament_id: int, *, retry_failed: bool = False) -> _Open | Tournament:
+        """Take a tournament on: an `_Open` to play, or its row if it has ended already."""
         with self.db.session() as session:
             tournament = session.get(Tournament, tournament_id)
             if tournament is None:
@@ -145,40 +238,7 @@ class TournamentRunner:
             session.refresh(tournament)
             if tournament.status in ("finished", "cancelled"):
                 return tournament
-        self._started = time.perf_counter()
-        self._recorded = 0
-        while True:
-            self._play_pending(tournament_id)
-            if self._cancelled(tournament_id) or self.should_stop():
-                break
-            if config.format != "sprt" or not self._extend_sprt(tournament_id, config):
-                break
-        return self._finish(tournament_id, config)
-
-    # --- one round: everything pending -------------------------------------------------------
-    def _play_pending(self, tournament_id: int) -> None:
-        # closed at once on an error, so the executor stops the batches in flight
-        with contextlib.closing(self.executor.run(self._batches(tournament_id))) as results:
-            for outcomes in results:
-                for outcome in outcomes:
-                    recorded = self._retrying(
-                        store.record_outcome,
-                        self.db,
-                        outcome,
-                        runner_id=self.runner_id,
-                        data_dir=self.data_dir,
-                    )
-                    if not recorded:
-                        log.warning("match %d: claim lost, result dropped", outcome.match_id)
-                    self._recorded += int(recorded)
-                self._retrying(self._report, tournament_id)
-
-    def _batches(self, tournament_id: int) -> Iterator[list[MatchJob]]:
-        while not self._cancelled(tournament_id) and not self.should_stop():
-            jobs = self._retrying(self._claim, tournament_id)
-            if not jobs:
-                return
-            yield jobs
+            return _Open(tournament_id, config, tournament.created_by)
 
     def _claim(self, tournament_id: int) -> list[MatchJob]:
         with self.db.session() as session:
@@ -214,19 +274,26 @@ class TournamentRunner:
 
     def _cancelled(self, tournament_id: int) -> bool:
         with self.db.session() as session:
-            return session.get(Tournament, tournament_id).status == "cancelled"
+            tournament = session.get(Tournament, tournament_id)
+            return tournament is None or tournament.status == "cancelled"
 
-    def _report(self, tournament_id: int) -> None:
-        elapsed = time.perf_counter() - self._started
-        rate = self._recorded / elapsed if elapsed > 0 and self._recorded else None
+    def _report(self, run: _Open) -> None:
+        elapsed = time.perf_counter() - run.started_s
+        rate = run.recorded / elapsed if elapsed > 0 and run.recorded else None
         with self.db.session() as session:
             session.execute(
-                update(Tournament).where(Tournament.id == tournament_id).values(matches_per_s=rate)
+                update(Tournament)
+                .where(Tournament.id == run.tournament_id)
+                .values(matches_per_s=rate)
             )
-            t = session.get(Tournament, tournament_id)
-            progress = Progress(tournament_id, t.planned, t.finished, t.failed, rate)
+            t = session.get(Tournament, run.tournament_id)
+            progress = Progress(run.tournament_id, t.planned, t.finished, t.failed, rate)
         if self.progress is not None:
             self.progress(progress)
+
+    def _row(self, tournament_id: int) -> Tournament:
+        with self.db.session() as session:
+            return session.get(Tournament, tournament_id)
 
     # --- sprt --------------------------------------------------------------------------------
     def _extend_sprt(self, tournament_id: int, config: TournamentConfig) -> bool:
@@ -251,7 +318,7 @@ class TournamentRunner:
             counts = store.count_matches(session, tournament_id)
             tournament = session.get(Tournament, tournament_id)
             if tournament.status == "cancelled":
-                store.release_claims(session, self.runner_id)
+                store.release_claims(session, self.runner_id, tournament_id=tournament_id)
                 return tournament
             if counts["pending"] or counts["running"]:
                 return tournament  # another runner holds some: it finishes the tournament
@@ -273,7 +340,205 @@ class TournamentRunner:
         return tournament
 
 
-def _interrupted(tournament_id: int, err: Exception) -> str:
+class _Play:
+    """The tournaments one `run` or `share` plays, and the batch source it hands the
+    executor: each pull claims the next batch in `FairShare` order, and `cancelled(jobs)`
+    tells the executor which batches in flight to stop."""
+
+    def __init__(
+        self,
+        runner: TournamentRunner,
+        *,
+        admit: Callable[[Collection[int]], Sequence[int]] | None,
+        on_end: EndCallback,
+        isolate: bool,
+    ) -> None:
+        self.runner = runner
+        self.admit = admit
+        self.on_end = on_end
+        self.isolate = isolate  # a tournament's own error ends it alone (share), or the run
+        self.open: dict[int, _Open] = {}
+        self.admitted = 0
+        self.claims = 0
+        self.batch_of: dict[int, int] = {}  # match id in flight -> its tournament's id
+        self.cancelled_ids: set[int] = set()
+        self.looked_s = -math.inf
+
+    def play(self) -> None:
+        """Rounds of the executor (one `run` each) until nothing is left to claim."""
+        runner = self.runner
+        while True:
+            claims = self.claims
+            # closed at once on an error, so the executor stops the batches in flight
+            with contextlib.closing(runner.executor.run(self)) as results:
+                for outcomes in results:
+                    self.record(outcomes)
+            # every batch has been answered now; an sprt that planned another round after
+            # the source ran dry is still open, so another round plays it
+            idle = self.claims == claims  # an executor that took nothing: do not spin
+            for run in list(self.open.values()):
+                run.in_flight = 0
+                if runner.should_stop() or idle:
+                    self.end(run, runner._row(run.tournament_id))
+                elif run.drained:
+                    self.settle(run)
+            if not self.open:
+                return
+
+    # --- the executor's batch source ---------------------------------------------------------
+    def __iter__(self) -> _Play:
+        return self
+
+    def __next__(self) -> list[MatchJob]:
+        runner = self.runner
+        while not runner.should_stop():
+            self.take_on()
+            self.look(every_s=0.0)
+            order = runner.fair.order(
+                (run.tournament_id, run.owner)
+                for run in self.open.values()
+                if not run.drained and run.tournament_id not in self.cancelled_ids
+            )
+            if not order:
+                break
+            for tid in order:
+                run = self.open[tid]
+                jobs = runner._retrying(runner._claim, tid)
+                if jobs:
+                    runner.fair.served(tid, run.owner)
+                    self.claims += 1
+                    run.in_flight += 1
+                    self.batch_of.update((job.match_id, tid) for job in jobs)
+                    return jobs
+                run.drained = True
+                if run.in_flight == 0:
+                    self.settle(run)  # it ends, or an sprt plans more: look again
+                    break
+        playing = any(run.in_flight for run in self.open.values())
+        if self.admit is not None and playing and not runner.should_stop():
+            # nothing to claim now, but a tournament may come in while those play: the
+            # executor asks again soon instead of leaving its idle workers idle
+            return []
+        raise StopIteration
+
+    def cancelled(self, jobs: list[MatchJob]) -> bool:
+        """Whether a batch in flight belongs to a cancelled tournament; True means the
+        executor stops it now and answers nothing for it (see `Executor`)."""
+        tid = self.batch_of.get(jobs[0].match_id) if jobs else None
+        if tid is None or tid not in self.open:
+            return False
+        try:
+            self.look(every_s=CANCELLED_LOOK_S)
+        except OperationalError as err:  # looked at again at the next check
+            log.warning("cannot look for cancelled tournaments (%s)", err.orig)
+            return False
+        if tid not in self.cancelled_ids:
+            return False
+        log.info("tournament %d cancelled: its batch in flight is stopped, not recorded", tid)
+        for job in jobs:
+            self.batch_of.pop(job.match_id, None)
+        run = self.open[tid]
+        run.in_flight -= 1
+        if run.in_flight == 0:
+            self.settle(run)  # its claims released: those matches stay pending
+        return True
+
+    # --- steps -------------------------------------------------------------------------------
+    def take_on(self) -> None:
+        """Open the tournaments `admit` names (the daemon's runnable ones)."""
+        if self.admit is None:
+            return
+        try:
+            ids = [tid for tid in self.admit(set(self.open)) if tid not in self.open]
+        except Exception:  # the database unreachable, say: the next claim asks again
+            log.exception("cannot look for tournaments to run")
+            return
+        for tid in ids:
+            self.admitted += 1
+            log.info("tournament %d: running", tid)
+            try:
+                opened = self.runner._open(tid)
+            except Exception as err:
+                self.on_end(tid, err)
+                continue
+            if isinstance(opened, Tournament):
+                self.on_end(tid, opened)
+            else:
+                self.open[tid] = opened
+
+    def look(self, *, every_s: float) -> None:
+        """Read which open tournaments are cancelled, unless done within `every_s`."""
+        now = time.monotonic()
+        if now < self.looked_s + every_s or not self.open:
+            return
+        self.looked_s = now
+        with self.runner.db.session() as session:
+            live = set(
+                session.scalars(
+                    select(Tournament.id).where(
+                        Tournament.id.in_(list(self.open)), Tournament.status != "cancelled"
+                    )
+                )
+            )
+        self.cancelled_ids = set(self.open) - live
+        for tid in self.cancelled_ids & set(self.open):
+            if self.open[tid].in_flight == 0:
+                self.settle(self.open[tid])
+
+    def record(self, outcomes: list[MatchOutcome]) -> None:
+        """Record one batch's outcomes; settle its tournament once nothing of it is left."""
+        if not outcomes:
+            return
+        runner = self.runner
+        tid = self.batch_of.get(outcomes[0].match_id)
+        for outcome in outcomes:
+            self.batch_of.pop(outcome.match_id, None)
+            recorded = runner._retrying(
+                store.record_outcome,
+                runner.db,
+                outcome,
+                runner_id=runner.runner_id,
+                data_dir=runner.data_dir,
+            )
+            if not recorded:
+                log.warning("match %d: claim lost, result dropped", outcome.match_id)
+            if tid in self.open:
+                self.open[tid].recorded += int(recorded)
+        run = self.open.get(tid) if tid is not None else None
+        if run is None:
+            return
+        run.in_flight -= 1
+        runner._retrying(runner._report, run)
+        if run.in_flight == 0 and (run.drained or runner._cancelled(run.tournament_id)):
+            self.settle(run)
+
+    def settle(self, run: _Open) -> None:
+        """A tournament with nothing in flight and nothing pending (or cancelled): plan an
+        sprt's next round, or end it."""
+        runner, tid = self.runner, run.tournament_id
+        try:
+            if run.config.format == "sprt" and not runner._cancelled(tid):
+                if runner.should_stop():
+                    return self.end(run, runner._row(tid))
+                if runner._extend_sprt(tid, run.config):
+                    run.drained = False
+                    return None
+            return self.end(run, runner._finish(tid, run.config))
+        except (OperationalError, store.RecordingError):
+            raise  # every tournament's problem: the run stops
+        except Exception as err:
+            if not self.isolate:
+                raise
+            log.exception("tournament %d broke off", tid)
+            return self.end(run, err)
+
+    def end(self, run: _Open, result: Tournament | Exception) -> None:
+        del self.open[run.tournament_id]
+        self.cancelled_ids.discard(run.tournament_id)
+        self.on_end(run.tournament_id, result)
+
+
+def _interrupted(tournament_id: int | str, err: Exception) -> str:
     if isinstance(err, OperationalError):
         cause = f"the database refused a write after {DB_ATTEMPTS} tries ({err.orig})"
     else:

@@ -174,13 +174,13 @@ def runner_ended(runner_id: str) -> None:
     _ENDED_RUNNERS.add(runner_id)
 
 
-def release_claims(session: Session, runner_id: str) -> int:
-    """Put the matches `runner_id` still claims back to pending; returns how many."""
-    done = session.execute(
-        update(Match)
-        .where(Match.claimed_by == runner_id, Match.status == "running")
-        .values(status="pending", claimed_by=None, claimed_at=None)
-    )
+def release_claims(session: Session, runner_id: str, *, tournament_id: int | None = None) -> int:
+    """Put the matches `runner_id` still claims (of one tournament, if given: a runner may
+    play several side by side) back to pending; returns how many."""
+    query = update(Match).where(Match.claimed_by == runner_id, Match.status == "running")
+    if tournament_id is not None:
+        query = query.where(Match.tournament_id == tournament_id)
+    done = session.execute(query.values(status="pending", claimed_by=None, claimed_at=None))
     return done.rowcount
 
 

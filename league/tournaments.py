@@ -5,7 +5,8 @@ tournaments, in one place, so both take the same path and the same checks.
   its planned matches;
 - `run(db, id, ...)` plays its pending matches on an executor (the worker daemon does the
   same for every stored tournament);
-- `cancel(db, id, user=...)` stops one (the runner looks before every claim);
+- `cancel(db, id, user=...)` stops one (the runner stops its batches in flight within
+  seconds, their matches not recorded);
 - `progress_of(tournament)` is its progress and ETA, read from the stored counters.
 
 Each refuses what a person can fix with a `LeagueError` subclass whose message says how; the
@@ -18,6 +19,8 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
+
+from sqlalchemy.orm import Session
 
 from league.db import Database
 from league.models import Tournament, User, utcnow
@@ -114,10 +117,13 @@ def schedule(
     name: str | None = None,
     created_by: str | None = None,
     max_matches: int | None = None,
+    quota: Callable[[Session, TournamentConfig], None] | None = None,
     **settings: Any,
 ) -> Scheduled:
     """Store a pending tournament of the agents `refs` name with the `TournamentConfig`
-    settings given; `max_matches` caps how many it may plan.
+    settings given; `max_matches` caps how many it may plan, and `quota` (a user's quotas:
+    `league.quotas.schedule_check`) is asked before anything is stored: it refuses by
+    raising a `LeagueError`.
 
     With `allow_paths` (the command line) a reference may also be a shipped bundle's folder
     or a bundle path, registered on first use; without it (a web request), only ids, names
@@ -137,6 +143,8 @@ def schedule(
             total = config.planned_total()
             if max_matches is not None and total > max_matches:
                 raise TooManyMatches(total, max_matches)
+            if quota is not None:
+                quota(session, config)
             tournament = create_tournament(session, config, name=name, created_by=created_by)
         except (ScheduleError, ValueError) as err:
             raise InvalidRequest(str(err)) from None
@@ -178,7 +186,8 @@ def run(
 def cancel(db: Database, tournament_id: int, *, user: User | None) -> str:
     """Cancel a pending or running tournament; returns its new status. `user` None is the
     operator at the command line, who may cancel any; a user, their own (an admin: any).
-    Matches already played stay recorded; a runner stops at its next batch."""
+    Matches already played stay recorded; a runner stops the tournament's batches in flight
+    within seconds (nothing of them is recorded) and claims no more."""
     with db.session() as session:
         tournament = session.get(Tournament, tournament_id)
         if tournament is None:

@@ -8,7 +8,9 @@ JSON or HTML 500 that names no internals (the tests and schemathesis check none 
 
 from __future__ import annotations
 
+import contextlib
 import logging
+from collections.abc import AsyncIterator
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -16,24 +18,45 @@ from fastapi.responses import JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.formparsers import MultiPartParser
+from starlette.routing import Match, Mount
 
+from league.settings import get_settings
 from web.deps import AppState
+from web.middleware import (
+    UPLOAD_OVERHEAD_BYTES,
+    BodyLimit,
+    HeadAsGet,
+    SecurityHeaders,
+    content_security_policy,
+    set_security_headers,
+    viewer_origin,
+)
 from web.services import ServiceError
 
 log = logging.getLogger("vsss.web")
 
 API_PREFIX = "/api"
-UPLOAD_PATHS = ("/api/agents", "/agents/upload")
-UPLOAD_OVERHEAD_BYTES = 64 * 1024  # multipart boundaries, headers and the token field
+DOCS_PATHS = ("/docs", "/redoc")  # Swagger UI and ReDoc
+PROBED_METHODS = ("GET", "POST", "PUT", "PATCH", "DELETE")
 
 
 def _allowed_methods(request: Request) -> list[str]:
-    """Every method some route serves at the request's path."""
+    """Every method some route serves at the request's path, HEAD wherever GET is (the
+    HeadAsGet middleware answers it). Each method is asked of the router's own matching
+    (FastAPI nests included routers, so a flat walk of the routes sees none of theirs); a
+    mount matches any method, and ours serve static files: GET only."""
     methods: set[str] = set()
-    for route in request.app.router.routes:
-        regex, route_methods = getattr(route, "path_regex", None), getattr(route, "methods", None)
-        if regex is not None and route_methods and regex.match(request.url.path):
-            methods |= set(route_methods)
+    # inside a mount the scope's root_path is the mount's; match from the app's root
+    root = request.scope.get("app_root_path", request.scope.get("root_path", ""))
+    for method in PROBED_METHODS:
+        scope = {**request.scope, "method": method, "root_path": root}
+        for route in request.app.router.routes:
+            match, _ = route.matches(scope)
+            if match is Match.FULL:
+                methods.add("GET" if isinstance(route, Mount) else method)
+    if "GET" in methods:
+        methods.add("HEAD")
     return sorted(methods)
 
 
@@ -58,6 +81,22 @@ def _validation_message(err: RequestValidationError) -> str:
     return "; ".join(parts) or "the request is not valid"
 
 
+# an upload file older than this at start-up is no running upload's (several server processes
+# may share the data directory, and another one may be writing its file now)
+ORPHANED_UPLOAD_AGE_S = 300.0
+
+
+@contextlib.asynccontextmanager
+async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
+    """At start-up, remove the upload files a killed server left in the bundle directory."""
+    from web.services import remove_orphaned_uploads
+
+    removed = remove_orphaned_uploads(get_settings(), older_than_s=ORPHANED_UPLOAD_AGE_S)
+    if removed:
+        log.warning("removed %d upload file(s) an interrupted upload left behind", removed)
+    yield
+
+
 def create_app(*, viewer_url: str | None = None) -> FastAPI:
     """The whole service. `viewer_url` is the Rerun web viewer the match pages embed."""
     from web.routes import agents, league, pages, replays, tournaments
@@ -68,9 +107,13 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
         title="vsss-league",
         summary="Tournaments and ratings for IEEE VSSS 3v3 reinforcement-learning teams.",
         version="0.1.0",
+        docs_url=DOCS_PATHS[0],
+        redoc_url=DOCS_PATHS[1],
+        lifespan=_lifespan,
     )
     # all of this app's process state: the database, caches, the viewer (web.deps reads it)
     app.state.web = AppState(viewer_url=viewer_url)
+    no_script_policy = content_security_policy(frame_origin=viewer_origin(viewer_url))
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, err: ServiceError) -> Response:
@@ -85,22 +128,6 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
             response.headers["Allow"] = ", ".join(_allowed_methods(request))
         return response
 
-    @app.middleware("http")
-    async def _refuse_oversized_uploads(request: Request, call_next):
-        # FastAPI parses a multipart body (to disk) before any dependency runs, the token
-        # check included: refuse a body that announces itself too large before reading it
-        if request.method == "POST" and request.url.path in UPLOAD_PATHS:
-            from league.settings import get_settings
-
-            limit = get_settings().max_upload_bytes + UPLOAD_OVERHEAD_BYTES
-            length = request.headers.get("content-length", "")
-            if length.isdigit() and int(length) > limit:
-                return error_response(
-                    request, 413, f"the upload is {int(length):,} bytes, over the limit of "
-                    f"{get_settings().max_upload_bytes:,}"
-                )  # fmt: skip
-        return await call_next(request)
-
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, err: RequestValidationError) -> Response:
         errors = [{k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in err.errors()]
@@ -113,7 +140,10 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, err: Exception) -> Response:
         log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return error_response(request, 500, "internal error: the server logged the details")
+        response = error_response(request, 500, "internal error: the server logged the details")
+        # Starlette answers this outside every middleware, SecurityHeaders included
+        set_security_headers(response.headers, policy=no_script_policy)
+        return response
 
     app.include_router(agents.router)
     app.include_router(tournaments.router)
@@ -121,4 +151,19 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     app.include_router(replays.router)
     app.include_router(pages.router)
     app.mount("/static", StaticFiles(packages=[("web", "static")]), name="static")
+
+    # the last added runs first: HeadAsGet, SecurityHeaders, BodyLimit, then the routes. The
+    # body limit sees the bytes as they stream in, before FastAPI parses a form or a dependency
+    # checks a token
+    app.add_middleware(BodyLimit, error=error_response)
+    # (FastAPIOffline serves the docs pages itself: app.docs_url and app.redoc_url are None)
+    script_pages = [*DOCS_PATHS, app.swagger_ui_oauth2_redirect_url]
+    app.add_middleware(SecurityHeaders, viewer_url=viewer_url, script_pages=script_pages)
+    app.add_middleware(HeadAsGet)
+    # Starlette spools an uploaded file over 1 MB to the system's temporary directory, outside
+    # the data directory, before the token is checked. BodyLimit caps an upload's whole body
+    # at this size, so keep every upload in memory up to it: no file is ever written, none is
+    # left behind. (A class attribute: the one knob Starlette gives; the largest app wins.)
+    spool = get_settings().max_upload_bytes + UPLOAD_OVERHEAD_BYTES
+    MultiPartParser.spool_max_size = max(MultiPartParser.spool_max_size, spool)
     return app

@@ -67,25 +67,40 @@ def _styled(chart: Callable[..., str]) -> Callable[..., str]:
 class SvgCache:
     """Drawn charts (or whole pages) by a key that fixes their data (a league version, a
     finished match): drawing costs 0.1-0.3 s of matplotlib per chart, a page view after the
-    first none. Thread-safe (pages render in a thread pool); the oldest entries go first."""
+    first none. Thread-safe (pages render in a thread pool); the least recently used entries
+    go first. Concurrent first requests for one key build it once: the others wait for it."""
 
     def __init__(self, size: int = 256) -> None:
         self.size = size
         self._items: collections.OrderedDict[Hashable, Any] = collections.OrderedDict()
         self._lock = threading.Lock()
+        self._building: dict[Hashable, threading.Lock] = {}  # key -> held while it is built
 
     def get(self, key: Hashable, build: Callable[[], Any] | None = None) -> Any:
         """The value kept under `key`; if there is none, `build()` is kept and returned (or
-        None, without `build`)."""
-        with self._lock:
-            if key in self._items:
-                self._items.move_to_end(key)
-                return self._items[key]
-        if build is None:
-            return None
-        value = build()  # outside the lock: two first views may both draw, and that is fine
-        self.put(key, value)
-        return value
+        None, without `build`). While one thread builds a key, others asking for it wait."""
+        while True:
+            with self._lock:
+                if key in self._items:
+                    self._items.move_to_end(key)
+                    return self._items[key]
+                if build is None:
+                    return None
+                busy = self._building.get(key)
+                if busy is None:
+                    busy = self._building[key] = threading.Lock()
+                    busy.acquire()
+                    break
+            with busy:  # someone else is building it: wait, then look again
+                pass
+        try:
+            value = build()
+            self.put(key, value)
+            return value
+        finally:
+            with self._lock:
+                del self._building[key]
+            busy.release()
 
     def put(self, key: Hashable, value: Any) -> None:
         with self._lock:

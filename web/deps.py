@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session
 
 from league.db import Database, open_database
 from league.models import User
+from league.replays import ReplayCache
 from league.settings import Settings, get_settings
 from league.users import authenticate
 from web.charts import SvgCache
@@ -33,11 +34,16 @@ from web.views import BoardCache
 @dataclasses.dataclass
 class Caches:
     """What one app keeps between requests: leaderboards by league version, drawn charts,
-    and whole pages whose content their key fixes (a recorded match; a board's version)."""
+    whole pages whose content their key fixes (a recorded match, an agent's version), the
+    leaderboard pages apart (a walk over every match page cannot evict them), head-to-head
+    results by league version, and the replay files' build locks and leases."""
 
     boards: BoardCache = dataclasses.field(default_factory=BoardCache)
     charts: SvgCache = dataclasses.field(default_factory=SvgCache)
     pages: SvgCache = dataclasses.field(default_factory=lambda: SvgCache(size=512))
+    board_pages: SvgCache = dataclasses.field(default_factory=lambda: SvgCache(size=128))
+    h2h: SvgCache = dataclasses.field(default_factory=lambda: SvgCache(size=64))
+    replays: ReplayCache = dataclasses.field(default_factory=ReplayCache)
 
 
 @dataclasses.dataclass

@@ -57,12 +57,10 @@ def sort_leaderboard(
     """The rows sorted by `sort` (`order` asc or desc), and the headers' links.
 
     An unknown column is ignored (Elo, best first); an unknown order takes the column's
-    natural one. Missing values sort last either way; ties keep the Elo order.
+    natural one (`normalise_sort`). Missing values sort last either way; ties keep the Elo
+    order.
     """
-    if sort not in SORT_KEYS:
-        sort, order = "elo", "desc"
-    if order not in ("asc", "desc"):
-        order = _natural_order(sort)
+    sort, order = normalise_sort(sort, order)
 
     def key(row: dict[str, Any]) -> Any:
         value = row.get(sort)
@@ -84,6 +82,15 @@ def sort_leaderboard(
             }
         )
     return {"rows": ordered, "headers": headers, "sort": sort, "order": order}
+
+
+def normalise_sort(sort: str | None, order: str | None) -> tuple[str, str]:
+    """(column, "asc" | "desc") as the leaderboard will sort: an unknown column is Elo, best
+    first; an unknown order the column's natural one. Only these pairs can key a cached
+    page, whatever a query string says."""
+    if sort not in SORT_KEYS:
+        return "elo", "desc"
+    return sort, order if order in ("asc", "desc") else _natural_order(sort)
 
 
 def _natural_order(column: str) -> str:

@@ -45,11 +45,13 @@ class ErrorPublic(BaseModel):
 _ERRORS = {
     400: "the request is empty or malformed",
     401: "no API token, or one that is unknown or revoked",
-    403: "the record belongs to someone else",
+    403: "the record or the name belongs to someone else, or is reserved",
     404: "no record with that id",
     409: "the request conflicts with the record's state",
-    413: "the upload is over the size limit",
+    413: "the request body is over the size limit",
     422: "a parameter or the body is not valid; `detail` says which and why",
+    429: "a quota of yours is used up for now; `detail` says which",
+    503: "the service is busy (every validation slot taken): try again shortly",
 }
 
 
@@ -92,6 +94,32 @@ class AgentDeleted(BaseModel):
     status: Literal["deleted", "retired"] = Field(
         description="retired (kept, barred from new tournaments) when results refer to it"
     )
+
+
+# an agent name in a path: the manifest's pattern (league.registration.AGENT_NAME)
+AgentNamePath = Annotated[str, Path(max_length=64, pattern=r"^[a-z0-9][a-z0-9._-]{0,63}$")]
+
+
+class AgentNameTransfer(BaseModel):
+    """Who an agent name goes to: a user's name, or None for the league's operator."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    to: str | None = Field(
+        max_length=64,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$",  # league.users.USER_NAME
+        description="a user's name; None: the operator",
+    )
+
+
+class AgentNamePublic(BaseModel):
+    """An agent name and who may upload agents under it (None: the league's operator, who
+    registers from the command line; admins act for the operator)."""
+
+    name: str
+    owner: str | None
+    builtin: bool = Field(description="a built-in team's name: no bundle may take it")
+    transferred_at: str | None = Field(description="ISO 8601")
 
 
 # --- tournaments ------------------------------------------------------------------------------

@@ -41,6 +41,7 @@ from league.models import (
     TournamentEntry,
 )
 from league.queries import games_frame
+from web.charts import SvgCache
 from web.services import ServiceError, progress
 
 MAX_PAGE = 1_000_000
@@ -130,6 +131,40 @@ def get_agent(session: Session, agent_id: int) -> dict[str, Any]:
         .where(Match.status == "finished", _involves(agent_id))
     )
     return agent_view(agent) | {"matches": int(played or 0)}
+
+
+def agent_version(session: Session, agent_id: int) -> tuple | None:
+    """A value that changes whenever the agent's page would: its row (retired, owner) and
+    each status's count, id sum and last id over its matches (statuses only move on, so a
+    match that starts, ends or is released changes one of them). None: no such agent."""
+    agent = session.get(Agent, agent_id)
+    if agent is None:
+        return None
+    rows = session.execute(
+        select(Match.status, func.count(Match.id), func.sum(Match.id), func.max(Match.id))
+        .where(_involves(agent_id))
+        .group_by(Match.status)
+        .order_by(Match.status)
+    ).all()
+    row = (agent.name, agent.version, agent.owner, agent.owner_id, iso(agent.retired_at))
+    return row, tuple(tuple(r) for r in rows)
+
+
+def agent_trend(session: Session, agent_id: int, *, last: int) -> dict[str, list]:
+    """The agent's goals for and against and possession in its `last` finished matches, in
+    the order played (by match id): the agent page's KPI chart."""
+    rows = session.execute(
+        select(TeamKpi.goals, TeamKpi.goals_against, TeamKpi.possession)
+        .join(Match, Match.id == TeamKpi.match_id)
+        .where(TeamKpi.agent_id == agent_id, Match.status == "finished")
+        .order_by(Match.id.desc(), TeamKpi.side.desc())
+        .limit(last)
+    ).all()[::-1]
+    return {
+        "goals": [int(r.goals) for r in rows],
+        "goals_against": [int(r.goals_against) for r in rows],
+        "possession": [float(r.possession) for r in rows],
+    }
 
 
 def variation_label(arena: dict[str, Any]) -> str:
@@ -252,6 +287,8 @@ def leaderboard_snapshot(
     the current one unless another thread is recomputing it right now (then the previous
     board, at most one recompute behind)."""
     current = board_version(session, tournament_id)
+    if not current[0]:  # nothing recorded (or no such tournament): no entry to evict others
+        return current, []
     board = boards.board(session, tournament_id)
     if board.version == current:
         return board.version, board.rows
@@ -277,9 +314,37 @@ def leaderboard_rows(
     Over every finished match, or one tournament's; a tournament with no finished match yet
     (or one that does not exist) has an empty board. See `leaderboard_snapshot`.
     """
-    _, rows = leaderboard_snapshot(session, boards, tournament_id=tournament_id)
+    return versioned_leaderboard(session, boards, tournament_id=tournament_id)[1]
+
+
+def versioned_leaderboard(
+    session: Session, boards: BoardCache, *, tournament_id: int | None = None
+) -> tuple[tuple, list[dict[str, Any]]]:
+    """(version, rows): `leaderboard_rows` and the `board_version` those rows are at (a
+    page cached under that version holds exactly that board)."""
+    version, rows = leaderboard_snapshot(session, boards, tournament_id=tournament_id)
     ids = {a.label: a.id for a in session.scalars(select(Agent))}
-    return [{"agent_id": ids.get(r["agent"])} | dict(r) for r in rows]
+    return version, [{"agent_id": ids.get(r["agent"])} | dict(r) for r in rows]
+
+
+def database_key(session: Session) -> tuple[str, int]:
+    """Which league a cached value belongs to (one process may serve several, as tests do)."""
+    bind = session.get_bind()
+    return (str(bind.url), id(bind))
+
+
+def cached_head_to_head(
+    session: Session, cache: SvgCache, tournament_id: int | None = None
+) -> dict[str, Any]:
+    """`head_to_head_view`, kept in `cache` by league (or tournament) `board_version`: a new
+    result computes it again, other views are a lookup. An empty result (no finished match,
+    an unknown tournament) costs one query and is not kept, so made-up tournament ids take
+    no room from real ones. The dict is shared: callers must not change it."""
+    version = board_version(session, tournament_id)
+    if not version[0]:
+        return head_to_head_view(session, tournament_id)
+    key = ("head-to-head", database_key(session), tournament_id, version)
+    return cache.get(key, lambda: head_to_head_view(session, tournament_id))
 
 
 def head_to_head_view(session: Session, tournament_id: int | None = None) -> dict[str, Any]:

@@ -26,9 +26,9 @@ import numpy as np
 from agents.base import Team
 from agents.export import build_manifest, check_out_dir, write_bundle
 from agents.kind_registry import register_kind
-from agents.kinds import bundle_file, check_hidden, checked_architecture
+from agents.kinds import bundle_file, check_hidden, checked_architecture, checked_tensors
 from agents.manifest import Manifest, ManifestError, WeightsError
-from agents.nets import load_tensors, mlp_tensor_shapes
+from agents.nets import mlp_tensor_shapes
 from agents.phrl.coach import COND_DIM
 from agents.phrl.predict import predictor_shapes
 from agents.phrl.team import COACHES, PhrlTeam
@@ -72,7 +72,7 @@ def load_team(manifest: Manifest, files: Mapping[str, bytes]) -> PhrlTeam:
     for k in range(N_ROBOTS):
         expected |= mlp_tensor_shapes(hidden, f"robot{k}.", in_size=OBS_SIZE + COND_DIM)
     data = bundle_file(files, name, error=WeightsError, what="controller")
-    arrays = load_tensors(data, name, expected)
+    arrays = checked_tensors(data, name, expected)
     layers = []
     for i in range(len(hidden) + 1):
         w = np.stack([arrays[f"robot{k}.layers.{i}.weight"].T for k in range(N_ROBOTS)])
@@ -82,7 +82,7 @@ def load_team(manifest: Manifest, files: Mapping[str, bytes]) -> PhrlTeam:
     if coach != "rn":
         pname = arch.get("predictor", PREDICTOR)
         data = bundle_file(files, pname, error=WeightsError, what=f"{coach} predictor")
-        state = load_tensors(data, pname, predictor_shapes(coach))
+        state = checked_tensors(data, pname, predictor_shapes(coach))
     return PhrlTeam(
         manifest.name,
         layers,

@@ -16,13 +16,16 @@ from __future__ import annotations
 from typing import Any
 
 from league.executors.common import (
+    CANCEL_CHECK_S,
     DEFAULT_WORK,
     STALLED_EXIT_CODE,
+    CancelCheck,
     ClosingMixin,
     Executor,
     TimeLimit,
     WorkFunction,
     batch_time_limit,
+    cancel_check,
     describe_error,
     fail_batch,
     load_work,
@@ -32,14 +35,17 @@ from league.executors.common import (
 from league.executors.local import LocalExecutor
 
 __all__ = [
+    "CANCEL_CHECK_S",
     "DEFAULT_WORK",
     "STALLED_EXIT_CODE",
+    "CancelCheck",
     "ClosingMixin",
     "Executor",
     "LocalExecutor",
     "TimeLimit",
     "WorkFunction",
     "batch_time_limit",
+    "cancel_check",
     "describe_error",
     "fail_batch",
     "load_work",

@@ -29,6 +29,12 @@ TimeLimit = Callable[[list[MatchJob]], float]
 STALLED_EXIT_CODE = 70
 """The exit code of a worker whose watchdog ended it: its batch stopped making progress."""
 
+CancelCheck = Callable[[list[MatchJob]], bool]
+"""A batch source's `cancelled(jobs)`: whether a batch in flight is to be stopped now."""
+
+CANCEL_CHECK_S = 1.0
+"""How often an executor asks its source's `cancelled` about the batches in flight."""
+
 _BASE_LIMIT_S = 60.0  # start-up, team loading and the match bookkeeping, on top of thinking
 _MESSAGE_CHARS = 300  # an error kept whole in a match row, yet not a whole traceback
 
@@ -40,6 +46,13 @@ class Executor(Protocol):
     look at the database between pulls) and yields each batch's outcomes, in job order, when
     it completes. A batch that cannot be played comes back as failed outcomes with the
     reason, never as an exception. `workers` is how many batches are in flight at most.
+
+    A source may also have a `cancelled(jobs)` method (see `cancel_check`): an executor asks
+    it about each batch in flight every `CANCEL_CHECK_S` seconds, and stops a batch it says
+    True of (its worker terminated, its task cancelled); nothing of that batch comes back.
+    Such a source may also give an empty batch, for "nothing to play now": the executor asks
+    it again within `CANCEL_CHECK_S` (only while it has batches in flight: with none, the
+    source must end instead).
     """
 
     workers: int
@@ -65,6 +78,13 @@ class ClosingMixin:
 
     def __exit__(self, *exc_info: object) -> None:
         self.close()
+
+
+def cancel_check(batches: Iterable[list[MatchJob]]) -> CancelCheck | None:
+    """The `cancelled(jobs)` method of a batch source, or None for a source without one (a
+    plain iterator: its batches always run to their end)."""
+    check = getattr(batches, "cancelled", None)
+    return check if callable(check) else None
 
 
 def batch_time_limit(jobs: list[MatchJob]) -> float:

@@ -21,11 +21,14 @@ from multiprocessing.process import BaseProcess
 from typing import Any
 
 from league.executors.common import (
+    CANCEL_CHECK_S,
     DEFAULT_WORK,
     STALLED_EXIT_CODE,
+    CancelCheck,
     ClosingMixin,
     TimeLimit,
     batch_time_limit,
+    cancel_check,
     describe_error,
     fail_batch,
     load_work,
@@ -58,6 +61,12 @@ def _worker_main(conn: Connection, work_path: str) -> None:
     """A worker process: import the work function once, then play batches until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the coordinator's to handle
     try:
+        # capped before any team is imported or built: a model allocating past the limit
+        # fails its match (the allocation raises), the worker and the machine go on
+        from agents.sandbox import limit_address_space
+        from league.settings import get_settings
+
+        limit_address_space(get_settings().worker_memory_mib)
         work = load_work(work_path)
     except Exception as exc:
         conn.send(("broken", f"cannot load work function {work_path!r}: {describe_error(exc)}"))
@@ -136,7 +145,9 @@ class LocalExecutor(ClosingMixin):
     seconds, default `batch_time_limit`) has its worker terminated; a worker that dies is
     replaced; either way the batch's jobs come back failed, with the reason. Workers start on
     the first `run`; a worker that cannot import the work function, or dies before it is
-    ready, makes `run` raise RuntimeError, since every batch would fail the same way.
+    ready, makes `run` raise RuntimeError, since every batch would fail the same way. A batch
+    the source's `cancelled(jobs)` says True of has its worker terminated (and replaced) at
+    once, and nothing of it comes back.
     """
 
     def __init__(
@@ -163,6 +174,8 @@ class LocalExecutor(ClosingMixin):
         self._context = multiprocessing.get_context(start_method)
         self._pool: list[_Worker] = []
         self._running = False
+        self._cancelled: CancelCheck | None = None
+        self._checked_s = 0.0  # when the batches in flight were last looked at for a cancel
 
     @property
     def pids(self) -> list[int]:
@@ -179,6 +192,7 @@ class LocalExecutor(ClosingMixin):
             raise RuntimeError("this executor is already running")
         self._running = True
         finished = False
+        self._cancelled, self._checked_s = cancel_check(batches), time.monotonic()
         source = iter(batches)
         try:
             self._pool += [self._start() for _ in range(self.workers - len(self._pool))]
@@ -230,6 +244,8 @@ class LocalExecutor(ClosingMixin):
                 jobs = list(next(source))
             except StopIteration:
                 return True
+            if not jobs:  # nothing to play now: the source is asked again at the next wake-up
+                return False
             worker.jobs, worker.since_s = jobs, time.monotonic()
             worker.limit_s = self._time_limit(jobs)
             with contextlib.suppress(OSError):  # a dead worker is noticed by _collect
@@ -242,6 +258,8 @@ class LocalExecutor(ClosingMixin):
         if not active:
             raise RuntimeError("the executor was closed while running")
         timeout = min(w.since_s + w.limit_s for w in active) - time.monotonic()
+        if self._cancelled is not None:  # wake up to look for cancelled batches
+            timeout = min(timeout, self._checked_s + CANCEL_CHECK_S - time.monotonic())
         handles = [h for w in active for h in (w.conn, w.process.sentinel)]
         ready = set(wait(handles, max(0.0, timeout)))
         finished = []
@@ -254,7 +272,20 @@ class LocalExecutor(ClosingMixin):
                 continue
             if outcomes is not None:
                 finished.append(outcomes)
+        self._stop_cancelled()
         return finished
+
+    def _stop_cancelled(self) -> None:
+        """Terminate (and replace) the workers whose batch the source says is cancelled."""
+        now = time.monotonic()
+        if self._cancelled is None or now < self._checked_s + CANCEL_CHECK_S:
+            return
+        self._checked_s = now
+        for worker in list(self._pool):
+            if worker.jobs is not None and self._cancelled(worker.jobs):
+                log.info("batch of %d matches cancelled: its worker process is terminated",
+                         len(worker.jobs))  # fmt: skip
+                self._replace(worker)
 
     def _receive(self, worker: _Worker) -> list[MatchOutcome] | None:
         # read before looking at the exit: a reply sent just before dying still counts

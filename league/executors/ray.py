@@ -22,10 +22,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from league.executors.common import (  # the pool's rules too: one definition of each
+    CANCEL_CHECK_S,
     DEFAULT_WORK,
+    CancelCheck,
     ClosingMixin,
     TimeLimit,
     batch_time_limit,
+    cancel_check,
     describe_error,
     fail_batch,
     load_work,
@@ -80,7 +83,8 @@ class RayExecutor(ClosingMixin):
     cluster CPUs) seconds after submission (default limit `batch_time_limit`), the factor
     allowing for the wait behind other tasks; the clock stands still while the cluster has no
     CPU and starts again when it loses some (see the module docstring). Outcomes come back to
-    this process.
+    this process. A batch the source's `cancelled(jobs)` says True of is cancelled at once
+    (`ray.cancel`, force: its worker process ends), and nothing of it comes back.
     """
 
     def __init__(
@@ -128,6 +132,8 @@ class RayExecutor(ClosingMixin):
 
         A run abandoned early cancels the tasks still in flight.
         """
+        cancelled = cancel_check(batches)
+        checked_s = time.monotonic()
         source = iter(batches)
         pending: dict[Any, _Submitted] = {}
         exhausted = False
@@ -139,6 +145,8 @@ class RayExecutor(ClosingMixin):
                     except StopIteration:
                         exhausted = True
                         break
+                    if not jobs:  # nothing to play now: asked again at the next wake-up
+                        break
                     limit_s = self._queue_factor * self._time_limit(jobs)
                     ref = self._task.remote(self._work, jobs)
                     pending[ref] = _Submitted(jobs, time.monotonic(), limit_s)
@@ -147,11 +155,16 @@ class RayExecutor(ClosingMixin):
                 self._adjust_clocks(pending)
                 earliest = min(s.since_s + s.limit_s for s in pending.values())
                 timeout = min(max(0.0, earliest - time.monotonic()), _CHECK_S)
+                if cancelled is not None:
+                    timeout = min(timeout, max(0.0, checked_s + CANCEL_CHECK_S - time.monotonic()))
                 ready, _ = self._ray.wait(list(pending), num_returns=1, timeout=timeout)
                 if ready:
                     yield self._result(ready[0], pending.pop(ready[0]))
                 else:
                     yield from self._expire(pending)
+                if cancelled is not None and time.monotonic() >= checked_s + CANCEL_CHECK_S:
+                    checked_s = time.monotonic()
+                    self._cancel(pending, cancelled)
         finally:
             for ref in pending:
                 with contextlib.suppress(Exception):
@@ -163,6 +176,15 @@ class RayExecutor(ClosingMixin):
         if self._owns_connection and self._ray.is_initialized():
             self._ray.shutdown()
         self._owns_connection = False
+
+    def _cancel(self, pending: dict[Any, _Submitted], cancelled: CancelCheck) -> None:
+        """Cancel the tasks whose batch the source says is cancelled; they answer nothing."""
+        for ref, submitted in list(pending.items()):
+            if cancelled(submitted.jobs):
+                del pending[ref]
+                with contextlib.suppress(Exception):
+                    self._ray.cancel(ref, force=True)
+                log.info("batch of %d matches cancelled: its Ray task too", len(submitted.jobs))
 
     def _adjust_clocks(self, pending: dict[Any, _Submitted]) -> None:
         """Stop the batches' clocks while the cluster has no CPU; restart them when it has

@@ -12,11 +12,13 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
+from hostile_models import loop_model
 from onnx import TensorProto, helper
 from safetensors.numpy import save
 
 from agents.bundle import load_bundle
-from agents.manifest import ArchiveError, ManifestError, OnnxModelError, WeightsError
+from agents.kinds import ScriptedHandler
+from agents.manifest import ArchiveError, Manifest, ManifestError, OnnxModelError, WeightsError
 from agents.nets import mlp_tensor_shapes
 
 MLP_TOML = (
@@ -24,6 +26,10 @@ MLP_TOML = (
     b"[architecture]\nhidden = [8]\n"
 )
 ONNX_TOML = MLP_TOML.replace(b'"mlp"', b'"onnx"').replace(b"hidden = [8]\n", b"")
+SCRIPTED_TOML = (
+    b'name = "hostile"\nversion = "1.0.0"\nauthor = "tests"\nkind = "scripted"\n'
+    b'[architecture]\nteam = "scripted"\n'
+)
 
 
 def mlp_weights(**changes: np.ndarray | None) -> bytes:
@@ -126,6 +132,27 @@ CORPUS: dict[str, tuple[dict[str, bytes], type[Exception], str]] = {
         "path traversal",
     ),
     "absolute path": ({"agent.toml": MLP_TOML, "/etc/passwd": b"x"}, ArchiveError, "absolute path"),
+    # crafted to break a parser (each was a RecursionError or an OverflowError)
+    "deeply nested TOML": (
+        {"agent.toml": MLP_TOML + b"[training]\nx = " + b"[" * 2000 + b"]" * 2000},
+        ManifestError,
+        "too deeply",
+    ),
+    "a 400-digit scripted parameter": (
+        {"agent.toml": SCRIPTED_TOML + b"[architecture.params]\nswitch_margin_m = " + b"9" * 400},
+        ManifestError,
+        "400-digit integer",
+    ),
+    "a bidi override in the author": (
+        {"agent.toml": MLP_TOML.replace(b'"tests"', b'"tests\\u202e"')},
+        ManifestError,
+        "U+202E",
+    ),
+    "onnx with a Loop of 2^62 iterations": (
+        {"agent.toml": ONNX_TOML, "policy.onnx": loop_model()},
+        OnnxModelError,
+        "Loop node is control flow",
+    ),
 }
 
 
@@ -176,3 +203,29 @@ def test_the_valid_versions_of_the_corpus_load(tmp_path: Path) -> None:
         path.write_bytes(zip_of({"agent.toml": toml, name: data}))
         assert load_bundle(path).manifest.name == "hostile"
     assert onnx.load_model_from_string(onnx_policy()).graph.input[0].name == "obs"
+
+
+def test_a_deeply_nested_safetensors_header_is_a_weights_error(tmp_path: Path) -> None:
+    header = b"[" * 400_000 + b"]" * 400_000  # within the 1 MiB header limit
+    weights = len(header).to_bytes(8, "little") + header
+    (tmp_path / "dir").mkdir()
+    (tmp_path / "dir" / "agent.toml").write_bytes(MLP_TOML)
+    (tmp_path / "dir" / "actor.safetensors").write_bytes(weights)
+    stored = tmp_path / "stored.zip"  # not deflated, so the compression-ratio cap lets it by
+    with zipfile.ZipFile(stored, "w", zipfile.ZIP_STORED) as zf:
+        zf.writestr("agent.toml", MLP_TOML)
+        zf.writestr("actor.safetensors", weights)
+    for path in (tmp_path / "dir", stored):
+        with pytest.raises(WeightsError, match="JSON header nests too deeply"):
+            load_bundle(path)
+
+
+def test_the_scripted_handler_refuses_a_parameter_that_overflows() -> None:
+    # past the manifest's own checks (a Manifest built in code): float(10**400) overflows
+    manifest = Manifest.model_construct(
+        name="hostile", version="1", author="t", description="", kind="scripted",
+        obs_spec="vsss_3v3_v0", training={},
+        architecture={"team": "scripted", "params": {"switch_margin_m": 10**400}},
+    )  # fmt: skip
+    with pytest.raises(ManifestError, match="OverflowError"):
+        ScriptedHandler().check(manifest, {})

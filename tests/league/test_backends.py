@@ -62,7 +62,8 @@ def test_the_largest_seed_and_json_records_round_trip(db):
         t = session.get(Tournament, tid)
         seeds = session.scalars(select(Match.seed).where(Match.tournament_id == tid)).all()
         assert (t.seed, t.result) == (MAX_SEED, record)
-        assert t.config["seed"] == MAX_SEED and t.config["agents"] == [1, 2]
+        # the built-ins are registered when the league is created, in BUILTINS' order
+        assert t.config["seed"] == MAX_SEED and t.config["agents"] == [2, 1]
     assert len(seeds) == 4 and all(0 <= s <= MAX_SEED for s in seeds)
 
 
@@ -99,7 +100,7 @@ def test_two_processes_opening_a_new_database_at_once_both_migrate_it(database_u
         start = manager.Barrier(2)
         results = [pool.apply_async(open_when_released, (database_url, start)) for _ in range(2)]
         revisions = [r.get(timeout=120) for r in results]
-    assert revisions == ["0003", "0003"]
+    assert revisions == ["0004", "0004"]
 
 
 FIRST_REVISION_ROWS = [  # ids from each table's own sequence: 1 and 2, 1, 1
@@ -121,16 +122,20 @@ def test_a_league_at_the_first_revision_upgrades_with_its_rows(database_url):
         for statement in FIRST_REVISION_ROWS:
             conn.execute(text(statement), {"t": utcnow()})
     engine.dispose()
-    # 0002 adds agents.owner_id and 0003 renames tournaments.rate_mps: SQLite rebuilds both tables
+    # 0002 adds agents.owner_id and 0003 renames tournaments.rate_mps: SQLite rebuilds both tables;
+    # 0004 adds agent_names; opening registers the built-ins (their version: "builtin", not "0")
     db = open_database(database_url)
     with db.session() as session:
         agents = session.scalars(select(Agent).order_by(Agent.id)).all()
         match = session.get(Match, 1)
-        assert [(a.name, a.owner_id) for a in agents] == [("random", None), ("still", None)]
+        assert [(a.name, a.version, a.owner_id) for a in agents[:2]] == [
+            ("random", "0", None), ("still", "0", None),
+        ]  # fmt: skip
+        assert [a.name for a in agents[2:]] == ["still", "random", "scripted", "chase"]
         assert (match.blue.name, match.yellow.name, match.seed) == ("random", "still", 7)
         assert session.get(Tournament, 1).matches_per_s == 0.5
         agents[0].owner_id = create_user(session, "ada")[0].id
-        assert resolve_participants(session, ["scripted"])[0].id == 3  # the sequence goes on
+        assert resolve_participants(session, ["scripted"])[0].id == 5  # the sequence went on
     with db.session() as session:
         assert session.get(Agent, 1).owner_id == session.scalars(select(User.id)).one()
     db.dispose()

@@ -74,11 +74,12 @@ def test_reopening_migrates_nothing_and_keeps_rows(database_url):
     url = database_url
     first = open_database(url)
     with first.session() as session:
-        resolve_agent(session, "random")
+        resolve_agent(session, "random")  # registered when the league was created
+        agents = session.scalar(select(func.count()).select_from(Agent))
     first.dispose()
     again = open_database(url)
     with again.session() as session:
-        assert session.scalar(select(func.count()).select_from(Agent)) == 1
+        assert session.scalar(select(func.count()).select_from(Agent)) == agents == 4
     again.dispose()
 
 

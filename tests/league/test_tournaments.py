@@ -44,8 +44,8 @@ def test_a_web_request_may_not_name_a_bundle_path(db):
     shipped = str(SHIPPED_DIR / "scripted-v1")
     with pytest.raises(tournaments.InvalidRequest, match="give an agent id or a registered"):
         tournaments.schedule(db, ["random", shipped], allow_paths=False)
-    with db.session() as session:  # nothing was registered or stored
-        assert session.scalars(select(Agent.name)).all() == []
+    with db.session() as session:  # nothing was registered (the built-ins were) or stored
+        assert session.scalars(select(Agent.name).where(Agent.sha256.is_not(None))).all() == []
         assert session.scalars(select(Tournament)).all() == []
     # the command line may, and the bundle is then an agent the web can name
     tournaments.schedule(db, ["random", shipped], matches_per_pair=2)

@@ -80,7 +80,8 @@ def test_an_upload_registers_the_agent_and_the_same_bundle_again_returns_it(web,
     assert again.json() == agent
     detail = web.client.get(f"/api/agents/{agent['id']}").json()
     assert detail == agent | {"matches": 0}
-    assert [a["label"] for a in web.client.get("/api/agents").json()] == ["uploaded@1.0.1"]
+    bundles = [a["label"] for a in web.client.get("/api/agents").json() if a["sha256"]]
+    assert bundles == ["uploaded@1.0.1"]
 
 
 def test_an_upload_over_the_limit_is_413(web):
@@ -167,7 +168,9 @@ def test_an_agent_with_results_is_retired_and_its_matches_stay_listed(web, playe
     assert web.client.get(f"/api/agents/{scripted['id']}").json()["matches"] == 2
     response = web.client.delete(f"/api/agents/{scripted['id']}", headers=web.auth(web.admin))
     assert response.json() == {"id": scripted["id"], "status": "retired"}
-    assert [a["label"] for a in web.client.get("/api/agents").json()] == ["random"]
+    assert [a["label"] for a in web.client.get("/api/agents").json()] == [
+        "chase", "random", "still",
+    ]  # fmt: skip
     everyone = web.client.get("/api/agents", params={"include_retired": True}).json()
     (retired,) = [a for a in everyone if a["id"] == scripted["id"]]
     assert retired["retired"] and retired["retired_at"] is not None
@@ -225,7 +228,8 @@ def test_a_tournament_counts_the_distinct_games_of_each_pairing(web, played):
 
 
 def test_participants_may_be_given_by_id(web, played):
-    ids = [a["id"] for a in web.client.get("/api/agents").json()]
+    played = {"scripted", "random"}
+    ids = [a["id"] for a in web.client.get("/api/agents").json() if a["label"] in played]
     response = schedule(web, web.bob, agents=ids, format="gauntlet", matches_per_pair=2)
     assert response.status_code == 201
     assert [e["id"] for e in response.json()["entries"]] == ids
@@ -269,6 +273,58 @@ def test_a_request_over_the_services_match_cap_is_422(web, monkeypatch):
     assert response.status_code == 422
     assert "120 matches is over the web service's limit of 100" in response.json()["detail"]
     assert web.client.get("/api/tournaments").json()["total"] == 0
+
+
+def test_a_users_quotas_refuse_with_422_or_429_naming_the_quota(web, monkeypatch):
+    from league.settings import get_settings
+
+    monkeypatch.setenv("VSSS_QUOTA_MATCHES_PER_REQUEST", "50")
+    monkeypatch.setenv("VSSS_QUOTA_PENDING_TOURNAMENTS", "2")
+    get_settings.cache_clear()
+    too_big = schedule(web, web.alice, matches_per_pair=60)
+    assert too_big.status_code == 422  # the request itself must change
+    assert too_big.json()["detail"] == (
+        "quota exceeded: at most 50 matches per request (quota_matches_per_request); this one "
+        "plans 60: fewer agents or matches per pair"
+    )
+    assert [schedule(web, web.alice).status_code for _ in range(3)] == [201, 201, 429]
+    busy = schedule(web, web.alice).json()["detail"]
+    assert "at most 2 tournaments pending or running per user" in busy
+    assert schedule(web, web.bob).status_code == 201  # bob's quota is his own
+    # admins are exempt
+    assert [schedule(web, web.admin, matches_per_pair=60).status_code for _ in range(3)] == [
+        201, 201, 201,
+    ]  # fmt: skip
+
+
+def test_the_upload_quota_is_429_and_deleting_an_agent_does_not_give_an_upload_back(
+    web, monkeypatch, bundle_zip
+):
+    from league.settings import get_settings
+
+    monkeypatch.setenv("VSSS_QUOTA_UPLOADS_PER_DAY", "2")
+    get_settings.cache_clear()
+
+    def upload(token: str, version: str):
+        who = {web.alice: "alice", web.bob: "bob", web.admin: "admin"}[token]
+        data = bundle_zip(version=version, name=f"quota-{who}").read_bytes()
+        files = {"bundle": ("b.zip", data, "application/zip")}
+        return web.client.post("/api/agents", files=files, headers=web.auth(token))
+
+    first = upload(web.alice, "1.0.1")
+    assert first.status_code == 201
+    # deleted (it has no history): its upload still counts for the day
+    deleted = web.client.delete(f"/api/agents/{first.json()['id']}", headers=web.auth(web.alice))
+    assert deleted.json()["status"] == "deleted"
+    assert upload(web.alice, "1.0.2").status_code == 201
+    refused = upload(web.alice, "1.0.3")
+    assert refused.status_code == 429
+    assert refused.json()["detail"].startswith(
+        "quota exceeded: at most 2 uploads per day (quota_uploads_per_day); you uploaded 2 in "
+        "the last 24 hours: the next one is possible at "
+    )
+    assert upload(web.bob, "1.0.1").status_code == 201  # bob's quota is his own
+    assert all(upload(web.admin, f"2.0.{i}").status_code == 201 for i in range(3))  # exempt
 
 
 def test_a_body_that_is_not_json_is_422(web):

@@ -36,12 +36,13 @@ pytestmark = [
 
 
 def bundle_zip(tmp_path: Path, version: str) -> Path:
-    """The shipped scripted bundle as a new agent: another version, packed as a .zip."""
+    """The shipped scripted bundle as a new agent: another name (the shipped bundles' names
+    are the operator's) and version, packed as a .zip."""
     src = tmp_path / "bundle"
     shutil.copytree(SHIPPED_DIR / "scripted-v1", src)
-    toml = (src / "agent.toml").read_text()
+    toml = (src / "agent.toml").read_text().replace('name = "scripted-v1"', 'name = "ada-v1"')
     (src / "agent.toml").write_text(toml.replace('version = "1.0.0"', f'version = "{version}"'))
-    out = tmp_path / f"scripted-v1-{version}.zip"
+    out = tmp_path / f"ada-v1-{version}.zip"
     pack_bundle(src, out)
     return out
 
@@ -50,7 +51,7 @@ def test_upload_schedule_watch_and_read_a_match(tmp_path):
     from playwright.sync_api import expect, sync_playwright
 
     upload = bundle_zip(tmp_path, "1.0.7")
-    label = "scripted-v1@1.0.7"
+    label = "ada-v1@1.0.7"
     data = tmp_path / "data"
     with serve(data, "--workers", "1") as served, sync_playwright() as pw:
         token = create_user(data, "ada")

@@ -192,7 +192,7 @@ def test_the_agents_page_lists_agents_and_the_upload_form(web, played):
     html = web.client.get("/agents").text
     header, *rows = table(html, "agents")
     assert header == ["Agent", "Kind", "Owner", "Created", "Retired"]
-    assert sorted(r[0].split()[0] for r in rows) == ["random", "scripted"]
+    assert sorted(r[0].split()[0] for r in rows) == ["chase", "random", "scripted", "still"]
     assert all(r[1] == "builtin" and r[4] == "–" for r in rows)
     assert (
         '<form id="upload-form" method="post" action="/agents/upload" '
@@ -243,7 +243,7 @@ def test_an_upload_without_a_valid_token_is_refused(web, bundle_zip):
         assert message in alert(response.text)
         assert 'id="upload-form"' in response.text  # the form is there to try again
     with web.db.session() as session:
-        assert session.query(Agent).count() == 0
+        assert session.query(Agent).filter(Agent.sha256.is_not(None)).count() == 0
 
 
 def test_an_upload_that_is_not_a_bundle_says_why(web):
@@ -360,7 +360,8 @@ def test_the_tournaments_page_lists_tournaments_and_the_schedule_form(web, playe
         value = agent_id(web, name)
         assert f'<input type="checkbox" id="agent-{value}" name="agents" value="{value}"' in html
         assert f'<label for="agent-{value}">{name}</label>' in html
-    assert '<input type="checkbox" id="agent-still" name="agents" value="still"' in html
+    still = agent_id(web, "still")  # registered with the league, like every built-in
+    assert f'<input type="checkbox" id="agent-{still}" name="agents" value="{still}"' in html
     for snippet in (
         '<form id="schedule-form" method="post" action="/tournaments/new">',
         'type="number" id="schedule-mpp" name="matches_per_pair" value="10"',
@@ -537,7 +538,7 @@ def test_the_match_page_shows_the_score_kpis_charts_and_events(web, played):
     events = table(html, "events")[1:]
     assert [e[3] for e in events] == [k.replace("_", " ") for k in kinds[:100]]
     # the replay: a download link that works without JavaScript
-    assert f'href="http://testserver/api/matches/{m.id}/replay.rrd"' in html
+    assert f'href="/api/matches/{m.id}/replay.rrd"' in html
     assert 'download="match-' in html
 
 

@@ -13,7 +13,7 @@ from league.registration import resolve_participants
 from league.schedule import TournamentConfig
 from league.settings import get_settings
 from league.store import claim_batch, create_tournament, job_for, record_outcome
-from web.deps import get_database
+from web.deps import AppState, get_database
 from web.routes.replays import router, viewer_fragment
 
 
@@ -32,6 +32,7 @@ def client(tmp_path, monkeypatch):
     (outcome,) = play_batch(jobs)
     assert record_outcome(db, outcome, runner_id="r", data_dir=tmp_path)
     app = FastAPI()
+    app.state.web = AppState()
     app.include_router(router)
     app.dependency_overrides[get_database] = lambda: db
 
@@ -76,7 +77,49 @@ def test_the_viewer_fragment_embeds_the_local_viewer_with_a_fallback():
     }  # fmt: skip
     html = viewer_fragment(Request(scope), 3, viewer_url="http://127.0.0.1:9090")
     assert 'src="http://127.0.0.1:9090?url=http%3A//testserver/api/matches/3/replay.rrd"' in html
-    assert 'href="http://testserver/api/matches/3/replay.rrd"' in html
+    assert 'href="/api/matches/3/replay.rrd"' in html  # the download link is relative
     assert "rerun match-3.rrd" in html and "vsss replay 3 --verify" in html
     assert "cdn" not in html.lower()
     assert "not running" in viewer_fragment(Request(scope), 3, viewer_url=None)
+
+
+def test_concurrent_first_requests_share_one_build(client, monkeypatch):
+    import threading
+    import time
+
+    import arena.replay
+
+    http, data_dir = client
+    writes = []
+    original = arena.replay.write_rrd
+
+    def slow_write(path, *args, **kwargs):  # a long match: the build takes a while
+        writes.append(path)
+        time.sleep(0.3)
+        return original(path, *args, **kwargs)
+
+    monkeypatch.setattr(arena.replay, "write_rrd", slow_write)
+    barrier = threading.Barrier(5)
+    responses = []
+
+    def ask() -> None:
+        barrier.wait()
+        responses.append(http.get("/api/matches/1/replay.rrd"))
+
+    threads = [threading.Thread(target=ask) for _ in range(5)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert [r.status_code for r in responses] == [200] * 5
+    assert len({r.content for r in responses}) == 1 and len(writes) == 1
+    assert http.app.state.web.caches.replays.leased() == {}  # every lease given back
+    assert [p.name for p in (data_dir / "replays").iterdir()] == ["m1.rrd"]
+
+
+def test_a_replay_range_request_still_works(client):
+    http, _ = client
+    whole = http.get("/api/matches/1/replay.rrd").content
+    part = http.get("/api/matches/1/replay.rrd", headers={"Range": "bytes=0-3"})
+    assert part.status_code == 206 and part.content == whole[:4] == b"RRF2"
+    assert http.app.state.web.caches.replays.leased() == {}

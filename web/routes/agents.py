@@ -1,4 +1,5 @@
-"""Agents over HTTP: upload a bundle, list and read agents, delete (or retire) one."""
+"""Agents over HTTP: upload a bundle, list and read agents, delete (or retire) one; an admin
+transfers an agent name to another owner."""
 
 from __future__ import annotations
 
@@ -8,7 +9,16 @@ from fastapi import APIRouter, File, Response, UploadFile
 
 from web import services, views
 from web.deps import CurrentUser, DatabaseDep, SessionDep, SettingsDep
-from web.schemas import AgentDeleted, AgentDetail, AgentPublic, IdPath, errors
+from web.schemas import (
+    AgentDeleted,
+    AgentDetail,
+    AgentNamePath,
+    AgentNamePublic,
+    AgentNameTransfer,
+    AgentPublic,
+    IdPath,
+    errors,
+)
 
 router = APIRouter(prefix="/api/agents", tags=["agents"])
 
@@ -20,7 +30,7 @@ router = APIRouter(prefix="/api/agents", tags=["agents"])
     response_description="the new agent",
     responses={
         200: {"model": AgentPublic, "description": "the same bundle was uploaded before"},
-        **errors(400, 401, 409, 413, 422),
+        **errors(400, 401, 403, 409, 413, 422, 429, 503),
     },
 )
 def upload_agent(
@@ -69,3 +79,17 @@ def delete_agent(
     retired instead: kept with its matches, barred from new tournaments."""
     status = services.delete_agent(db, cfg, user, agent_id)
     return {"id": agent_id, "status": status}
+
+
+@router.post(
+    "/names/{name}/transfer",
+    response_model=AgentNamePublic,
+    responses=errors(400, 401, 403, 404, 413, 422),
+)
+def transfer_name(
+    name: AgentNamePath, body: AgentNameTransfer, user: CurrentUser, db: DatabaseDep
+) -> dict:
+    """Give an agent name to another user (admins only), claimed yet or not: from then on
+    only they upload new versions under it. The name's agents keep their uploaders. A
+    built-in team's name is no one's and cannot be transferred."""
+    return services.transfer_name(db, user, name, body.to)

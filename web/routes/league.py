@@ -30,9 +30,9 @@ def get_leaderboard(session: SessionDep, caches: CachesDep) -> list[dict]:
 
 
 @router.get("/head-to-head", response_model=HeadToHead, tags=["leaderboard"], responses=errors(422))
-def get_head_to_head(session: SessionDep, tournament: IdQuery = None) -> dict:
+def get_head_to_head(session: SessionDep, caches: CachesDep, tournament: IdQuery = None) -> dict:
     """Who beat whom, over every finished match or one tournament's, in leaderboard order."""
-    return views.head_to_head_view(session, tournament_id=tournament)
+    return views.cached_head_to_head(session, caches.h2h, tournament)
 
 
 @router.get("/matches", response_model=MatchPage, tags=["matches"], responses=errors(422))

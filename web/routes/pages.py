@@ -26,7 +26,7 @@ from markupsafe import Markup
 from arena.variation import PROFILES
 from league.db import Database
 from league.models import User
-from league.queries import events_frame, team_kpi_frame
+from league.queries import events_frame
 from league.tournaments import FINAL_STATUSES
 from web import charts, services, views
 from web.deps import DatabaseDep, SettingsDep, app_state, user_for_token
@@ -37,6 +37,7 @@ from web.presenters import (
     duration,
     format_details,
     manifest_rows,
+    normalise_sort,
     num,
     pct,
     result_for,
@@ -66,6 +67,17 @@ TREND_MATCHES = 200  # the agent page charts its latest matches
 def _db_key(db: Database) -> tuple[str, int]:
     """Which league a cached page belongs to (one process may serve several, as tests do)."""
     return (str(db.engine.url), id(db.engine))
+
+
+def _last_page(total: int, per_page: int) -> int:
+    return max(1, -(-total // per_page))
+
+
+# What a cached page may depend on is its key: the league's version and the parameters the
+# route validated (a page number within the real pages, a known sort column), never the raw
+# query string or the Host header, so crafted requests cannot multiply a page's entries and
+# evict the real ones. Pages hold no absolute URL; the one a match page needs (the Rerun
+# viewer, on another origin, fetches the replay) is put into each response, not the cache.
 
 
 @functools.cache
@@ -135,22 +147,22 @@ def leaderboard_page(
 ) -> HTMLResponse:
     """Every agent that played, by Elo (or the column asked for)."""
     caches = app_state(request).caches
+    sort, order = normalise_sort(sort, order)  # unknown values: the default table
     with db.session() as session:
-        version, _ = views.leaderboard_snapshot(session, caches.boards)
-        key = ("board-page", _db_key(db), version, sort, order, str(request.base_url))
-        # a whole page at one league version: a busy page costs a lookup, not queries
-        cached = caches.pages.get(key)
-        if cached is not None:
-            return HTMLResponse(cached)
-        rows = views.leaderboard_rows(session, caches.boards)
+        version, rows = views.versioned_leaderboard(session, caches.boards)
+    # a whole page at one league version: a busy page costs a lookup, not a render
+    key = ("board-page", _db_key(db), version, request.url.path, sort, order)
+    cached = caches.board_pages.get(key)
+    if cached is not None:
+        return HTMLResponse(cached)
     for rank, row in enumerate(rows, start=1):
         row["rank"] = rank
     chart = None
     if rows:
         # the chart's data is its key: the same ratings never get drawn twice
-        key = ("ratings", *((r["agent"], r["elo"], r["elo_low"], r["elo_high"]) for r in rows))
+        points = ((r["agent"], r["elo"], r["elo_low"], r["elo_high"]) for r in rows)
         chart = caches.charts.get(
-            key,
+            ("ratings", *points),
             lambda: charts.ratings_chart(
                 [r["agent"] for r in rows],
                 [r["elo"] for r in rows],
@@ -160,7 +172,7 @@ def leaderboard_page(
         )
     table = sort_leaderboard(rows, sort=sort, order=order)
     response = _render(request, "leaderboard.html", table=table, chart=Markup(chart or ""))
-    caches.pages.put(key, bytes(response.body))
+    caches.board_pages.put(key, bytes(response.body))
     return response
 
 
@@ -202,26 +214,40 @@ def upload_page(
 
 def _agent(
     request: Request, db: Database, *, agent_id: int, status: int = 200, page: int = 1,
-    **extra: Any,
+    cache: bool = False, **extra: Any,
 ) -> HTMLResponse:  # fmt: skip
+    """The agent page; with `cache`, kept by the agent's version (`views.agent_version`: a
+    match of its that starts or ends, or its retirement, makes a new one)."""
+    caches = app_state(request).caches
     with db.session() as session:
+        version = views.agent_version(session, agent_id)  # read first: the page is as new
+        key = ("agent-page", _db_key(db), agent_id, page, version)
+        if cache and version is not None:
+            cached = caches.pages.get(key)
+            if cached is not None:
+                return HTMLResponse(cached)
         agent = views.get_agent(session, agent_id)
         matches = views.list_matches(session, agent_id=agent_id, page=page, per_page=PER_PAGE)
-        kpis = team_kpi_frame(session)
-    kpis = kpis[kpis["agent_id"] == agent_id].sort_values("match_id").tail(TREND_MATCHES)
-    trend = None
-    if not kpis.empty:
-        trend = charts.kpi_trend_chart(
-            kpis["goals"].tolist(),
-            kpis["goals_against"].tolist(),
-            possession=kpis["possession"].tolist(),
-        )
+
+        def draw() -> str | None:
+            kpis = views.agent_trend(session, agent_id, last=TREND_MATCHES)
+            if not kpis["goals"]:
+                return None
+            return charts.kpi_trend_chart(
+                kpis["goals"], kpis["goals_against"], possession=kpis["possession"]
+            )
+
+        # drawn once per version of the agent (whichever page of it asks), not per view
+        trend = caches.charts.get(("agent-trend", _db_key(db), agent_id, version), draw)
     for m in matches["items"]:
         m["result"] = result_for(m, agent_id)
-    return _render(
+    response = _render(
         request, "agent.html", status=status, agent=agent, matches=matches,
         trend=Markup(trend or ""), manifest=manifest_rows(agent["manifest"]), **extra,
     )  # fmt: skip
+    if cache and page <= _last_page(matches["total"], PER_PAGE):
+        caches.pages.put(key, bytes(response.body))
+    return response
 
 
 @router.get("/agents/{agent_id}", response_class=HTMLResponse, name="agent_page")
@@ -233,7 +259,9 @@ def agent_page(
     msg: str | None = None,
 ) -> HTMLResponse:
     """One agent: its manifest, matches and KPI trends."""
-    return _agent(request, db, agent_id=agent_id, page=page, message=_flash(msg))
+    if msg:  # a note after a redirect: shown once, not kept
+        return _agent(request, db, agent_id=agent_id, page=page, message=_flash(msg))
+    return _agent(request, db, agent_id=agent_id, page=page, cache=True)
 
 
 @router.post("/agents/{agent_id}/delete", response_class=HTMLResponse)
@@ -312,7 +340,7 @@ def _tournament(
         board = views.leaderboard_rows(
             session, app_state(request).caches.boards, tournament_id=tournament_id
         )
-        h2h = views.head_to_head_view(session, tournament_id)
+        h2h = dict(views.cached_head_to_head(session, app_state(request).caches.h2h, tournament_id))
         results = views.list_matches(
             session, tournament_id=tournament_id, page=page, per_page=RESULTS_PER_PAGE
         )
@@ -357,10 +385,29 @@ def match_page(
 ) -> HTMLResponse:
     """One match: the score, team and robot KPIs, possession, zones, events and the replay."""
     caches = app_state(request).caches
-    key = ("match-page", _db_key(db), match_id, events_page, str(request.base_url))
-    cached = caches.pages.get(key)  # only recorded matches are kept, and they never change
-    if cached is not None:
-        return HTMLResponse(cached)
+    key = ("match-page", _db_key(db), match_id, events_page)
+    # only recorded matches are kept (they never change), and only their real events pages
+    cached = caches.pages.get(key)
+    if cached is None:
+        body, final = _match_body(request, db, match_id=match_id, events_page=events_page)
+        if final:
+            caches.pages.put(key, body)
+    else:
+        body = cached
+    # the replay section names this server's absolute URL (the viewer is another origin): it
+    # is rendered for each request, never kept in the cache
+    replay = viewer_fragment(request, match_id, viewer_url=app_state(request).viewer_url)
+    return HTMLResponse(body.replace(REPLAY_SLOT.encode(), replay.encode(), 1))
+
+
+REPLAY_SLOT = "<!-- the replay section -->"  # a comment: page text is escaped, never this
+
+
+def _match_body(
+    request: Request, db: Database, *, match_id: int, events_page: int
+) -> tuple[bytes, bool]:
+    """The match page with `REPLAY_SLOT` where the replay goes; whether it may be kept."""
+    caches = app_state(request).caches
     with db.session() as session:
         match = views.get_match(
             session, match_id, events_page=events_page, events_per_page=EVENTS_PER_PAGE
@@ -386,14 +433,13 @@ def match_page(
             caches.charts.get(("match", _db_key(db), match_id), draw) if final else draw()
         )
     zones = [Markup(z) for z in zones]
-    replay = viewer_fragment(request, match_id, viewer_url=app_state(request).viewer_url)
     response = _render(
         request, "match.html", m=match, labels=labels, timeline=Markup(timeline or ""),
-        zones=zones, replay=Markup(replay),
+        zones=zones, replay=Markup(REPLAY_SLOT),
     )  # fmt: skip
-    if final:
-        caches.pages.put(key, bytes(response.body))
-    return response
+    events = match["events"]
+    keep = final and events_page <= _last_page(events["total"], EVENTS_PER_PAGE)
+    return bytes(response.body), keep
 
 
 def _flash(message: str | None) -> str | None:

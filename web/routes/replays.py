@@ -1,22 +1,46 @@
 """Match replays over HTTP: `GET /api/matches/{id}/replay.rrd` and the match page's viewer.
 
 The .rrd is built from the stored trajectory on first request and cached under
-`<data dir>/replays/` (rebuilt when the trajectory is newer). The viewer fragment embeds the
-Rerun web viewer that `web.viewer.start_web_viewer` serves from the installed rerun-sdk (no
-CDN), pointed at that URL, with a download link and the command to open the file locally.
+`<data dir>/replays/` (rebuilt when the trajectory is newer) by the app's
+`league.replays.ReplayCache`: one build per replay however many ask at once, two builds at a
+time in all, and the directory kept under `VSSS_REPLAY_CACHE_MIB`, least recently used
+first, never evicting a file while it is being sent. The viewer fragment embeds the Rerun web
+viewer that `web.viewer.start_web_viewer` serves from the installed rerun-sdk (no CDN),
+pointed at that URL, with a download link and the command to open the file locally.
 """
 
 from __future__ import annotations
 
+import weakref
+
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import FileResponse
+from starlette.types import Receive, Scope, Send
 
-from league.replays import ReplayError, replay_file
-from web.deps import DatabaseDep, SettingsDep
+from league.replays import ReplayBusy, ReplayError, ReplayLease
+from web.deps import CachesDep, DatabaseDep, SettingsDep
 from web.schemas import ErrorPublic, IdPath, errors
 
 router = APIRouter(tags=["matches"])
 RRD_MEDIA_TYPE = "application/x-rerun"
+MIB = 1024 * 1024
+RETRY_AFTER_S = 5
+
+
+class LeasedFileResponse(FileResponse):
+    """A FileResponse that gives its replay's lease back once sent, or failed to send (and,
+    should it never be sent at all, when it is dropped)."""
+
+    def __init__(self, lease: ReplayLease, **kwargs) -> None:
+        super().__init__(lease.path, **kwargs)
+        self.lease = lease
+        weakref.finalize(self, lease.release)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        try:
+            await super().__call__(scope, receive, send)
+        finally:
+            self.lease.release()
 
 
 @router.get(
@@ -26,27 +50,38 @@ RRD_MEDIA_TYPE = "application/x-rerun"
         200: {"content": {RRD_MEDIA_TYPE: {}}, "description": "the Rerun recording"},
         **errors(404, 422),
         404: {"model": ErrorPublic, "description": "no such match, or it has no replay"},
+        503: {"model": ErrorPublic, "description": "replays are being built: try again"},
     },
 )
 def get_replay(
     match_id: IdPath,
     db: DatabaseDep,
     cfg: SettingsDep,
+    caches: CachesDep,
 ) -> FileResponse:
     """The match's Rerun recording (open it with `rerun FILE` or the web viewer)."""
     try:
-        path = replay_file(db, match_id, cfg.data_dir)
+        lease = caches.replays.lease(
+            db, match_id, data_dir=cfg.data_dir, cap_bytes=cfg.replay_cache_mib * MIB
+        )
     except ReplayError as err:
         raise HTTPException(status_code=404, detail=str(err)) from None
-    return FileResponse(path, media_type=RRD_MEDIA_TYPE, filename=f"match-{match_id}.rrd")
+    except ReplayBusy as err:
+        raise HTTPException(
+            status_code=503, detail=str(err), headers={"Retry-After": str(RETRY_AFTER_S)}
+        ) from None
+    return LeasedFileResponse(lease, media_type=RRD_MEDIA_TYPE, filename=f"match-{match_id}.rrd")
 
 
 def viewer_fragment(request: Request, match_id: int, *, viewer_url: str | None) -> str:
-    """The match page's replay section (HTML), for the web pages to include."""
+    """The match page's replay section (HTML), for the web pages to include. The download
+    link is relative; the viewer, on another origin, is given the replay's absolute URL, as
+    this request reached the server (the pages put this into each response, never a cache)."""
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     env = Environment(loader=PackageLoader("web", "templates"), autoescape=select_autoescape())
-    rrd_url = str(request.url_for("get_replay", match_id=match_id))
+    rrd_path = request.url_for("get_replay", match_id=match_id).path
+    rrd_url = str(request.url_for("get_replay", match_id=match_id)) if viewer_url else None
     return env.get_template("fragments/replay.html").render(
-        match_id=match_id, rrd_url=rrd_url, viewer_url=viewer_url
+        match_id=match_id, rrd_path=rrd_path, rrd_url=rrd_url, viewer_url=viewer_url
     )
