@@ -1,4 +1,4 @@
-# vsss-league: `make demo` plays a demo league and serves it, `make test` runs the tests.
+# vsss-league: `make demo` serves a demo league as it plays, `make test` runs the tests.
 # Both set up .venv first.
 PYTHON ?= python3
 VENV := .venv
@@ -15,10 +15,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev,ray,postgres]'
 	touch $(STAMP)
 
-# the demo league, then the web service showing it (Ctrl-C stops it)
+# the web service at once, the demo league playing in it in the background (Ctrl-C stops it)
+# (DEMO_ARGS: more options, e.g. DEMO_ARGS="--port 8080 --matches-per-pair 2")
 demo: $(STAMP)
-	$(VENV)/bin/vsss demo
-	$(VENV)/bin/vsss serve
+	$(VENV)/bin/vsss demo --serve $(DEMO_ARGS)
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .

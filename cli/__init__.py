@@ -14,9 +14,12 @@ It may import every other package; nothing imports it.
 
 from __future__ import annotations
 
+import inspect
+
 import typer
 
 from cli import experiment, names, play, replay, serve, tournaments, train, users
+from cli.common import reflow
 
 app = typer.Typer(
     help="vsss-league: VSSS 3v3 simulation, agents and tournaments.", no_args_is_help=True
@@ -43,3 +46,17 @@ app.command("replay")(replay.replay_command)
 app.add_typer(users.users_app, name="users")
 app.command("worker")(serve.worker_command)
 app.command("serve")(serve.serve_command)
+
+
+def _reflow_help(group: typer.Typer) -> None:
+    """Every command's help as clean paragraphs (`cli.common.reflow`), however its docstring
+    breaks its lines."""
+    for command in group.registered_commands:
+        doc = command.help or inspect.getdoc(command.callback)
+        if doc:
+            command.help = reflow(doc)
+    for sub in group.registered_groups:
+        _reflow_help(sub.typer_instance)
+
+
+_reflow_help(app)

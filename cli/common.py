@@ -26,6 +26,30 @@ class Output(enum.StrEnum):
     JSON = "json"
 
 
+def print_whole(renderable: object) -> None:
+    """Print a table at its natural width, past the terminal's if need be (the `--wide`
+    views: whole cells that a wide terminal or a pager shows, never cut to `…`)."""
+    from rich.measure import Measurement
+
+    width = Measurement.get(console, console.options.update_width(1000), renderable).maximum
+    before = console.width
+    console.width = max(before, width)  # print(width=...) would clamp it to the terminal's
+    try:
+        console.print(renderable, crop=False)
+    finally:
+        console.width = before
+
+
+def reflow(doc: str) -> str:
+    """A docstring as paragraphs without their hard line breaks: typer's rich help joins
+    the first paragraph's lines but prints the later ones' as they are, mid-sentence at any
+    width. Paragraphs starting with `\\b` (click's "keep as is") are kept."""
+    import inspect
+
+    paragraphs = inspect.cleandoc(doc).split("\n\n")
+    return "\n\n".join(p if p.startswith("\b") else " ".join(p.split()) for p in paragraphs)
+
+
 def fail(message: str, code: int = 2) -> typer.Exit:
     """Print `message` in red, whole however wide the terminal, and return the exit to raise
     (`raise fail(...)`): 2 for input the user can fix, 1 for a run that broke off."""

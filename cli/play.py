@@ -2,16 +2,23 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich import box
+from rich.markup import escape
 from rich.table import Table
 
 from arena.config import ArenaConfig, Mode
-from cli.common import check_workers, console
+from cli.common import check_workers, console, print_whole
 
 agents_app = typer.Typer(help="Agent bundles: validate, pack, list.", no_args_is_help=True)
+
+
+DEMO_NAME = "demo league"
+DEMO_POLL_S = 1.0  # how often `vsss demo --serve` looks whether its league has ended
 
 
 def demo(
@@ -21,29 +28,117 @@ def demo(
     ] = None,
     workers: Annotated[int | None, typer.Option(help="worker processes (default: cores)")] = None,
     seed: Annotated[int, typer.Option(help="tournament seed")] = 1,
+    serve: Annotated[
+        bool,
+        typer.Option(
+            "--serve",
+            help="start the web service first and let its worker play the league in the "
+            "background (the pages fill in live); Ctrl-C stops it",
+        ),
+    ] = False,
+    host: Annotated[str, typer.Option(help="--serve: address to listen on")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="--serve: HTTP port", min=0, max=65535)] = 8000,
+    viewer: Annotated[
+        bool, typer.Option("--viewer/--no-viewer", help="--serve: the Rerun web viewer too")
+    ] = True,
+    wide: Annotated[bool, typer.Option("--wide", help="the board with the KPIs")] = False,
 ) -> None:
     """A demo league on the embedded database: a round robin between the built-in teams and
-    every shipped bundle, then its leaderboard."""
+    every shipped bundle, then its leaderboard.
+
+    With --serve the web service starts at once and plays the league in the background; a
+    demo league of the same settings already stored is shown again (or resumed), not
+    played anew. The board is printed when the league ends."""
     from agents.registry import BUILTINS, shipped_bundles
-    from cli.tournaments import play_tournament, print_leaderboard, schedule_or_fail
 
     if steps is not None and steps <= 0:
         raise typer.BadParameter("steps must be positive", param_hint="--steps")
     check_workers(workers)
     refs = sorted(BUILTINS) + [p.name for p in shipped_bundles()]
-    tid, planned = schedule_or_fail(
-        refs,
-        name="demo league",
-        format="round-robin",
-        matches_per_pair=matches_per_pair,
-        seed=seed,
-        mode=Mode.MATCH,
-        match_steps=steps,
-    )
+    settings = {"matches_per_pair": matches_per_pair, "seed": seed, "match_steps": steps}
+    if serve:
+        from cli.serve import serve as run_server
+
+        def on_listening(url: str) -> None:
+            try:
+                tid = _demo_league(refs, settings)
+            except typer.Exit:  # refused: the reason is printed; the pages stay up
+                return
+            console.print(
+                f"demo league: tournament {tid}, playing in the background: "
+                f"{url}/tournaments/{tid}",
+                markup=False,
+                soft_wrap=True,
+            )
+            _print_board_when_ended(tid, wide=wide)
+
+        run_server(
+            host=host,
+            port=port,
+            workers=workers,
+            viewer_port=9090 if viewer else None,
+            on_listening=on_listening,
+        )
+        return
+    from cli.tournaments import play_tournament, print_leaderboard
+
+    tid, planned = _schedule_demo(refs, settings)
     console.print(f"demo league: tournament {tid}, {len(refs)} agents, {planned} matches")
     play_tournament(tid, workers=workers)
-    print_leaderboard(tid)
+    print_leaderboard(tid, wide=wide)
     console.print(f"more: vsss report tournament {tid}   vsss report match ID   vsss leaderboard")
+
+
+def _schedule_demo(refs: list[str], settings: dict) -> tuple[int, int]:
+    from cli.tournaments import schedule_or_fail
+
+    return schedule_or_fail(refs, name=DEMO_NAME, format="round-robin", mode=Mode.MATCH, **settings)
+
+
+def _demo_league(refs: list[str], settings: dict) -> int:
+    """The newest stored demo league of these settings that did not fail or get cancelled,
+    or a new one: a second `make demo` shows the first one's results (or resumes it)."""
+    from sqlalchemy import select
+
+    from cli.common import open_league
+    from league.models import Tournament
+    from league.tournaments import FINAL_STATUSES
+
+    db = open_league()
+    try:
+        with db.session() as session:
+            query = select(Tournament).where(Tournament.name == DEMO_NAME)
+            for t in session.scalars(query.order_by(Tournament.id.desc())):
+                same = all(t.config.get(key) == value for key, value in settings.items())
+                same = same and len(t.config.get("agents", ())) == len(refs)
+                if same and t.status not in FINAL_STATUSES[1:]:
+                    return t.id
+    finally:
+        db.dispose()
+    return _schedule_demo(refs, settings)[0]
+
+
+def _print_board_when_ended(tid: int, *, wide: bool) -> None:
+    """Wait for the tournament to end (the worker plays it), then print its board."""
+    from cli.common import open_league
+    from cli.tournaments import print_leaderboard
+    from league.models import Tournament
+    from league.tournaments import FINAL_STATUSES
+
+    db = open_league()
+    try:
+        while True:
+            with db.session() as session:
+                t = session.get(Tournament, tid)
+                status, done, planned = t.status, t.finished, t.planned
+            if status in FINAL_STATUSES:
+                break
+            time.sleep(DEMO_POLL_S)
+    finally:
+        db.dispose()
+    console.print(f"demo league: {status}, {done}/{planned} matches")
+    print_leaderboard(tid, wide=wide)
+    console.print("the pages stay up: Ctrl-C stops the service")
 
 
 def match_command(
@@ -177,20 +272,35 @@ def agents_pack(
 
 
 @agents_app.command("list")
-def agents_list() -> None:
+def agents_list(
+    wide: Annotated[bool, typer.Option("--wide", help="add each bundle's folder")] = False,
+) -> None:
     """The built-in teams and the bundles shipped with vsss-league."""
     from agents.bundle import load_bundle
     from agents.manifest import BundleError
     from agents.registry import BUILTINS, shipped_bundles
 
-    table = Table("name", "kind", "source", "description")
+    table = Table(box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column("name", no_wrap=True)
+    table.add_column("kind", no_wrap=True)
+    if wide:
+        table.add_column("source", no_wrap=True)
+    table.add_column("description", overflow="fold")
     for name, (_, description) in sorted(BUILTINS.items()):
-        table.add_row(name, "built-in", "", description)
-    for path in shipped_bundles():
+        table.add_row(name, "built-in", *([""] if wide else []), description)
+    bundles = shipped_bundles()
+    for path in bundles:
         try:
             m = load_bundle(path).manifest
         except BundleError as err:
-            table.add_row(path.name, "?", str(path), f"[red]invalid: {err}[/]")
-            continue
-        table.add_row(m.name, m.kind, str(path), m.description)
+            row = (path.name, "?", f"[red]invalid: {escape(str(err))}[/]")
+        else:
+            row = (m.name, m.kind, escape(m.description))
+        table.add_row(*row[:2], *([str(path)] if wide else []), row[2])
+    if wide:
+        print_whole(table)
+        return
     console.print(table)
+    if bundles:
+        folder = bundles[0].parent
+        console.print(f"shipped bundles: {folder}/NAME (--wide for each)", markup=False)

@@ -14,6 +14,8 @@ import socket
 import subprocess
 import sys
 import threading
+import time
+from collections.abc import Callable
 from typing import Annotated
 
 import typer
@@ -219,20 +221,52 @@ def serve_command(
 ) -> None:
     """The web service: pages, the JSON API (/docs), replays in the Rerun web viewer, and
     the tournament worker that plays what is scheduled. Ctrl-C stops everything."""
+    check_workers(workers)
+    if viewer and viewer_port == port:
+        raise typer.BadParameter("the viewer needs a port of its own", param_hint="--viewer-port")
+    serve(
+        host=host,
+        port=port,
+        workers=workers,
+        worker=worker,
+        viewer_port=viewer_port if viewer else None,
+    )
+
+
+def serve(
+    *,
+    host: str,
+    port: int,
+    workers: int | None = None,
+    worker: bool = True,
+    viewer_port: int | None = 9090,
+    on_listening: Callable[[str], None] | None = None,
+) -> None:
+    """Run the web service until Ctrl-C or SIGTERM (`vsss serve`): the app, the viewer on
+    `viewer_port` (None: none) and the worker child; `on_listening(url)` is called in a
+    thread of its own once the server answers (`vsss demo --serve` schedules its league
+    there)."""
     import uvicorn
 
     from web.app import create_app
 
-    check_workers(workers)
-    if viewer and viewer_port == port:
-        raise typer.BadParameter("the viewer needs a port of its own", param_hint="--viewer-port")
     open_league().dispose()  # migrate once, here, before the worker and the app open it
     sock = _listen(host, port)
-    viewer_url = _start_viewer(host, viewer_port) if viewer else None
+    viewer_url = _start_viewer(host, viewer_port) if viewer_port is not None else None
     child = _WorkerChild(workers) if worker else None
     app = create_app(viewer_url=viewer_url)
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=sock.getsockname()[1]))
-    console.print(f"serving on {_url(host, sock.getsockname()[1])}", markup=False)
+    url = _url(host, sock.getsockname()[1])
+    console.print(f"serving on {url}", markup=False)
+    if on_listening is not None:
+
+        def when_started() -> None:
+            while not server.started and not server.should_exit:
+                time.sleep(0.05)
+            if server.started:
+                on_listening(url)
+
+        threading.Thread(target=when_started, name="vsss-on-listening", daemon=True).start()
     # uvicorn re-raises the signal that stopped it once it has shut down: SIGTERM's default
     # would end the process before the worker is stopped, so it raises KeyboardInterrupt too
     signal.signal(signal.SIGTERM, signal.default_int_handler)

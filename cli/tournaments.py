@@ -26,7 +26,15 @@ from rich.table import Table
 
 from arena.config import Mode
 from arena.variation import PROFILES
-from cli.common import ExecutorKind, Output, check_workers, console, fail, open_league
+from cli.common import (
+    ExecutorKind,
+    Output,
+    check_workers,
+    console,
+    fail,
+    open_league,
+    print_whole,
+)
 
 tournament_app = typer.Typer(help="Create, run and follow tournaments.", no_args_is_help=True)
 report_app = typer.Typer(help="KPIs of a match or a tournament.", no_args_is_help=True)
@@ -322,7 +330,10 @@ def _table(frame: pd.DataFrame, *, title: str) -> Table:
     return table
 
 
-def print_leaderboard(tournament: int | None, output: Output = Output.TABLE) -> None:
+def print_leaderboard(
+    tournament: int | None, output: Output = Output.TABLE, *, wide: bool = False
+) -> None:
+    """A leaderboard: every recorded match's, or one tournament's."""
     from league.leaderboard import leaderboard
 
     db = open_league()
@@ -336,27 +347,68 @@ def print_leaderboard(tournament: int | None, output: Output = Output.TABLE) -> 
     if board.empty:
         console.print(f"no finished matches ({title})")
         return
-    table = Table(title=f"leaderboard, {title}", box=box.SIMPLE_HEAD)
+    table = board_table(board, title=f"leaderboard, {title}", wide=wide)
+    (print_whole if wide else console.print)(table)
+    note = "Elo: Bradley-Terry-Davidson fit on all results, 95 % bootstrap interval; "
+    note += "points: 1 a win, 1/2 a draw"
+    if wide:
+        note += "; poss.: clock-time possession; KPI means per match (CIs: --format csv|json)"
+    else:
+        note += " (KPIs: --wide)"
+    console.print(note, markup=False)
+
+
+def board_table(board: pd.DataFrame, *, title: str, wide: bool = False) -> Table:
+    """The leaderboard as a rich table: rank, agent, Elo with its interval, W/D/L and points,
+    which fit 80 columns; `wide` adds the score, goals and KPI means."""
+    table = Table(title=title, box=box.SIMPLE_HEAD, padding=(0, 1), pad_edge=False)
+    table.add_column("#", justify="right", no_wrap=True)
     table.add_column("agent", no_wrap=True)
-    for name in ("Elo", "95 % CI", "W/D/L", "score", "GF:GA", "poss.", "passes", "int."):
+    table.add_column("Elo [95 % CI]", justify="right", no_wrap=True)
+    table.add_column("W/D/L", justify="right", no_wrap=True)
+    table.add_column("points", justify="right", no_wrap=True)
+    extra = ("score", "GF:GA", "poss.", "passes", "int.") if wide else ()
+    for name in extra:
         table.add_column(name, justify="right", no_wrap=True)
-    for r in board.itertuples(index=False):
-        table.add_row(
+    for rank, r in enumerate(board.itertuples(index=False), start=1):
+        cells = [
+            str(rank),
             r.agent,
-            f"{r.elo:+.0f}",
-            f"{r.elo_low:+.0f}..{r.elo_high:+.0f}",
+            f"{r.elo:+.0f} [{r.elo_low:+.0f}, {r.elo_high:+.0f}]",
             f"{r.wins}/{r.draws}/{r.losses}",
-            f"{r.score:.0%}",
-            f"{r.goals_for}:{r.goals_against}",
-            _mean(r.possession, pct=True),
-            _mean(r.passes),
-            _mean(r.interceptions),
-        )
-    console.print(table)
-    console.print(
-        "Elo: Bradley-Terry-Davidson fit on all results, 95 % bootstrap CI; "
-        "poss.: clock-time possession; KPI means per match (CIs: --format csv|json)"
+            f"{r.wins + r.draws / 2:g}",
+        ]
+        if wide:
+            cells += [
+                f"{r.score:.0%}",
+                f"{r.goals_for}:{r.goals_against}",
+                _mean(r.possession, pct=True),
+                _mean(r.passes),
+                _mean(r.interceptions),
+            ]
+        table.add_row(*cells)
+    return table
+
+
+def matrix_table(
+    frame: pd.DataFrame, ranks: dict[str, int], *, title: str, fmt: str, wide: bool = False
+) -> Table:
+    """A head-to-head matrix (agents by agents) in the board's order: its columns headed by
+    rank numbers, so that nine agents fit 80 columns (`wide`: by name)."""
+    order = sorted(frame.index, key=lambda agent: ranks.get(agent, len(ranks) + 1))
+    frame = frame.reindex(index=order, columns=order)
+    table = Table(
+        title=title, box=box.SIMPLE_HEAD, padding=0, pad_edge=False, min_width=len(title) + 2
     )
+    table.add_column("", no_wrap=True)
+    for agent in order:
+        table.add_column(
+            agent if wide else str(ranks.get(agent, "")), justify="right", no_wrap=True
+        )
+    for agent, row in frame.iterrows():
+        label = agent if wide else f"{ranks.get(agent, '')} {agent}"
+        table.add_row(label, *("" if pd.isna(v) else format(v, fmt) for v in row))
+    return table
 
 
 def _mean(value: float | None, *, pct: bool = False) -> str:
@@ -368,9 +420,11 @@ def _mean(value: float | None, *, pct: bool = False) -> str:
 def leaderboard_command(
     tournament: Annotated[int | None, typer.Option(help="one tournament (default: all)")] = None,
     format: Annotated[Output, typer.Option(help="table, csv or json")] = Output.TABLE,
+    wide: Annotated[bool, typer.Option("--wide", help="add the score, goals and KPIs")] = False,
 ) -> None:
-    """Ratings with 95 % intervals, W/D/L, goals and KPIs of every agent that played."""
-    print_leaderboard(tournament, format)
+    """Ratings with 95 % intervals, W/D/L and points of every agent that played (goals and
+    KPIs with --wide)."""
+    print_leaderboard(tournament, format, wide=wide)
 
 
 @report_app.command("match")
@@ -434,8 +488,12 @@ def report_match(
 def report_tournament(
     tid: Annotated[int, typer.Argument(help="tournament id")],
     format: Annotated[Output, typer.Option(help="table, csv or json")] = Output.TABLE,
+    wide: Annotated[
+        bool, typer.Option("--wide", help="KPIs on the board, agent names on the columns")
+    ] = False,
 ) -> None:
-    """A tournament's leaderboard with KPI intervals and its head-to-head table."""
+    """A tournament's leaderboard and its head-to-head tables (the columns numbered by the
+    board's ranks; KPIs with --wide)."""
     from analytics.ratings import head_to_head
     from league.leaderboard import distinct_games, leaderboard
     from league.models import Tournament
@@ -468,10 +526,15 @@ def report_tournament(
         _emit(board, format, title="")
         return
     console.print(f"[bold]{t.id}[/] {header['name']} ({t.format}): {t.status}")
-    print_leaderboard(tid)
+    print_leaderboard(tid, wide=wide)
     if not points.empty:
-        console.print(_table(points.reset_index(names=""), title="mean points, row vs column"))
-        console.print(_table(goals.reset_index(names=""), title="goal difference, row vs column"))
+        ranks = {agent: i for i, agent in enumerate(board["agent"], start=1)}
+        for frame, title, fmt in (
+            (points, "mean points", ".1f"),
+            (goals, "goal difference", "+.1f"),
+        ):
+            table = matrix_table(frame, ranks, title=f"{title}, row vs column", fmt=fmt, wide=wide)
+            (print_whole if wide else console.print)(table)
     if result:
         print_sprt(result)
-    print_repeats(tid, table=True)
+    print_repeats(tid, table=wide)

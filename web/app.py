@@ -98,8 +98,11 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
 
 
 def create_app(*, viewer_url: str | None = None) -> FastAPI:
-    """The whole service. `viewer_url` is the Rerun web viewer the match pages embed."""
+    """The whole service. `viewer_url` is the Rerun web viewer the match pages embed: the
+    app's own under `/viewer/` when it is that path (`web.viewer.VIEWER_PATH`, what
+    `vsss serve` passes), which this app then serves, on the replays' origin."""
     from web.routes import agents, league, pages, replays, tournaments
+    from web.viewer import VIEWER_PATH
 
     # FastAPIOffline: the /docs and /redoc pages load Swagger UI and ReDoc from files in the
     # package, not from a CDN
@@ -149,6 +152,10 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     app.include_router(tournaments.router)
     app.include_router(league.router)
     app.include_router(replays.router)
+    viewer_pages: list[str] = []
+    if viewer_url == VIEWER_PATH:
+        app.include_router(replays.viewer_router)
+        viewer_pages = [VIEWER_PATH, VIEWER_PATH + "index.html"]
     app.include_router(pages.router)
     app.mount("/static", StaticFiles(packages=[("web", "static")]), name="static")
 
@@ -158,7 +165,12 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     app.add_middleware(BodyLimit, error=error_response)
     # (FastAPIOffline serves the docs pages itself: app.docs_url and app.redoc_url are None)
     script_pages = [*DOCS_PATHS, app.swagger_ui_oauth2_redirect_url]
-    app.add_middleware(SecurityHeaders, viewer_url=viewer_url, script_pages=script_pages)
+    app.add_middleware(
+        SecurityHeaders,
+        viewer_url=viewer_url,
+        script_pages=script_pages,
+        viewer_pages=viewer_pages,
+    )
     app.add_middleware(HeadAsGet)
     # Starlette spools an uploaded file over 1 MB to the system's temporary directory, outside
     # the data directory, before the token is checked. BodyLimit caps an upload's whole body

@@ -4,6 +4,9 @@ GET without the body, and the security headers on every response.
 
 `web.app.create_app` stacks them, outermost first: HeadAsGet (so that a HEAD gets the very
 headers its GET would), SecurityHeaders, BodyLimit.
+
+The pages have no script (`script-src 'none'`), but for two kinds: the API docs, and the
+Rerun web viewer under `/viewer/` (`viewer_policy`), which the match pages frame.
 """
 
 from __future__ import annotations
@@ -176,10 +179,37 @@ def content_security_policy(
     )
 
 
+def viewer_policy(script_hashes: Sequence[str]) -> str:
+    """The Rerun web viewer's page (`/viewer/`, framed by the match pages of this origin):
+    its own script file, exactly its inline scripts (by hash) and WebAssembly; fetches (the
+    wasm, the replay) from this origin only, which also refuses its telemetry and any other
+    request abroad; fonts from here or data: URLs; framed by this origin's pages only."""
+    scripts = " ".join(["'self'", "'wasm-unsafe-eval'", *(f"'sha256-{h}'" for h in script_hashes)])
+    return "; ".join(
+        [
+            "default-src 'self'",
+            f"script-src {scripts}",
+            "style-src 'self' 'unsafe-inline'",
+            "img-src 'self' data: blob:",
+            "font-src 'self' data:",
+            "connect-src 'self'",
+            "worker-src 'self' blob:",
+            "frame-src 'none'",
+            "object-src 'none'",
+            "base-uri 'none'",
+            "form-action 'none'",
+            "frame-ancestors 'self'",
+        ]
+    )
+
+
 def viewer_origin(viewer_url: str | None) -> str | None:
-    """scheme://host[:port] of the Rerun web viewer the match pages embed, if any."""
+    """scheme://host[:port] of the Rerun web viewer the match pages embed, if any; `'self'`
+    for the app's own (a path such as `/viewer/`)."""
     if not viewer_url:
         return None
+    if viewer_url.startswith("/"):
+        return "'self'"
     parts = urlsplit(viewer_url)
     return f"{parts.scheme}://{parts.netloc}" if parts.scheme and parts.netloc else None
 
@@ -192,35 +222,45 @@ def script_hashes(html: bytes) -> list[str]:
     ]
 
 
-def set_security_headers(headers: MutableHeaders, *, policy: str) -> None:
+def set_security_headers(
+    headers: MutableHeaders, *, policy: str, frame_options: str = "DENY"
+) -> None:
     """Add the headers every response carries (web.app's 500 handler calls it too: the
     server-error middleware answers outside this module's)."""
     headers["Content-Security-Policy"] = policy
     headers["X-Content-Type-Options"] = "nosniff"
-    headers["X-Frame-Options"] = "DENY"  # frame-ancestors, for browsers that lack it
+    headers["X-Frame-Options"] = frame_options  # frame-ancestors, for browsers that lack it
     headers["Referrer-Policy"] = "same-origin"
 
 
 class SecurityHeaders:
     """Set the security headers on every response. The pages in `script_pages` (the API
     docs: Swagger UI and ReDoc) are read whole, small as they are, and get a policy that
-    allows exactly their inline scripts, by hash; every other response gets the policy
-    without script."""
+    allows exactly their inline scripts, by hash; so do the viewer's pages
+    (`viewer_pages`), with `viewer_policy`, and may be framed by this origin; every other
+    response gets the policy without script."""
 
     def __init__(
-        self, app: ASGIApp, *, viewer_url: str | None, script_pages: Sequence[str] = ()
+        self,
+        app: ASGIApp,
+        *,
+        viewer_url: str | None,
+        script_pages: Sequence[str] = (),
+        viewer_pages: Sequence[str] = (),
     ) -> None:
         self.app = app
         self.frame_origin = viewer_origin(viewer_url)
         self.policy = content_security_policy(frame_origin=self.frame_origin)
         self.script_pages = frozenset(script_pages)
+        self.viewer_pages = frozenset(viewer_pages)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        if route_path(scope) in self.script_pages:
-            await self._with_script_hashes(scope, receive, send)
+        path = route_path(scope)
+        if path in self.script_pages or path in self.viewer_pages:
+            await self._with_script_hashes(scope, receive, send, viewer=path in self.viewer_pages)
             return
 
         async def with_headers(msg: Message) -> None:
@@ -230,7 +270,9 @@ class SecurityHeaders:
 
         await self.app(scope, receive, with_headers)
 
-    async def _with_script_hashes(self, scope: Scope, receive: Receive, send: Send) -> None:
+    async def _with_script_hashes(
+        self, scope: Scope, receive: Receive, send: Send, *, viewer: bool = False
+    ) -> None:
         start: Message | None = None
         body = bytearray()
 
@@ -245,10 +287,15 @@ class SecurityHeaders:
             body.extend(msg.get("body", b""))
             if msg.get("more_body", False):
                 return
-            policy = content_security_policy(
-                frame_origin=self.frame_origin, script_hashes=script_hashes(bytes(body))
-            )
-            set_security_headers(MutableHeaders(scope=start), policy=policy)
+            hashes = script_hashes(bytes(body))
+            if viewer:
+                policy, framing = viewer_policy(hashes), "SAMEORIGIN"
+            else:
+                policy = content_security_policy(
+                    frame_origin=self.frame_origin, script_hashes=hashes
+                )
+                framing = "DENY"
+            set_security_headers(MutableHeaders(scope=start), policy=policy, frame_options=framing)
             await send(start)
             await send({"type": "http.response.body", "body": bytes(body), "more_body": False})
 

@@ -75,16 +75,17 @@ def test_agents_list_shows_each_builtin_and_shipped_bundle_with_its_kind() -> No
     from agents.bundle import load_bundle
     from agents.registry import BUILTINS, shipped_bundles
 
-    result = CliRunner().invoke(app, ["agents", "list"], env=WIDE)
+    result = CliRunner().invoke(app, ["agents", "list", "--wide"], env=WIDE)
     assert result.exit_code == 0, result.output
-    rows = table_rows(result.output)
+    # --wide prints every row whole on one line: name, kind, source (bundles), description
+    lines = [line for line in result.output.splitlines()[3:] if line.strip()]
+    rows = {line.split()[0]: line.split(None, 1)[1].rstrip() for line in lines}
     for name, (_, description) in BUILTINS.items():
-        assert rows[name] == ["built-in", "", description]
+        assert rows[name].split(None, 1) == ["built-in", description]
     for path in shipped_bundles():
         manifest = load_bundle(path).manifest
-        kind, source, description = rows[manifest.name]
-        assert (kind, source) == (manifest.kind, str(path))
-        assert description and manifest.description.startswith(description)  # long ones wrap
+        kind, source, description = rows[manifest.name].split(None, 2)
+        assert (kind, source, description) == (manifest.kind, str(path), manifest.description)
 
 
 def test_agents_validate_and_pack(tmp_path) -> None:

@@ -5,8 +5,12 @@ The .rrd is built from the stored trajectory on first request and cached under
 `league.replays.ReplayCache`: one build per replay however many ask at once, two builds at a
 time in all, and the directory kept under `VSSS_REPLAY_CACHE_MIB`, least recently used
 first, never evicting a file while it is being sent. The viewer fragment embeds the Rerun web
-viewer that `web.viewer.start_web_viewer` serves from the installed rerun-sdk (no CDN),
-pointed at that URL, with a download link and the command to open the file locally.
+viewer, pointed at that URL, with a download link and the command to open the file locally.
+
+The viewer itself is served here too, under `/viewer/` (`web.viewer`: the files of the
+installed rerun-sdk, no CDN), so that it and the replays share one origin: its fetch of the
+.rrd needs no CORS, and one port (or one reverse proxy) serves everything. Only the viewer's
+own few files are served; any other name is a 404.
 """
 
 from __future__ import annotations
@@ -14,17 +18,19 @@ from __future__ import annotations
 import weakref
 
 from fastapi import APIRouter, HTTPException, Request
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, RedirectResponse
 from starlette.types import Receive, Scope, Send
 
 from league.replays import ReplayBusy, ReplayError, ReplayLease
 from web.deps import CachesDep, DatabaseDep, SettingsDep
 from web.schemas import ErrorPublic, IdPath, errors
+from web.viewer import VIEWER_FILES, VIEWER_PATH, ViewerUnavailable, shared_assets
 
 router = APIRouter(tags=["matches"])
 RRD_MEDIA_TYPE = "application/x-rerun"
 MIB = 1024 * 1024
 RETRY_AFTER_S = 5
+VIEWER_MAX_AGE_S = 3600  # the files change only with the rerun-sdk; their ETag says when
 
 
 class LeasedFileResponse(FileResponse):
@@ -73,10 +79,38 @@ def get_replay(
     return LeasedFileResponse(lease, media_type=RRD_MEDIA_TYPE, filename=f"match-{match_id}.rrd")
 
 
+viewer_router = APIRouter(tags=["viewer"], include_in_schema=False)
+
+
+@viewer_router.get(VIEWER_PATH.rstrip("/"))
+def viewer_root() -> RedirectResponse:
+    """`/viewer` -> `/viewer/` (the page loads its files by relative names)."""
+    return RedirectResponse(VIEWER_PATH, status_code=308)
+
+
+@viewer_router.get(VIEWER_PATH)
+@viewer_router.get(VIEWER_PATH + "{name}")
+def viewer_file(cfg: SettingsDep, name: str = "index.html") -> FileResponse:
+    """One of the Rerun web viewer's files (`web.viewer.VIEWER_FILES`); open
+    `/viewer/?url=<replay URL>` to watch a replay."""
+    if name not in VIEWER_FILES:
+        raise HTTPException(status_code=404, detail=f"the viewer has no file named {name!r}")
+    try:
+        path = shared_assets(cfg.data_dir / "viewer").file(name)
+    except (ViewerUnavailable, OSError) as err:
+        reason = str(err) if isinstance(err, ViewerUnavailable) else "its files cannot be read"
+        raise HTTPException(
+            status_code=503, detail=f"the replay viewer is unavailable: {reason}"
+        ) from None
+    cache = "no-cache" if name == "index.html" else f"public, max-age={VIEWER_MAX_AGE_S}"
+    return FileResponse(path, media_type=VIEWER_FILES[name], headers={"Cache-Control": cache})
+
+
 def viewer_fragment(request: Request, match_id: int, *, viewer_url: str | None) -> str:
     """The match page's replay section (HTML), for the web pages to include. The download
-    link is relative; the viewer, on another origin, is given the replay's absolute URL, as
-    this request reached the server (the pages put this into each response, never a cache)."""
+    link is relative; the viewer is given the replay's absolute URL, as this request reached
+    the server (the pages put this into each response, never a cache): on the same origin
+    when the viewer is the app's own (`VIEWER_PATH`)."""
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     env = Environment(loader=PackageLoader("web", "templates"), autoescape=select_autoescape())
