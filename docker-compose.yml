@@ -98,8 +98,8 @@ services:
 
   api:
     <<: *vsss
-    command: ["vsss", "serve", "--host", "0.0.0.0", "--port", "8000", "--no-worker",
-              "--no-viewer"]
+    # the match pages' replay viewer is served by the app itself, on this one port
+    command: ["vsss", "serve", "--host", "0.0.0.0", "--port", "8000", "--no-worker"]
     environment: *vsss-env
     ports:
       - "8000:8000"

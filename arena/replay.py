@@ -63,22 +63,50 @@ def _import_rerun() -> Any:
     return rr
 
 
+def match_blueprint() -> Any:
+    """The layout a replay opens in: the field top-down, large, on the left; the score, the
+    event log and the ball-speed, possession and goal-difference series on the right; the
+    viewer's side panels collapsed (a visitor came to watch the match)."""
+    import rerun.blueprint as rrb
+
+    series = [rrb.TimeSeriesView(name=name, origin=f"/stats/{path}")
+              for name, path in (("ball speed", "ball_speed"), ("possession", "possession"),
+                                 ("goal difference", "goal_difference"))]  # fmt: skip
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(name="field", origin="/",
+                              contents=["/field/**", "/robots/**", "/ball/**", "/coach/**"]),
+            rrb.Vertical(
+                rrb.TextDocumentView(name="score", origin="/score"),
+                rrb.TextLogView(name="events", origin="/events"),
+                *series,
+                row_shares=[1, 3, 2, 2, 2],
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )  # fmt: skip
+
+
 def open_recording(
     target: str, *, application_id: str = "vsss-league", recording_id: str | None = None
 ) -> rr.RecordingStream:
     """A recording sent to a spawned viewer ("spawn"), a running one (a "rerun://" or
-    "rerun+http(s)://" URL) or saved to a file (any other target, e.g. "match.rrd")."""
+    "rerun+http(s)://" URL) or saved to a file (any other target, e.g. "match.rrd"), with
+    the match layout (`match_blueprint`) as its default."""
     rr = _import_rerun()
     recording = rr.RecordingStream(application_id, recording_id=recording_id)
     # replays run on sim time; the wall-clock timeline would only add bytes and nondeterminism
     recording.set_log_time_enabled(False)
     if target == "spawn":
         recording.spawn()
+        recording.send_blueprint(match_blueprint(), make_active=False)
     elif target.startswith(("rerun://", "rerun+http://", "rerun+https://")):
         recording.connect_grpc(target)
+        recording.send_blueprint(match_blueprint(), make_active=False)
     else:
         Path(target).parent.mkdir(parents=True, exist_ok=True)
-        recording.save(target)
+        recording.save(target, default_blueprint=match_blueprint())
     return recording
 
 

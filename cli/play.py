@@ -76,7 +76,7 @@ def demo(
             host=host,
             port=port,
             workers=workers,
-            viewer_port=9090 if viewer else None,
+            viewer=viewer,
             on_listening=on_listening,
         )
         return

@@ -1,7 +1,7 @@
 """`vsss worker` (the tournament worker) and `vsss serve` (the web service beside it).
 
-`vsss serve` runs the FastAPI app with uvicorn in this process, the Rerun web viewer in the
-background of the same process, and the tournament worker as a child process
+`vsss serve` runs the FastAPI app with uvicorn in this process (the Rerun web viewer's
+files served by the app itself, under /viewer/), and the tournament worker as a child process
 (`python -m cli worker`), restarted if it dies; it stops the worker when it exits.
 """
 
@@ -215,22 +215,11 @@ def serve_command(
     viewer: Annotated[
         bool, typer.Option("--viewer/--no-viewer", help="serve the Rerun web viewer")
     ] = True,
-    viewer_port: Annotated[
-        int, typer.Option(help="the Rerun web viewer's port", min=1, max=65535)
-    ] = 9090,
 ) -> None:
     """The web service: pages, the JSON API (/docs), replays in the Rerun web viewer, and
     the tournament worker that plays what is scheduled. Ctrl-C stops everything."""
     check_workers(workers)
-    if viewer and viewer_port == port:
-        raise typer.BadParameter("the viewer needs a port of its own", param_hint="--viewer-port")
-    serve(
-        host=host,
-        port=port,
-        workers=workers,
-        worker=worker,
-        viewer_port=viewer_port if viewer else None,
-    )
+    serve(host=host, port=port, workers=workers, worker=worker, viewer=viewer)
 
 
 def serve(
@@ -239,20 +228,20 @@ def serve(
     port: int,
     workers: int | None = None,
     worker: bool = True,
-    viewer_port: int | None = 9090,
+    viewer: bool = True,
     on_listening: Callable[[str], None] | None = None,
 ) -> None:
-    """Run the web service until Ctrl-C or SIGTERM (`vsss serve`): the app, the viewer on
-    `viewer_port` (None: none) and the worker child; `on_listening(url)` is called in a
-    thread of its own once the server answers (`vsss demo --serve` schedules its league
-    there)."""
+    """Run the web service until Ctrl-C or SIGTERM (`vsss serve`): the app (with the Rerun
+    web viewer under /viewer/, unless `viewer` is False) and the worker child;
+    `on_listening(url)` is called in a thread of its own once the server answers (`vsss demo
+    --serve` schedules its league there)."""
     import uvicorn
 
     from web.app import create_app
 
     open_league().dispose()  # migrate once, here, before the worker and the app open it
     sock = _listen(host, port)
-    viewer_url = _start_viewer(host, viewer_port) if viewer_port is not None else None
+    viewer_url = _start_viewer() if viewer else None
     child = _WorkerChild(workers) if worker else None
     app = create_app(viewer_url=viewer_url)
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=sock.getsockname()[1]))
@@ -280,11 +269,7 @@ def serve(
         sock.close()
 
 
-def _start_viewer(host: str, port: int) -> str:
+def _start_viewer() -> str:
     from web.viewer import start_web_viewer
 
-    try:
-        return start_web_viewer(port=port, host="127.0.0.1" if host in _WILDCARD_HOSTS else host)
-    except RuntimeError as err:
-        reason = "the port is in use" if "already in use" in str(err) else str(err)
-        raise fail(f"cannot start the Rerun web viewer on port {port}: {reason}") from None
+    return start_web_viewer()

@@ -107,7 +107,8 @@ def test_five_services_four_of_them_on_our_image(services):
 
 def test_every_command_parses_with_the_real_command_line(services):
     api = commands(services, "api")["vsss"]
-    assert (api["host"], api["worker"], api["viewer"]) == ("0.0.0.0", False, False)
+    # the viewer is the app's own (/viewer/): no port of its own to publish
+    assert (api["host"], api["worker"], api["viewer"]) == ("0.0.0.0", False, True)
     head = commands(services, "ray-head")["ray"]
     assert (head["head"], head["num_cpus"], head["block"]) == (True, 0, True)
     cluster = f"ray-head:{head['port']}"

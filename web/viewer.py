@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 VIEWER_PATH = "/viewer/"
-DEFAULT_VIEWER_PORT = 9090  # what `vsss serve --viewer-port` took when the viewer had a port
 
 # file -> media type: what index.html loads (the script, the wasm, the icons, the service
 # worker it may register), and nothing else is ever asked of the viewer server or served
@@ -124,11 +123,10 @@ class ViewerAssets:
             shutil.rmtree(staging, ignore_errors=True)
 
 
-def start_web_viewer(*, port: int = DEFAULT_VIEWER_PORT, host: str = "127.0.0.1") -> str:
+def start_web_viewer() -> str:
     """The viewer's URL for the match pages: `VIEWER_PATH`, served by the app itself on its
-    own origin (`port` and `host` are no longer used: there is no second server). Its files
-    are extracted now, in the background, so that the first visitor does not wait."""
-    del port, host
+    own origin. Its files are extracted now, in the background, so that the first visitor
+    does not wait."""
     from league.settings import get_settings
 
     assets = shared_assets(get_settings().data_dir / "viewer")

@@ -63,6 +63,16 @@ def test_the_replay_holds_the_field_the_bodies_the_events_and_the_stats(chunks):
     assert expected <= entities(chunks)
 
 
+def test_the_replay_opens_in_the_match_layout(played, tmp_path):
+    path = write_rrd(tmp_path / "match.rrd", played.trajectory, played.events, CFG)
+    reader = RrdReader(path)
+    (recording,) = reader.recordings()
+    # a default blueprint of the same application: the viewer opens on it, not its own guess
+    assert [(b.kind, b.application_id) for b in reader.blueprints()] == [
+        ("blueprint", recording.application_id)
+    ]
+
+
 def test_the_field_is_static_and_the_bodies_are_on_both_timelines(chunks):
     field = [c for c in chunks if c.entity_path.startswith("/field/")]
     assert len(field) >= 5

@@ -12,7 +12,7 @@ from urllib.parse import urlsplit
 
 import httpx2
 import pytest
-from serving import create_user, free_port, serve
+from serving import create_user, serve
 
 pytestmark = pytest.mark.slow  # starting `vsss serve` takes a few seconds
 
@@ -91,8 +91,7 @@ def test_the_pages_and_the_api_docs_work_under_the_content_security_policy(tmp_p
     from playwright.sync_api import expect, sync_playwright
 
     data = tmp_path / "data"
-    viewer_port = str(free_port())
-    with serve(data, "--workers", "1", "--viewer", "--viewer-port", viewer_port) as served:
+    with serve(data, "--workers", "1", "--viewer") as served:
         token = create_user(data, "ada")
         auth = {"Authorization": f"Bearer {token}"}
         request = {"agents": ["scripted", "random"], "matches_per_pair": 1, "steps": 100}

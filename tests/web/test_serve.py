@@ -11,7 +11,7 @@ from pathlib import Path
 
 import httpx2
 import pytest
-from serving import create_user, free_port, serve, vsss
+from serving import create_user, serve, vsss
 
 
 def children(pid: int) -> list[int]:
@@ -69,12 +69,4 @@ def test_a_port_in_use_is_a_one_line_error(tmp_path):
         done = vsss(tmp_path / "data", "serve", "--port", str(port), "--no-viewer")
     assert done.returncode == 2
     assert done.stdout.strip() == f"cannot listen on 127.0.0.1:{port}: the port is in use"
-    assert "Traceback" not in done.stderr
-
-
-def test_the_viewer_needs_a_port_of_its_own(tmp_path):
-    port = free_port()
-    done = vsss(tmp_path / "data", "serve", "--port", str(port), "--viewer-port", str(port))
-    assert done.returncode == 2
-    assert "the viewer needs a port of its own" in done.stderr
     assert "Traceback" not in done.stderr

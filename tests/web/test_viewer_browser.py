@@ -11,7 +11,7 @@ from pathlib import Path
 
 import httpx2
 import pytest
-from serving import create_user, free_port, serve
+from serving import create_user, serve
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -62,7 +62,7 @@ def test_the_match_page_plays_its_replay_in_the_viewer(tmp_path):
     shots = Path(tempfile.mkdtemp(prefix="vsss-screenshots-"))
     print(f"screenshots in {shots}")
     data = tmp_path / "data"
-    with serve(data, "--workers", "1", "--viewer", "--viewer-port", str(free_port())) as served:
+    with serve(data, "--workers", "1", "--viewer") as served:
         match_id = one_recorded_match(served.url, create_user(data, "ada"))
         rrd = f"/api/matches/{match_id}/replay.rrd"
         fetched: list[tuple[str, int]] = []  # (path, status) of every response, frames included
