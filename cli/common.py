@@ -32,12 +32,10 @@ def print_whole(renderable: object) -> None:
     from rich.measure import Measurement
 
     width = Measurement.get(console, console.options.update_width(1000), renderable).maximum
-    before = console.width
-    console.width = max(before, width)  # print(width=...) would clamp it to the terminal's
-    try:
-        console.print(renderable, crop=False)
-    finally:
-        console.width = before
+    # a console of its own: print(width=...) would clamp it to the terminal's, and setting
+    # the shared console's width would fix it for good (it follows the terminal otherwise)
+    wide = Console(width=max(console.width, width), color_system=console.color_system)
+    wide.print(renderable, crop=False)
 
 
 def reflow(doc: str) -> str:
