@@ -88,12 +88,17 @@ ORPHANED_UPLOAD_AGE_S = 300.0
 
 @contextlib.asynccontextmanager
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
-    """At start-up, remove the upload files a killed server left in the bundle directory."""
+    """At start-up, remove the upload files a killed server left in the bundle directory and
+    extract the viewer's files (in the background) if this app serves the viewer."""
     from web.services import remove_orphaned_uploads
 
     removed = remove_orphaned_uploads(get_settings(), older_than_s=ORPHANED_UPLOAD_AGE_S)
     if removed:
         log.warning("removed %d upload file(s) an interrupted upload left behind", removed)
+    if app.state.web.viewer_assets is not None:
+        from web.viewer import prepare_in_background
+
+        prepare_in_background(app.state.web.viewer_assets)
     yield
 
 
@@ -102,7 +107,7 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     app's own under `/viewer/` when it is that path (`web.viewer.VIEWER_PATH`, what
     `vsss serve` passes), which this app then serves, on the replays' origin."""
     from web.routes import agents, league, pages, replays, tournaments
-    from web.viewer import VIEWER_PATH
+    from web.viewer import VIEWER_PATH, ViewerAssets
 
     # FastAPIOffline: the /docs and /redoc pages load Swagger UI and ReDoc from files in the
     # package, not from a CDN
@@ -154,6 +159,7 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     app.include_router(replays.router)
     viewer_pages: list[str] = []
     if viewer_url == VIEWER_PATH:
+        app.state.web.viewer_assets = ViewerAssets(get_settings().data_dir / "viewer")
         app.include_router(replays.viewer_router)
         viewer_pages = [VIEWER_PATH, VIEWER_PATH + "index.html"]
     app.include_router(pages.router)

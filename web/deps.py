@@ -28,6 +28,7 @@ from league.replays import ReplayCache
 from league.settings import Settings, get_settings
 from league.users import authenticate
 from web.charts import SvgCache
+from web.viewer import ViewerAssets
 from web.views import BoardCache
 
 
@@ -51,6 +52,8 @@ class AppState:
     """The process state of one app, at `app.state.web`."""
 
     viewer_url: str | None = None
+    # the Rerun web viewer's files, when this app serves the viewer (web.viewer)
+    viewer_assets: ViewerAssets | None = None
     caches: Caches = dataclasses.field(default_factory=Caches)
     database: Database | None = None
     lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)

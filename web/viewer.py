@@ -125,28 +125,20 @@ class ViewerAssets:
 
 def start_web_viewer() -> str:
     """The viewer's URL for the match pages: `VIEWER_PATH`, served by the app itself on its
-    own origin. Its files are extracted now, in the background, so that the first visitor
-    does not wait."""
-    from league.settings import get_settings
-
-    assets = shared_assets(get_settings().data_dir / "viewer")
-    threading.Thread(target=_quietly_ensure, args=(assets,), daemon=True).start()
+    own origin (`web.app.create_app` keeps the files' `ViewerAssets` on `app.state` and
+    extracts them at start-up, in the background, so that the first visitor does not
+    wait)."""
     return VIEWER_PATH
 
 
-_shared: dict[Path, ViewerAssets] = {}
-_shared_lock = threading.Lock()
+def prepare_in_background(assets: ViewerAssets) -> None:
+    """Extract the viewer's files now, in a thread (a failure shows on the first request)."""
 
+    def ensure() -> None:
+        with contextlib.suppress(ViewerUnavailable, OSError):
+            assets.ensure()
 
-def shared_assets(root: Path) -> ViewerAssets:
-    """One ViewerAssets per directory in this process (so one extraction at a time)."""
-    with _shared_lock:
-        return _shared.setdefault(root.resolve(), ViewerAssets(root.resolve()))
-
-
-def _quietly_ensure(assets: ViewerAssets) -> None:
-    with contextlib.suppress(ViewerUnavailable, OSError):
-        assets.ensure()
+    threading.Thread(target=ensure, name="vsss-viewer-files", daemon=True).start()
 
 
 def _free_port() -> int:

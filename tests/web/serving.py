@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import httpx2
+import pytest
 
 START_TIMEOUT_S = 120.0  # imports and migrations on a slow, busy machine
 STOP_TIMEOUT_S = 90.0
@@ -110,3 +111,21 @@ def serve(data_dir: Path, *args: str) -> Iterator[Served]:
                 served.stop()
         with contextlib.suppress(ProcessLookupError):
             os.killpg(process.pid, signal.SIGKILL)  # (its worker child stops with its parent)
+
+
+# --- Debian's chromium, for the browser tests (Playwright drives it) ----------------------------
+
+CHROMIUM = Path("/usr/bin/chromium")
+needs_chromium = pytest.mark.skipif(
+    not CHROMIUM.exists(),
+    reason="Debian's chromium is not at /usr/bin/chromium (.ci/run installs it: "
+    "apt-get install chromium)",
+)
+
+
+def chromium_args(*, webgl: bool = False) -> list[str]:
+    """Headless, no sandbox, nothing fetched behind the page's back; `webgl`: WebGL on the
+    software rasteriser (the Rerun viewer needs it) instead of no GPU at all."""
+    gpu = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"] if webgl else ["--disable-gpu"]
+    return ["--headless", "--no-sandbox", *gpu, "--disable-background-networking",
+            "--disable-component-update", "--disable-sync"]  # fmt: skip

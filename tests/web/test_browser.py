@@ -9,29 +9,17 @@ import shutil
 from pathlib import Path
 
 import pytest
-from serving import create_user, serve
+from serving import CHROMIUM, chromium_args, create_user, needs_chromium, serve
 
 from agents.bundle import pack_bundle
 from agents.registry import SHIPPED_DIR
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+CHROMIUM_ARGS = chromium_args()
 
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.slow,
-    pytest.mark.skipif(
-        not CHROMIUM.exists(),
-        reason="Debian's chromium is not at /usr/bin/chromium (.ci/run installs it: "
-        "apt-get install chromium)",
-    ),
+    needs_chromium,
 ]
 
 

@@ -7,12 +7,11 @@ from __future__ import annotations
 import select
 import socket
 import time
-from pathlib import Path
 from urllib.parse import urlsplit
 
 import httpx2
 import pytest
-from serving import create_user, serve
+from serving import CHROMIUM, chromium_args, create_user, needs_chromium, serve
 
 pytestmark = pytest.mark.slow  # starting `vsss serve` takes a few seconds
 
@@ -79,12 +78,11 @@ def test_a_chunked_200_mb_upload_without_a_token_is_refused_while_it_streams(tmp
     assert not list((tmp_path / "data" / "bundles").glob(".upload-*"))
 
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+CHROMIUM_ARGS = chromium_args()
 
 
 @pytest.mark.browser
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="Debian's chromium is not at /usr/bin/chromium")
+@needs_chromium
 def test_the_pages_and_the_api_docs_work_under_the_content_security_policy(tmp_path):
     """Every page, the match page with its replay viewer and Swagger UI and ReDoc, in
     chromium: the policy blocks nothing they need (the console reports every violation)."""

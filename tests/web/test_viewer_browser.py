@@ -11,18 +11,9 @@ from pathlib import Path
 
 import httpx2
 import pytest
-from serving import create_user, serve
+from serving import CHROMIUM, chromium_args, create_user, needs_chromium, serve
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--use-angle=swiftshader",  # WebGL without a GPU
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+CHROMIUM_ARGS = chromium_args(webgl=True)
 # what the viewer says when it cannot open the recording or start ("Failed to load HTTP url:
 # ...: Failed to fetch" is today's CORS failure); the "Failed to fetch" of its telemetry and
 # update check, refused by the page's policy, are not load errors
@@ -37,11 +28,7 @@ LOAD_ERRORS = (
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.slow,
-    pytest.mark.skipif(
-        not CHROMIUM.exists(),
-        reason="Debian's chromium is not at /usr/bin/chromium (.ci/run installs it: "
-        "apt-get install chromium)",
-    ),
+    needs_chromium,
 ]
 
 

@@ -22,9 +22,9 @@ from fastapi.responses import FileResponse, RedirectResponse
 from starlette.types import Receive, Scope, Send
 
 from league.replays import ReplayBusy, ReplayError, ReplayLease
-from web.deps import CachesDep, DatabaseDep, SettingsDep
+from web.deps import CachesDep, DatabaseDep, SettingsDep, app_state
 from web.schemas import ErrorPublic, IdPath, errors
-from web.viewer import VIEWER_FILES, VIEWER_PATH, ViewerUnavailable, shared_assets
+from web.viewer import VIEWER_FILES, VIEWER_PATH, ViewerUnavailable
 
 router = APIRouter(tags=["matches"])
 RRD_MEDIA_TYPE = "application/x-rerun"
@@ -90,13 +90,13 @@ def viewer_root() -> RedirectResponse:
 
 @viewer_router.get(VIEWER_PATH)
 @viewer_router.get(VIEWER_PATH + "{name}")
-def viewer_file(cfg: SettingsDep, name: str = "index.html") -> FileResponse:
+def viewer_file(request: Request, name: str = "index.html") -> FileResponse:
     """One of the Rerun web viewer's files (`web.viewer.VIEWER_FILES`); open
     `/viewer/?url=<replay URL>` to watch a replay."""
     if name not in VIEWER_FILES:
         raise HTTPException(status_code=404, detail=f"the viewer has no file named {name!r}")
     try:
-        path = shared_assets(cfg.data_dir / "viewer").file(name)
+        path = app_state(request).viewer_assets.file(name)
     except (ViewerUnavailable, OSError) as err:
         reason = str(err) if isinstance(err, ViewerUnavailable) else "its files cannot be read"
         raise HTTPException(
