@@ -30,6 +30,8 @@ A match with no steps (a forfeit before the first) has 0 for every fraction, as 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from statistics import NormalDist
+from typing import Literal
 
 import numpy as np
 import pandas as pd
@@ -72,6 +74,7 @@ _EVENT_DTYPES = {
     "y": "float64",
 }
 _MAX_BOOT_CELLS = 2_000_000  # resampled values held at once by bootstrap_mean
+SUMMARY_METHODS = ("bootstrap", "normal")
 
 
 def events_frame(events: Sequence[Event]) -> pd.DataFrame:
@@ -228,21 +231,49 @@ def bootstrap_mean(
     return mean, float(low), float(high)
 
 
+def normal_mean(values: np.ndarray, *, confidence: float = 0.95) -> tuple[float, float, float]:
+    """(mean, low, high): the sample mean and its normal interval mean +- z sd / sqrt(n), with
+    the sample standard deviation (ddof 1) and z the normal quantile.
+
+    No scipy here, so z is the normal quantile rather than Student's t with n - 1 degrees of
+    freedom: a few matches give an interval too narrow (t is 2.78 at n = 5, 2.09 at n = 20; z
+    is 1.96), as the percentile bootstrap's is. One value gives (v, v, v); no values give three
+    NaNs. `values` must be one-dimensional.
+    """
+    data = np.asarray(values, dtype=np.float64)
+    if data.ndim != 1:
+        raise ValueError(f"values must be one-dimensional, got shape {data.shape}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    n = data.size
+    if n == 0:
+        return float("nan"), float("nan"), float("nan")
+    mean = float(data.mean())
+    if n == 1:
+        return mean, mean, mean
+    half = NormalDist().inv_cdf(0.5 + confidence / 2) * float(data.std(ddof=1)) / n**0.5
+    return mean, mean - half, mean + half
+
+
 def agent_kpi_summary(
     team_rows: pd.DataFrame,
     *,
     kpis: Sequence[str] | None = None,
     n_boot: int = 1000,
     seed: int = 0,
+    method: Literal["bootstrap", "normal"] = "bootstrap",
 ) -> pd.DataFrame:
-    """Per agent: `matches` and, for each KPI, its mean over matches with a 95 % bootstrap
-    interval (`<kpi>`, `<kpi>_low`, `<kpi>_high`); indexed by `agent`, sorted.
+    """Per agent: `matches` and, for each KPI, its mean over matches with a 95 % interval
+    (`<kpi>`, `<kpi>_low`, `<kpi>_high`); indexed by `agent`, sorted.
 
     `team_rows` has one row per (match, agent): an `agent` column and numeric KPI columns
     (`SUMMARY_KPIS` by default). NaN values (a KPI missing for a match) are left out of that KPI.
-    Every agent and KPI is resampled from a Generator seeded with `seed`, so an agent's
-    intervals depend only on its own rows.
+    `method="bootstrap"` (`bootstrap_mean`) resamples every agent and KPI from a Generator
+    seeded with `seed`, so an agent's intervals depend only on its own rows;
+    `method="normal"` (`normal_mean`) is the cheap analytic interval, ignoring n_boot and seed.
     """
+    if method not in SUMMARY_METHODS:
+        raise ValueError(f"method must be one of {', '.join(SUMMARY_METHODS)}; got {method!r}")
     names = tuple(SUMMARY_KPIS if kpis is None else kpis)
     if not names:
         raise ValueError("kpis must name at least one column")
@@ -257,7 +288,10 @@ def agent_kpi_summary(
         for kpi in names:
             values = group[kpi].to_numpy(dtype=np.float64)
             values = values[~np.isnan(values)]
-            stats = bootstrap_mean(values, rng=np.random.default_rng(seed), n_boot=n_boot)
+            if method == "normal":
+                stats = normal_mean(values)
+            else:
+                stats = bootstrap_mean(values, rng=np.random.default_rng(seed), n_boot=n_boot)
             record[kpi], record[f"{kpi}_low"], record[f"{kpi}_high"] = stats
         records.append(record)
         agents.append(agent)

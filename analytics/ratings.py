@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from statistics import NormalDist
 
 import numpy as np
 import pandas as pd
@@ -200,13 +201,15 @@ def _reaches_all(adjacency: np.ndarray) -> bool:
     return bool(seen.all())
 
 
-def _loglik(x: np.ndarray, data: _Data, *, derivatives: bool = False) -> tuple:
-    """Davidson log-likelihood at x = (log-gammas of agents and virtual opponent, log-nu).
+def _per_game(x: np.ndarray, data: _Data) -> tuple[np.ndarray, ...]:
+    """Per game g of `data`, unweighted: (idx, log P, score, E[f], (p_i, p_j, p_d)).
 
-    Per game, with a = theta_i, b = theta_j, c = log nu + (a + b) / 2 and D = e^a + e^b + e^c:
-    log P = points_i * a + (1 - points_i) * b + draw * log nu - log D.
+    idx[:, g] are the coordinates the game touches (theta_i, theta_j, log nu); with
+    a = theta_i, b = theta_j, c = log nu + (a + b) / 2 and D = e^a + e^b + e^c the outcome's
+    feature vector is f = (points_i, 1 - points_i, draw) and log P = f . (a, b, log nu) - log D.
+    score[:, g] = f - E[f], the gradient of log P over those three coordinates.
     """
-    i, j, pts, draw, w = data
+    i, j, pts, draw, _ = data
     phi_idx = len(x) - 1
     a, b = x[i], x[j]
     c = x[phi_idx] + 0.5 * (a + b)
@@ -214,23 +217,31 @@ def _loglik(x: np.ndarray, data: _Data, *, derivatives: bool = False) -> tuple:
     ea, eb, ec = np.exp(a - top), np.exp(b - top), np.exp(c - top)
     total = ea + eb + ec
     p_i, p_j, p_d = ea / total, eb / total, ec / total
-    ll = float(np.sum(w * (pts * a + (1 - pts) * b + draw * x[phi_idx] - top - np.log(total))))
+    logp = pts * a + (1 - pts) * b + draw * x[phi_idx] - top - np.log(total)
+    idx = np.stack([i, j, np.full_like(i, phi_idx)])
+    # E[f] under the outcome distribution: a draw has f = (1/2, 1/2, 1)
+    mean = np.stack([p_i + p_d / 2, p_j + p_d / 2, p_d])
+    score = np.stack([pts, 1 - pts, draw]) - mean
+    return idx, logp, score, mean, (p_i, p_j, p_d)
+
+
+def _loglik(x: np.ndarray, data: _Data, *, derivatives: bool = False) -> tuple:
+    """Davidson log-likelihood at x = (log-gammas of agents and virtual opponent, log-nu):
+    (ll,), or (ll, gradient, Hessian) with `derivatives` (`_per_game` has the formulas)."""
+    w = data[4]
+    idx, logp, score, mean, (p_i, p_j, p_d) = _per_game(x, data)
+    ll = float(np.sum(w * logp))
     if not derivatives:
         return (ll,)
-    # the expected value of the feature vector (e_i, e_j, e_phi) under the outcome distribution
-    mean = np.stack([p_i + p_d / 2, p_j + p_d / 2, p_d])
-    grad = np.zeros(len(x))
-    np.add.at(grad, i, w * (pts - mean[0]))
-    np.add.at(grad, j, w * (1 - pts - mean[1]))
-    grad[phi_idx] = np.sum(w * (draw - p_d))
+    dim = len(x)
+    grad = np.bincount(idx.ravel(), weights=(w * score).ravel(), minlength=dim)
     # log D is a log-sum-exp, so its Hessian is the covariance of the feature vector
     q = p_d / 4
     second = np.array([[p_i + q, q, 2 * q], [q, p_j + q, 2 * q], [2 * q, 2 * q, p_d]])
     cov = second - mean[:, None, :] * mean[None, :, :]
-    idx = np.stack([i, j, np.full_like(i, phi_idx)])
-    hess = np.zeros((len(x), len(x)))
-    np.add.at(hess, (idx[:, None, :], idx[None, :, :]), -w * cov)
-    return ll, grad, hess
+    flat = idx[:, None, :] * dim + idx[None, :, :]
+    hess = np.bincount(flat.ravel(), weights=(-w * cov).ravel(), minlength=dim * dim)
+    return ll, grad, hess.reshape(dim, dim)
 
 
 def _newton(data: _Data, x0: np.ndarray, free: np.ndarray) -> np.ndarray:
@@ -261,10 +272,8 @@ def _newton(data: _Data, x0: np.ndarray, free: np.ndarray) -> np.ndarray:
     raise ConvergenceError(f"Davidson fit did not converge in {_MAX_ITER} Newton steps")
 
 
-def _fit_arrays(
-    enc: _Encoded, weights: np.ndarray, prior_games: float
-) -> tuple[np.ndarray, float, float]:
-    """Fit on weighted games; return (centred elo array, nu, log-likelihood of real games)."""
+def _solve(enc: _Encoded, weights: np.ndarray, prior_games: float) -> tuple[np.ndarray, np.ndarray]:
+    """Fit on weighted games: (the maximiser x, the mask of the coordinates that were free)."""
     if prior_games <= 0:
         _check_identifiable(enc, weights)
     n = len(enc.agents)
@@ -277,10 +286,16 @@ def _fit_arrays(
     free[n] = False  # the virtual opponent is pinned at 0 Elo
     if prior_games <= 0:
         free[0] = False  # without the anchor, pin one agent; ratings are centred afterwards
-    x = _newton(data, x0, free)
+    return _newton(data, x0, free), free
+
+
+def _fit_arrays(
+    enc: _Encoded, weights: np.ndarray, prior_games: float
+) -> tuple[np.ndarray, float, float]:
+    """Fit on weighted games; return (centred elo array, nu, log-likelihood of real games)."""
+    x, _ = _solve(enc, weights, prior_games)
     (ll,) = _loglik(x, (enc.i, enc.j, enc.points_i, enc.draw, weights))
-    elo = ELO_PER_NAT * x[:n]
-    return elo - elo.mean(), math.exp(x[-1]), ll
+    return _centred_elo(x, enc), math.exp(x[-1]), ll
 
 
 @dataclasses.dataclass(frozen=True)
@@ -321,13 +336,26 @@ def fit_davidson(games: pd.DataFrame, *, prior_games: float = 1.0) -> DavidsonFi
     perfect record, no draws, only draws) raises ValueError. Raises ConvergenceError if
     Newton's method does not converge to 1e-9.
     """
+    enc, x, _ = _fit_games(games, prior_games)
+    (ll,) = _loglik(x, (enc.i, enc.j, enc.points_i, enc.draw, np.ones(len(enc.i))))
+    series = pd.Series(_centred_elo(x, enc), index=pd.Index(enc.agents, name="agent"), name="elo")
+    nu = math.exp(x[-1])
+    return DavidsonFit(elo=series, draw_nu=nu, log_likelihood=ll, prior_games=float(prior_games))
+
+
+def _fit_games(games: pd.DataFrame, prior_games: float) -> tuple[_Encoded, np.ndarray, np.ndarray]:
+    """Validate and fit the games, unweighted: (encoding, maximiser x, free-coordinate mask)."""
     validate_games(games, require_games=True)
     if prior_games < 0:
         raise ValueError(f"prior_games must be >= 0, got {prior_games}")
     enc = _encode(games)
-    elo, nu, ll = _fit_arrays(enc, np.ones(len(enc.i)), prior_games)
-    series = pd.Series(elo, index=pd.Index(enc.agents, name="agent"), name="elo")
-    return DavidsonFit(elo=series, draw_nu=nu, log_likelihood=ll, prior_games=float(prior_games))
+    x, free = _solve(enc, np.ones(len(enc.i)), prior_games)
+    return enc, x, free
+
+
+def _centred_elo(x: np.ndarray, enc: _Encoded) -> np.ndarray:
+    elo = ELO_PER_NAT * x[: len(enc.agents)]
+    return elo - elo.mean()
 
 
 def davidson_ratings(
@@ -349,8 +377,7 @@ def davidson_ratings(
     fit = fit_davidson(games, prior_games=prior_games)
     if n_boot < 1:
         raise ValueError(f"n_boot must be >= 1, got {n_boot}")
-    if not 0 < confidence < 1:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    _check_confidence(confidence)
     enc = _encode(games)
     units = resampling_units(games)
     n_units = int(units.max()) + 1
@@ -369,8 +396,75 @@ def davidson_ratings(
     low = high = np.full(len(enc.agents), np.nan)
     if failed < n_boot:
         low, high = np.nanquantile(boot, [tail, 1 - tail], axis=0)
+    return _ratings_table(games, fit.elo, low, high)
+
+
+def davidson_analytic(
+    games: pd.DataFrame, *, confidence: float = 0.95, prior_games: float = 1.0
+) -> pd.DataFrame:
+    """`davidson_ratings` without the bootstrap: the same table (columns elo, elo_low,
+    elo_high, games; sorted by elo descending) and the same `fit_davidson` point estimates, with
+    normal intervals elo +- z SE from the curvature of the log-likelihood at its maximum.
+
+    One Newton fit and O(games) array work instead of one fit per replicate, for a board that
+    is refitted every few seconds; the bootstrap stays the reference for the final board.
+
+    SE comes from the cluster-robust sandwich H^-1 M H^-1. H is the Hessian of the penalised
+    log-likelihood (the virtual prior games included) at the fit. M = K/(K-1) sum_u g_u g_u^T
+    sums, over the K resampling units u of `analytics.repeats.resampling_units`, the outer
+    products of g_u, the summed score contributions of the real games in unit u. The inverse
+    Hessian alone would treat every row as an independent game; the sandwich is the analytic
+    counterpart of the cluster bootstrap, so a colour-swapped pair counts as one unit and twenty
+    identical repeats as one game, as they count in `davidson_ratings`. Ratings are centred,
+    so an agent's variance is c^T Sigma c with c = e_k - 1/n over the agents; pinned
+    coordinates (the virtual opponent, and agent 0 when prior_games=0) have none. Where H is
+    singular the bounds are NaN. Raises as `fit_davidson` does.
+    """
+    _check_confidence(confidence)
+    enc, x, free = _fit_games(games, prior_games)
+    elo = _centred_elo(x, enc)
+    se = _sandwich_se(enc, x, free, units=resampling_units(games), prior_games=prior_games)
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    index = pd.Index(enc.agents, name="agent")
+    return _ratings_table(games, pd.Series(elo, index=index), elo - z * se, elo + z * se)
+
+
+def _sandwich_se(
+    enc: _Encoded, x: np.ndarray, free: np.ndarray, *, units: np.ndarray, prior_games: float
+) -> np.ndarray:
+    """Cluster-robust standard error of each centred elo (see `davidson_analytic`)."""
+    n, dim = len(enc.agents), len(x)
+    real = (enc.i, enc.j, enc.points_i, enc.draw, np.ones(len(enc.i)))
+    _, _, hess = _loglik(x, _with_prior(enc, real[4], prior_games), derivatives=True)
+    info = -hess[np.ix_(free, free)]
+    eigval, eigvec = np.linalg.eigh(info)
+    if not np.all(np.isfinite(eigval)) or eigval.min() <= 1e-12 * max(eigval.max(), 0.0):
+        return np.full(n, np.nan)
+    bread = (eigvec / eigval) @ eigvec.T
+    idx, _, score, *_ = _per_game(x, real)
+    k = int(units.max()) + 1
+    flat = (units * dim + idx).ravel()  # bin (unit, coordinate): row u of per_unit is g_u
+    per_unit = np.bincount(flat, weights=score.ravel(), minlength=k * dim).reshape(k, dim)
+    per_unit = per_unit[:, free]
+    meat = per_unit.T @ per_unit * (k / (k - 1) if k > 1 else 1.0)
+    cov = np.zeros((dim, dim))
+    cov[np.ix_(free, free)] = bread @ meat @ bread
+    centre = np.eye(n) - 1.0 / n  # row k: e_k - 1/n
+    var = np.einsum("ka,ab,kb->k", centre, cov[:n, :n], centre)
+    return ELO_PER_NAT * np.sqrt(np.maximum(var, 0.0))
+
+
+def _check_confidence(confidence: float) -> None:
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+
+
+def _ratings_table(
+    games: pd.DataFrame, elo: pd.Series, low: np.ndarray, high: np.ndarray
+) -> pd.DataFrame:
+    """The Davidson table: elo, elo_low, elo_high, games (both colours), by elo descending."""
     played = pd.concat([games["blue"], games["yellow"]]).value_counts()
-    table = pd.DataFrame({"elo": fit.elo, "elo_low": low, "elo_high": high}, index=fit.elo.index)
+    table = pd.DataFrame({"elo": elo, "elo_low": low, "elo_high": high}, index=elo.index)
     table["games"] = played.reindex(table.index).astype(int)
     return table.sort_values("elo", ascending=False, kind="stable")
 

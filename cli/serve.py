@@ -1,21 +1,25 @@
 """`vsss worker` (the tournament worker) and `vsss serve` (the web service beside it).
 
 `vsss serve` runs the FastAPI app with uvicorn in this process (the Rerun web viewer's
-files served by the app itself, under /viewer/), and the tournament worker as a child process
+files served by the app itself, under /viewer/), or with `--web-processes N` in N uvicorn
+worker processes that share its listening socket, and the tournament worker as a child process
 (`python -m cli worker`), restarted if it dies; it stops the worker when it exits.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import http.client
 import logging
+import os
 import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Annotated
 
 import typer
@@ -27,6 +31,8 @@ RAY_ADDRESS_ENV = "VSSS_RAY_ADDRESS"
 WORKER_STOP_WAIT_S = 60.0  # the worker finishes its batches in flight before it exits
 WORKER_RESTART_WAIT_S = 5.0
 _WILDCARD_HOSTS = ("", "0.0.0.0", "::")
+SERVED_APP = "web.app:create_served_app"  # what each of --web-processes N imports
+LISTENING_POLL_S = 0.05
 
 
 def _log_to_stderr() -> None:
@@ -137,7 +143,10 @@ def worker_command(
 def _listen(host: str, port: int) -> socket.socket:
     """The server's listening socket, bound here so that a taken port is a clear error."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    sock = socket.socket(family, socket.SOCK_STREAM)
+    # proto named: asyncio turns Nagle off (TCP_NODELAY) only on sockets whose proto is
+    # IPPROTO_TCP, and accepted connections inherit it; with proto 0 every response on a
+    # kept-alive connection waited ~40 ms for the client's delayed ACK
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind((host, port))
@@ -150,9 +159,27 @@ def _listen(host: str, port: int) -> socket.socket:
     return sock
 
 
+def _local_host(host: str) -> str:
+    """Where this machine reaches a server listening on `host`."""
+    return "127.0.0.1" if host in _WILDCARD_HOSTS else host
+
+
 def _url(host: str, port: int) -> str:
-    host = "127.0.0.1" if host in _WILDCARD_HOSTS else host
+    host = _local_host(host)
     return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
+
+
+def _answers(host: str, port: int) -> bool:
+    """Whether an HTTP server on host:port answers a request (any status)."""
+    connection = http.client.HTTPConnection(_local_host(host), port, timeout=5.0)
+    try:
+        connection.request("GET", "/openapi.json")
+        connection.getresponse().read()
+        return True
+    except (OSError, http.client.HTTPException):  # refused (none listens yet), reset, ...
+        return False
+    finally:
+        connection.close()
 
 
 class _WorkerChild:
@@ -168,9 +195,13 @@ class _WorkerChild:
         threading.Thread(target=self._watch, name="vsss-worker-watch", daemon=True).start()
 
     def _spawn(self) -> subprocess.Popen:
+        from web.app import VIEWER_URL_ENV
+
         # its own session: a terminal's Ctrl-C reaches serve only, which then stops the
-        # worker with one SIGTERM (so its batches in flight finish)
-        return subprocess.Popen(self.command, start_new_session=True)
+        # worker with one SIGTERM (so its batches in flight finish); the web processes'
+        # variable is theirs alone
+        env = {k: v for k, v in os.environ.items() if k != VIEWER_URL_ENV}
+        return subprocess.Popen(self.command, start_new_session=True, env=env)
 
     def _watch(self) -> None:
         while True:
@@ -215,11 +246,26 @@ def serve_command(
     viewer: Annotated[
         bool, typer.Option("--viewer/--no-viewer", help="serve the Rerun web viewer")
     ] = True,
+    web_processes: Annotated[
+        int,
+        typer.Option(
+            help="web server processes sharing the port (pages rendered on several cores)"
+        ),
+    ] = 1,
 ) -> None:
     """The web service: pages, the JSON API (/docs), replays in the Rerun web viewer, and
     the tournament worker that plays what is scheduled. Ctrl-C stops everything."""
     check_workers(workers)
-    serve(host=host, port=port, workers=workers, worker=worker, viewer=viewer)
+    if web_processes < 1:
+        raise typer.BadParameter("web processes must be at least 1", param_hint="--web-processes")
+    serve(
+        host=host,
+        port=port,
+        workers=workers,
+        worker=worker,
+        viewer=viewer,
+        web_processes=web_processes,
+    )
 
 
 def serve(
@@ -229,44 +275,133 @@ def serve(
     workers: int | None = None,
     worker: bool = True,
     viewer: bool = True,
+    web_processes: int = 1,
     on_listening: Callable[[str], None] | None = None,
 ) -> None:
     """Run the web service until Ctrl-C or SIGTERM (`vsss serve`): the app (with the Rerun
-    web viewer under /viewer/, unless `viewer` is False) and the worker child;
+    web viewer under /viewer/, unless `viewer` is False), in this process or in
+    `web_processes` uvicorn worker processes sharing one socket, and the one worker child;
     `on_listening(url)` is called in a thread of its own once the server answers (`vsss demo
     --serve` schedules its league there)."""
-    import uvicorn
-
-    from web.app import create_app
-
+    if web_processes < 1:
+        raise ValueError(f"web_processes must be at least 1, not {web_processes}")
     open_league().dispose()  # migrate once, here, before the worker and the app open it
     sock = _listen(host, port)
     viewer_url = _start_viewer() if viewer else None
     child = _WorkerChild(workers) if worker else None
-    app = create_app(viewer_url=viewer_url)
-    server = uvicorn.Server(uvicorn.Config(app, host=host, port=sock.getsockname()[1]))
     url = _url(host, sock.getsockname()[1])
     console.print(f"serving on {url}", markup=False)
-    if on_listening is not None:
-
-        def when_started() -> None:
-            while not server.started and not server.should_exit:
-                time.sleep(0.05)
-            if server.started:
-                on_listening(url)
-
-        threading.Thread(target=when_started, name="vsss-on-listening", daemon=True).start()
     # uvicorn re-raises the signal that stopped it once it has shut down: SIGTERM's default
     # would end the process before the worker is stopped, so it raises KeyboardInterrupt too
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        server.run(sockets=[sock])
+        if web_processes == 1:
+            _serve_here(sock, host=host, viewer_url=viewer_url, on_listening=on_listening)
+        else:
+            _serve_in_processes(
+                sock,
+                host=host,
+                processes=web_processes,
+                viewer_url=viewer_url,
+                on_listening=on_listening,
+            )
     except KeyboardInterrupt:
         pass
     finally:
         if child is not None:
             child.stop()
         sock.close()
+
+
+def _serve_here(
+    sock: socket.socket,
+    *,
+    host: str,
+    viewer_url: str | None,
+    on_listening: Callable[[str], None] | None,
+) -> None:
+    """One uvicorn server in this process, until a signal stops it."""
+    import uvicorn
+
+    from web.app import create_app
+
+    port = sock.getsockname()[1]
+    app = create_app(viewer_url=viewer_url)
+    server = uvicorn.Server(uvicorn.Config(app, host=host, port=port))
+    if on_listening is not None:
+
+        def when_started() -> None:
+            while not server.started and not server.should_exit:
+                time.sleep(LISTENING_POLL_S)
+            if server.started:
+                on_listening(_url(host, port))
+
+        threading.Thread(target=when_started, name="vsss-on-listening", daemon=True).start()
+    server.run(sockets=[sock])
+
+
+def _serve_in_processes(
+    sock: socket.socket,
+    *,
+    host: str,
+    processes: int,
+    viewer_url: str | None,
+    on_listening: Callable[[str], None] | None,
+) -> None:
+    """`processes` uvicorn servers in worker processes (uvicorn's Multiprocess supervisor:
+    spawned, each with its own app from `SERVED_APP`, sharing `sock`; one that dies is
+    replaced), until a signal stops them all. SystemExit(3) if they could not start."""
+    import uvicorn
+    from uvicorn.config import STARTUP_FAILURE
+    from uvicorn.supervisors import Multiprocess
+    from uvicorn.supervisors.multiprocess import SIGNALS
+
+    from web.app import VIEWER_URL_ENV
+
+    port = sock.getsockname()[1]
+    config = uvicorn.Config(SERVED_APP, factory=True, workers=processes, host=host, port=port)
+    # the supervisor sets its handlers for good (SIGINT and SIGTERM stop it, SIGHUP replaces
+    # the processes one by one, SIGTTIN/SIGTTOU add or remove one): ours come back after it,
+    # so that a second Ctrl-C while the worker finishes its batches kills it, as it does
+    # after one server
+    previous = {s: signal.getsignal(s) for s in SIGNALS}
+    try:
+        # spawned processes inherit the environment, replacements too: set for the whole run
+        with _environment(VIEWER_URL_ENV, viewer_url or ""):
+            supervisor = Multiprocess(config, sockets=[sock])
+            if on_listening is not None:
+                stopped = supervisor.should_exit
+
+                def when_answering() -> None:
+                    while not stopped.is_set():
+                        if _answers(host, port):
+                            on_listening(_url(host, port))
+                            return
+                        stopped.wait(LISTENING_POLL_S)
+
+                threading.Thread(
+                    target=when_answering, name="vsss-on-listening", daemon=True
+                ).start()
+            supervisor.run()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if any(p.exitcode == STARTUP_FAILURE for p in supervisor.processes):
+        raise SystemExit(STARTUP_FAILURE)  # uvicorn has logged why
+
+
+@contextlib.contextmanager
+def _environment(name: str, value: str) -> Iterator[None]:
+    """`os.environ[name] = value` inside the block, as it was after."""
+    before = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = before
 
 
 def _start_viewer() -> str:

@@ -20,6 +20,9 @@ claims within the executor's start-up limit).
   batches in flight finish and are recorded, and the tournaments go back to `pending`, so
   the next worker resumes them. A second signal abandons the batches in flight; their claims
   are released the same way.
+- **Boards**: a `league.boards.BoardKeeper` thread refits the stored leaderboards while
+  matches are recorded (every few seconds at most; the web service only reads them), and a
+  run with `once` leaves them all final (bootstrap intervals).
 - **Errors** in one tournament never end the worker: one that cannot be run at all (a stored
   config that no longer reads) is marked `failed`; any other error is logged, the tournament
   goes back to `pending`, and this worker retries it after `retry_s` (an error that concerns
@@ -41,6 +44,7 @@ from sqlalchemy import exists, select, update
 from sqlalchemy.orm import Session
 
 from league import store
+from league.boards import BoardKeeper
 from league.db import Database
 from league.executors import Executor, make_executor
 from league.models import Match, Tournament
@@ -136,6 +140,7 @@ class TournamentDaemon:
         retry_s: float = RETRY_S,
         exit_with_parent: bool = False,
         progress: ProgressCallback | None = None,
+        boards: bool = True,
     ) -> None:
         if poll_s <= 0:
             raise ValueError(f"poll_s must be positive, got {poll_s}")
@@ -149,6 +154,8 @@ class TournamentDaemon:
         self.orphan_after_s = orphan_after_s
         self.retry_s = retry_s
         self.progress = progress
+        # the stored leaderboards, kept in step with the matches this worker records
+        self.keeper = BoardKeeper(db) if boards else None
         self._stop = False  # a plain flag: an Event's lock is not safe in a signal handler
         # started by `vsss serve`: a worker whose parent is gone stops (it would serve nobody)
         self._parent = os.getppid() if exit_with_parent else None
@@ -186,12 +193,24 @@ class TournamentDaemon:
         now (and any that becomes so meanwhile) once, then return. Returns what was run, in
         the order the tournaments ended."""
         results: list[RunResult] = []
-        tried: set[int] = set()
         log.info(
             "tournament worker started (%s, %d batches at a time)",
             type(self.executor).__name__,
             self.executor.workers,
         )
+        if self.keeper is not None:
+            self.keeper.start()
+        try:
+            self._loop(results, once=once)
+        finally:
+            if self.keeper is not None:
+                # a run with `once` leaves every board final; a stopped worker leaves at once
+                self.keeper.stop(final=once)
+        log.info("tournament worker stopped")
+        return results
+
+    def _loop(self, results: list[RunResult], *, once: bool) -> None:
+        tried: set[int] = set()
         while not self.stopping:
             try:
                 skip = tried if once else set()
@@ -202,8 +221,6 @@ class TournamentDaemon:
             if once:
                 break
             self._idle()
-        log.info("tournament worker stopped")
-        return results
 
     def _idle(self) -> None:
         """Sleep `poll_s`, in short slices so that a stop is seen at once."""

@@ -14,7 +14,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from analytics.kpis import agent_kpi_summary
-from analytics.ratings import davidson_ratings, openskill_ratings, wdl_table
+from analytics.ratings import davidson_analytic, davidson_ratings, openskill_ratings, wdl_table
 from analytics.repeats import distinct_by_pairing
 from league.models import Agent, RatingSnapshot
 from league.queries import games_frame, team_kpi_frame
@@ -39,22 +39,62 @@ COLUMNS = [
 ]
 
 
+INTERVALS = ("bootstrap", "analytic")
+
+
 def leaderboard(
-    session: Session, *, tournament_id: int | None = None, n_boot: int = 200, seed: int = 0
+    session: Session,
+    *,
+    tournament_id: int | None = None,
+    n_boot: int = 200,
+    seed: int = 0,
+    intervals: str = "bootstrap",
 ) -> pd.DataFrame:
-    """One row per agent that played, best Elo first (columns: `COLUMNS`)."""
-    games = games_frame(session, tournament_id=tournament_id)
+    """One row per agent that played, best Elo first (columns: `COLUMNS`); see
+    `board_frame` for `intervals`."""
+    return board_frame(
+        games_frame(session, tournament_id=tournament_id),
+        team_kpi_frame(session, tournament_id=tournament_id),
+        n_boot=n_boot,
+        seed=seed,
+        intervals=intervals,
+    )
+
+
+def board_frame(
+    games: pd.DataFrame,
+    kpis: pd.DataFrame,
+    *,
+    n_boot: int = 200,
+    seed: int = 0,
+    intervals: str = "bootstrap",
+) -> pd.DataFrame:
+    """The leaderboard of a games frame and a team-KPI frame (`league.queries`).
+
+    `intervals` "bootstrap": Elo and KPI intervals from `n_boot` resamples (the final
+    board's); "analytic": from the curvature of the Davidson likelihood (a sandwich over the
+    same resampling units) and a normal interval of the KPI means, a few milliseconds instead of a
+    fraction of a second (`league.boards` shows it between bootstraps). The point estimates,
+    W/D/L and their Wilson intervals are the same either way.
+    """
+    if intervals not in INTERVALS:
+        raise ValueError(f"intervals must be one of {', '.join(INTERVALS)}, got {intervals!r}")
     if games.empty:
         return pd.DataFrame(columns=COLUMNS)
     board = wdl_table(games)
-    ratings = davidson_ratings(games, n_boot=n_boot, seed=seed)
+    if intervals == "bootstrap":
+        ratings = davidson_ratings(games, n_boot=n_boot, seed=seed)
+    else:
+        ratings = davidson_analytic(games)
     board = board.join(ratings[["elo", "elo_low", "elo_high"]])
     board = board.join(openskill_ratings(games)["ordinal"].rename("openskill"))
-    kpis = team_kpi_frame(session, tournament_id=tournament_id)
     if not kpis.empty:
-        summary = agent_kpi_summary(kpis, kpis=list(BOARD_KPIS), n_boot=n_boot, seed=seed)
+        method = "bootstrap" if intervals == "bootstrap" else "normal"
+        summary = agent_kpi_summary(
+            kpis, kpis=list(BOARD_KPIS), n_boot=n_boot, seed=seed, method=method
+        )
         board = board.join(summary.drop(columns=["matches"], errors="ignore"))
-    board = board.sort_values("elo", ascending=False)
+    board = board.sort_values("elo", ascending=False, kind="stable")
     board.index.name = "agent"
     return board.reset_index().reindex(columns=COLUMNS)
 

@@ -291,3 +291,26 @@ class RatingSnapshot(Base):
     games: Mapped[int] = mapped_column(Integer)
     matches_seen: Mapped[int] = mapped_column(Integer)  # finished matches when computed
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class StoredBoard(Base):
+    """A leaderboard as the tournament worker last fitted it (`league.boards`): over every
+    finished match (`scope` "league") or one tournament's ("tournament:<id>"). Requests read
+    it and never fit; `version` is the finished matches' fingerprint it reflects."""
+
+    __tablename__ = "boards"
+
+    scope: Mapped[str] = mapped_column(String(32), primary_key=True)
+    tournament_id: Mapped[int | None] = mapped_column(
+        ForeignKey("tournaments.id", ondelete="CASCADE"), index=True
+    )
+    version: Mapped[str] = mapped_column(String(200))
+    matches: Mapped[int] = mapped_column(Integer)  # finished or failed matches it reflects
+    intervals: Mapped[str] = mapped_column(String(16))  # analytic | bootstrap
+    rows: Mapped[list[Any]] = mapped_column()  # league.leaderboard.COLUMNS per row, by Elo
+    head_to_head: Mapped[dict[str, Any]] = mapped_column()  # league.boards.head_to_head_board
+    pairings: Mapped[list[Any]] = mapped_column()  # league.leaderboard.distinct_games rows
+    fitted_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    fit_s: Mapped[float] = mapped_column(Float, default=0.0)  # what the fit cost the worker
+    # when a bootstrap board was last stored for this scope (the current one or an earlier)
+    bootstrap_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))

@@ -41,6 +41,9 @@ class Settings(BaseSettings):
     quota_match_steps: int = 24_000  # an official match: two halves of 12,000 steps
     quota_uploads_per_day: int = 20
     replay_cache_mib: int = 512
+    # how long a page's version lookup (web.deps.Recent) is reused: a busy page costs one
+    # query per this many seconds, and shows a change at most this late
+    page_version_ttl_s: float = 0.5
 
     @property
     def database(self) -> str:

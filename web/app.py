@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 from collections.abc import AsyncIterator
 
 from fastapi import FastAPI, Request
@@ -22,6 +23,7 @@ from starlette.formparsers import MultiPartParser
 from starlette.routing import Match, Mount
 
 from league.settings import get_settings
+from web.conditional import ConditionalGet
 from web.deps import AppState
 from web.middleware import (
     UPLOAD_OVERHEAD_BYTES,
@@ -165,10 +167,12 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     app.include_router(pages.router)
     app.mount("/static", StaticFiles(packages=[("web", "static")]), name="static")
 
-    # the last added runs first: HeadAsGet, SecurityHeaders, BodyLimit, then the routes. The
+    # the last added runs first: HeadAsGet, SecurityHeaders, ConditionalGet, BodyLimit, then
+    # the routes. The
     # body limit sees the bytes as they stream in, before FastAPI parses a form or a dependency
     # checks a token
     app.add_middleware(BodyLimit, error=error_response)
+    app.add_middleware(ConditionalGet)  # ETags and 304s for what the routes did not tag
     # (FastAPIOffline serves the docs pages itself: app.docs_url and app.redoc_url are None)
     script_pages = [*DOCS_PATHS, app.swagger_ui_oauth2_redirect_url]
     app.add_middleware(
@@ -185,3 +189,20 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     spool = get_settings().max_upload_bytes + UPLOAD_OVERHEAD_BYTES
     MultiPartParser.spool_max_size = max(MultiPartParser.spool_max_size, spool)
     return app
+
+
+# `vsss serve --web-processes N` sets this for its web processes: the `viewer_url` that
+# `create_served_app` passes on (empty: no viewer)
+VIEWER_URL_ENV = "VSSS_VIEWER_URL"
+
+
+def create_served_app() -> FastAPI:
+    """`create_app` for uvicorn's worker processes, as an import string with factory=True
+    (`web.app:create_served_app`): the viewer URL from `VSSS_VIEWER_URL`, which `vsss serve`
+    sets for them. An app that cannot be built exits with uvicorn's start-up failure code (3),
+    on which its supervisor stops instead of restarting the process again and again."""
+    try:
+        return create_app(viewer_url=os.environ.get(VIEWER_URL_ENV) or None)
+    except Exception:
+        log.exception("cannot build the app")
+        raise SystemExit(3) from None

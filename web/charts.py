@@ -1,20 +1,32 @@
-"""The pages' charts: matplotlib figures (Agg, no pyplot) returned as inline SVG strings.
+"""The pages' charts, returned as inline SVG strings.
 
-Each chart is drawn on its own `Figure`, saved as SVG with text as `<text>` (no embedded
-fonts), stripped of its XML prologue and metadata, and given ids prefixed with the chart's
-name, so several charts can share one page. The SVG keeps its natural size in pt and its
-viewBox, so the stylesheet can let it shrink on narrow screens (`max-width: 100%; height:
-auto`); it carries a `<title>` for screen readers. Nothing here reads the database.
+Two ways of drawing, by how often a chart is drawn. The two charts that a tournament redraws
+every few seconds, `ratings_chart` (the leaderboard, on each new board) and `kpi_trend_chart`
+(an agent's page, each time the agent finishes a match), are built directly as SVG text,
+without a lock: a matplotlib figure holds the GIL (and the rc lock) for 50 ms to over a
+second, and every request waiting meanwhile pays for it; the string builders take a
+millisecond or two. The charts drawn once per finished match (`possession_timeline`,
+`zones_heatmap`) stay matplotlib figures (Agg, no pyplot) drawn under `_styled` and turned
+into inline SVG by `to_svg`, and are kept in an `SvgCache`.
+
+Either way the result is one `<svg role="img" aria-label=... class="chart">` element with a
+`<title>` first, no XML prologue and no metadata, text as `<text>` (no embedded fonts), and
+ids (if any) prefixed with the chart's name, so several charts can share one page. It keeps
+its natural size and a viewBox, so the stylesheet can let it shrink on narrow screens
+(`max-width: 100%; height: auto`). Nothing here reads the database.
 """
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import functools
 import io
+import itertools
 import math
 import re
 import threading
+import unicodedata
 from collections.abc import Callable, Hashable, Sequence
 from html import escape
 from typing import TYPE_CHECKING, Any
@@ -22,7 +34,6 @@ from typing import TYPE_CHECKING, Any
 import matplotlib
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
 
 from analytics.kpis import RESTART_KINDS
 
@@ -66,9 +77,10 @@ def _styled(chart: Callable[..., str]) -> Callable[..., str]:
 
 class SvgCache:
     """Drawn charts (or whole pages) by a key that fixes their data (a league version, a
-    finished match): drawing costs 0.1-0.3 s of matplotlib per chart, a page view after the
-    first none. Thread-safe (pages render in a thread pool); the least recently used entries
-    go first. Concurrent first requests for one key build it once: the others wait for it."""
+    finished match): a matplotlib chart costs 0.1-0.3 s to draw (the direct SVG ones a few
+    ms), a page view after the first nothing. Thread-safe (pages render in a thread pool);
+    the least recently used entries go first. Concurrent first requests for one key build it
+    once: the others wait for it."""
 
     def __init__(self, size: int = 256) -> None:
         self.size = size
@@ -130,7 +142,12 @@ def possession_segments(events: pd.DataFrame, *, steps: int) -> list[tuple[str, 
     return [(team, a, b) for team, a, b in segments if b >= a and team in TEAM_COLOURS]
 
 
-@_styled
+# --- drawn directly as SVG: the charts a tournament redraws every few seconds -----------------
+_WIDTH = 672  # px: the 7 in of the matplotlib charts at 96 px/in
+_FONT_PX = 12  # the 9 pt of the matplotlib charts
+_FONT_FAMILY = "system-ui, -apple-system, Segoe UI, Roboto, Helvetica, Arial, sans-serif"
+
+
 def ratings_chart(
     labels: Sequence[str],
     elo: Sequence[float],
@@ -140,51 +157,112 @@ def ratings_chart(
 ) -> str:
     """Each agent's Elo as a dot with its 95 % interval as a horizontal bar, best at the top.
     Intervals that are missing (None or NaN) are drawn as the dot alone."""
-    n = len(labels)
-    fig = _figure(height_in=0.9 + 0.32 * max(n, 1))
-    ax = fig.add_subplot()
-    ys = list(range(n))[::-1]
-    for y, value, lo, hi in zip(ys, elo, low, high, strict=True):
+    rows = list(zip(labels, elo, low, high, strict=True))
+    names = [_short(str(label)) for label in labels]
+    row_px = 26
+    left = 18 + math.ceil(max(map(_text_px, names), default=_FONT_PX))
+    box = _Box(left, 10, _WIDTH - 24, 10 + row_px * max(len(rows), 1))
+    values = [0.0, *(float(v) for row in rows for v in row[1:] if _finite(v))]  # 0: its line
+    ticks = nice_ticks(min(values), max(values), target=8, integer=True)
+    x = _scale(ticks[0], ticks[-1], box.x0, box.x1)
+    ys = [box.y0 + (i + 0.5) * row_px for i in range(len(rows))]
+    out = _x_axis(box, ticks, x, labels=True, grid=True)
+    out.append(_path(f"M{x(0):.1f} {box.y0:.1f}V{box.y1:.1f}", MUTED, 1, 'stroke-opacity=".55"'))
+    out.append(_path("".join(f"M{box.x0 - 4:.1f} {y:.1f}h4" for y in ys), MUTED, 0.8))
+    out.append(
+        _texts([(box.x0 - 7, y, name) for y, name in zip(ys, names, strict=True)], anchor="end")
+    )
+    bars, ends, dots = [], [], []
+    for y, (label, value, lo, hi) in zip(ys, rows, strict=True):
+        tip = f"{label}: {_number(value)}"
         if _finite(lo) and _finite(hi):
-            ax.plot([lo, hi], [y, y], color=BLUE, linewidth=2.2, solid_capstyle="butt", alpha=0.45)
-            ax.plot([lo, lo], [y - 0.18, y + 0.18], color=BLUE, linewidth=1)
-            ax.plot([hi, hi], [y - 0.18, y + 0.18], color=BLUE, linewidth=1)
-        ax.plot([value], [y], "o", color=BLUE, markersize=5)
-    ax.set_yticks(ys, [_short(label) for label in labels])
-    ax.set_ylim(-0.7, n - 0.3)
-    ax.set_xlabel("Elo (Bradley–Terry–Davidson), 95 % interval")
-    ax.axvline(0, color=GRID, linewidth=1, zorder=0)
-    _tidy(ax, grid_axis="x")
-    return to_svg(fig, name="ratings", title="Elo ratings with 95 % intervals")
+            a, b = sorted((x(float(lo)), x(float(hi))))
+            bars.append(f'<rect x="{a:.1f}" y="{y - 2:.1f}" width="{b - a:.1f}" height="4"/>')
+            ends.append(f"M{a:.1f} {y - 5:.1f}v10M{b:.1f} {y - 5:.1f}v10")
+            tip += f" [{_number(lo)}, {_number(hi)}]"
+        if _finite(value):
+            dots.append(
+                f'<circle cx="{x(float(value)):.1f}" cy="{y:.1f}" r="3.5">'
+                f"<title>{escape(tip)}</title></circle>"
+            )
+    out.append(f'<g fill="{BLUE}" fill-opacity=".45">{"".join(bars)}</g>')
+    out.append(_path("".join(ends), BLUE, 1))
+    out.append(f'<g fill="{BLUE}">{"".join(dots)}</g>')
+    out.append(_spines(box))
+    xlabel = "Elo (Bradley–Terry–Davidson), 95 % interval"
+    out.append(_texts([((box.x0 + box.x1) / 2, box.y1 + 40, xlabel)], anchor="middle"))
+    return _svg("Elo ratings with 95 % intervals", box.y1 + 48, out)
 
 
-@_styled
 def kpi_trend_chart(
     goals_for: Sequence[int], goals_against: Sequence[int], *, possession: Sequence[float]
 ) -> str:
     """Goals for and against (top) and possession % (bottom) per match, in the order played;
     the x axis counts the agent's matches 1..n."""
-    xs = list(range(1, len(goals_for) + 1))
-    fig = _figure(height_in=3.4)
-    top, bottom = fig.subplots(2, 1, sharex=True)
-    top.plot(xs, goals_for, "o-", color=BLUE, markersize=3, linewidth=1.2, label="goals for")
-    top.plot(xs, goals_against, "s--", color=MUTED, markersize=3, linewidth=1, label="against")
-    top.set_ylabel("goals")
-    top.set_ylim(bottom=0, top=max([1, *goals_for, *goals_against]) + 0.5)
-    top.legend(loc="upper left", frameon=False, ncols=2, fontsize=8)
-    pct = [100.0 * p for p in possession]
-    bottom.fill_between(xs, pct, color=BLUE, alpha=0.15, linewidth=0)
-    bottom.plot(xs, pct, "o-", color=BLUE, markersize=3, linewidth=1.2)
-    bottom.axhline(50, color=MUTED, linewidth=0.8, linestyle=":")
-    bottom.set_ylim(0, 100)
-    bottom.set_ylabel("possession %")
-    bottom.set_xlabel("match (in the order played)")
-    if xs:
-        bottom.set_xlim(0.5, len(xs) + 0.5)
-    bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
-    for ax in (top, bottom):
-        _tidy(ax, grid_axis="y")
-    return to_svg(fig, name="kpi-trend", title="Goals and possession per match")
+    n = len(goals_for)
+    if not len(goals_against) == len(possession) == n:
+        raise ValueError("goals_for, goals_against and possession differ in length")
+    goals, share = _Box(58, 30, _WIDTH - 16, 150), _Box(58, 172, _WIDTH - 16, 282)
+    x = _scale(0.5, max(n, 1) + 0.5, goals.x0, goals.x1)
+    xs = [x(i) for i in range(1, n + 1)]
+    ticks = nice_ticks(1, max(n, 1), target=10, integer=True)  # 10 labels at most
+    xticks = [t for t in ticks if 1 <= t <= max(n, 1)]
+    dot = min(5.0, max(2.0, 0.6 * (goals.x1 - goals.x0) / max(n, 1)))  # marker size, px
+    # goals: integer ticks, 0 to the most scored + 0.5
+    most = max([1, *goals_for, *goals_against])
+    gy = _scale(0, most + 0.5, goals.y1, goals.y0)
+    out = _y_axis(goals, [t for t in nice_ticks(0, most, integer=True) if t <= most], gy)
+    out += _x_axis(goals, xticks, x, labels=False)
+    for series, style in ((goals_against, _AGAINST), (goals_for, _FOR)):
+        out += _series(list(zip(xs, map(gy, series), strict=True)), style, size=dot)
+    out += _legend(goals.x0 + 8, goals.y0 - 16)
+    out.append(_spines(goals))
+    # possession: 0-100 %, a light area under the line, a dotted line at 50
+    py = _scale(0, 100, share.y1, share.y0)
+    pct = [min(max(100.0 * float(p), 0.0), 100.0) if _finite(p) else 0.0 for p in possession]
+    points = list(zip(xs, map(py, pct), strict=True))
+    out += _y_axis(share, nice_ticks(0, 100), py)
+    out += _x_axis(share, xticks, x, labels=True)
+    if points:
+        area = [(points[0][0], share.y1), *points, (points[-1][0], share.y1)]
+        out.append(f'<polygon points="{_points(area)}" fill="{BLUE}" fill-opacity=".15"/>')
+    fifty = f"M{share.x0:.1f} {py(50):.1f}H{share.x1:.1f}"
+    out.append(_path(fifty, MUTED, 0.9, 'stroke-dasharray="1.5 2.5"'))
+    out += _series(points, _FOR, size=dot)
+    out.append(_spines(share))
+    for box, label in ((goals, "goals"), (share, "possession %")):
+        out.append(_texts([(16, (box.y0 + box.y1) / 2, label)], anchor="middle", rotate=True))
+    xlabel = "match (in the order played)"
+    out.append(_texts([((share.x0 + share.x1) / 2, share.y1 + 40, xlabel)], anchor="middle"))
+    return _svg("Goals and possession per match", share.y1 + 48, out)
+
+
+def nice_ticks(lo: float, hi: float, *, target: int = 5, integer: bool = False) -> list[float]:
+    """Evenly spaced round values covering [lo, hi] (the first <= lo, the last >= hi): the
+    step is 1, 2 or 5 x 10^k (>= 1 with `integer`), the smallest that needs at most `target`
+    intervals (2 at least). A range of one value is widened around it first."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"tick range must be finite, not [{lo}, {hi}]")
+    lo, hi = min(lo, hi), max(lo, hi)
+    if hi - lo <= 1e-12 * max(abs(lo), abs(hi), 1.0):
+        pad = abs(lo) * 0.1 or 1.0
+        lo, hi = lo - pad, hi + pad
+    target = max(target, 2)
+    exponent = math.floor(math.log10((hi - lo) / target))
+    for step in (m * 10.0**e for e in itertools.count(exponent) for m in (1, 2, 5)):
+        if integer and step < 1:
+            continue
+        # the tolerance: 0.3 / 0.1 is 2.9999999999999996
+        first, last = math.floor(lo / step + 1e-9), math.ceil(hi / step - 1e-9)
+        if last - first <= target:
+            break
+    digits = _decimals(step)
+    ticks = [round(k * step, digits) for k in range(first, last + 1)]
+    if ticks[0] > lo:  # what the tolerance let through: rounding, one ulp or so
+        ticks.insert(0, round(ticks[0] - step, digits))
+    if ticks[-1] < hi:
+        ticks.append(round(ticks[-1] + step, digits))
+    return ticks
 
 
 @_styled
@@ -282,3 +360,148 @@ def _finite(value: float | None) -> bool:
 
 def _short(label: str, limit: int = 28) -> str:
     return label if len(label) <= limit else label[: limit - 1] + "…"
+
+
+# --- internals of the direct SVG ---------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Box:
+    """A plot area in px: x0 left, x1 right, y0 top, y1 bottom."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Style:
+    """How a series is drawn: its colour, line width and dashes, and its markers (the stroke's
+    linecap: "round" draws dots, "square" squares)."""
+
+    colour: str
+    width: float
+    dash: str | None
+    marker: str
+
+
+_FOR = _Style(BLUE, 1.6, None, "round")
+_AGAINST = _Style(MUTED, 1.2, "4 3", "square")
+
+
+def _svg(title: str, height: float, body: list[str]) -> str:
+    t = escape(title)
+    return (
+        f'<svg xmlns="http://www.w3.org/2000/svg" role="img" aria-label="{t}" class="chart" '
+        f'viewBox="0 0 {_WIDTH} {height:.0f}" width="{_WIDTH}" height="{height:.0f}" '
+        f'font-family="{_FONT_FAMILY}" font-size="{_FONT_PX}"><title>{t}</title>'
+        f"{''.join(body)}</svg>"
+    )
+
+
+def _scale(d0: float, d1: float, r0: float, r1: float) -> Callable[[float], float]:
+    """The linear map of data [d0, d1] onto px [r0, r1]."""
+    k = (r1 - r0) / ((d1 - d0) or 1.0)
+    return lambda v: r0 + (v - d0) * k
+
+
+def _x_axis(
+    box: _Box, ticks: Sequence[float], x: Callable[[float], float], *, labels: bool,
+    grid: bool = False,
+) -> list[str]:  # fmt: skip
+    """Tick marks under the box, with their labels and vertical grid lines if asked."""
+    at = [f"M{x(t):.1f} " for t in ticks]
+    out = [_path("".join(f"{m}{box.y0:.1f}V{box.y1:.1f}" for m in at), GRID, 0.8)] if grid else []
+    out.append(_path("".join(f"{m}{box.y1:.1f}v4" for m in at), MUTED, 0.8))
+    if labels:
+        step = ticks[1] - ticks[0] if len(ticks) > 1 else 1.0
+        items = [(x(t), box.y1 + 17, _tick(t, step)) for t in ticks]
+        out.append(_texts(items, anchor="middle", fill=MUTED))
+    return out
+
+
+def _y_axis(box: _Box, ticks: Sequence[float], y: Callable[[float], float]) -> list[str]:
+    """Horizontal grid lines, and tick marks with labels on the left edge."""
+    step = ticks[1] - ticks[0] if len(ticks) > 1 else 1.0
+    return [
+        _path("".join(f"M{box.x0:.1f} {y(t):.1f}H{box.x1:.1f}" for t in ticks), GRID, 0.8),
+        _path("".join(f"M{box.x0 - 4:.1f} {y(t):.1f}h4" for t in ticks), MUTED, 0.8),
+        _texts([(box.x0 - 7, y(t), _tick(t, step)) for t in ticks], anchor="end", fill=MUTED),
+    ]
+
+
+def _spines(box: _Box) -> str:
+    """The left and bottom edges (the top and right stay open)."""
+    return _path(f"M{box.x0:.1f} {box.y0:.1f}V{box.y1:.1f}H{box.x1:.1f}", MUTED, 0.8)
+
+
+def _series(points: Sequence[tuple[float, float]], style: _Style, *, size: float) -> list[str]:
+    """A line through the points and a marker at each, the markers as one path of zero-length
+    strokes: a few bytes a marker, for the agent page's 200 matches."""
+    dash = f'stroke-dasharray="{style.dash}" ' if style.dash else ""
+    line = (
+        f'<polyline points="{_points(points)}" fill="none" stroke="{style.colour}" '
+        f'stroke-width="{style.width}" {dash}stroke-linejoin="round"/>'
+    )
+    markers = "".join(f"M{x:.1f} {y:.1f}h0" for x, y in points)
+    return [line, _path(markers, style.colour, size, f'stroke-linecap="{style.marker}"')]
+
+
+def _legend(x: float, y: float) -> list[str]:
+    out = []
+    for dx, style, label in ((0, _FOR, "goals for"), (96, _AGAINST, "against")):
+        out.append(_series([(x + dx, y), (x + dx + 22, y)], style, size=0)[0])
+        out.append(_series([(x + dx + 11, y)], style, size=5)[1])
+        out.append(_texts([(x + dx + 28, y, label)], anchor="start", size=11))
+    return out
+
+
+def _path(d: str, colour: str, width: float, extra: str = "") -> str:
+    return (
+        f'<path d="{d}" fill="none" stroke="{colour}" stroke-width="{width:.3g}"'
+        f"{' ' + extra if extra else ''}/>"
+    )
+
+
+def _points(points: Sequence[tuple[float, float]]) -> str:
+    return " ".join(f"{x:.1f},{y:.1f}" for x, y in points)
+
+
+def _texts(
+    items: Sequence[tuple[float, float, str]], *, anchor: str, fill: str = INK,
+    rotate: bool = False, size: int | None = None,
+) -> str:  # fmt: skip
+    """A group of texts, each centred vertically on its (x, y) ("end" anchored: right
+    aligned there); `rotate` turns each to read upwards about its point."""
+    font = f' font-size="{size}"' if size else ""
+    out = [f'<g text-anchor="{anchor}" fill="{fill}"{font}>']
+    for x, y, text in items:
+        turn = f' transform="rotate(-90 {x:.1f} {y:.1f})"' if rotate else ""
+        out.append(f'<text x="{x:.1f}" y="{y:.1f}" dy=".35em"{turn}>{escape(text)}</text>')
+    return "".join(out) + "</g>"
+
+
+def _text_px(text: str) -> float:
+    """A generous guess at the width of a label, without font metrics (em widths a little
+    over DejaVu Sans', among the widest): m, w, their capitals and East Asian wide characters
+    1, other capitals 0.8, the rest 0.62."""
+    em = sum(
+        1.0 if c in "mwMW@%" or unicodedata.east_asian_width(c) in "WF"
+        else 0.8 if c.isupper() else 0.62
+        for c in text
+    )  # fmt: skip
+    return _FONT_PX * em
+
+
+def _decimals(step: float) -> int:
+    return max(0, -math.floor(math.log10(step) + 1e-9))
+
+
+def _tick(value: float, step: float) -> str:
+    """A tick label with the decimals its step needs, thousands separated and a true minus
+    sign (as matplotlib writes it)."""
+    text = f"{abs(value):,.{_decimals(step)}f}"
+    return ("−" if value < 0 and text.strip("0.,") else "") + text
+
+
+def _number(value: float | None) -> str:
+    return f"{float(value):,.0f}" if _finite(value) else "–"

@@ -176,6 +176,9 @@ class Progress(BaseModel):
     failed: int
     fraction: float
     eta_s: float | None = Field(description="seconds to go, while running")
+    playing: int | None = Field(
+        default=None, description="matches being played now (one tournament's view only)"
+    )
 
 
 class PairingPublic(BaseModel):

@@ -14,6 +14,7 @@ falls back to its own fonts), so a page works offline; the viewer's own requests
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import re
 import shutil
@@ -68,8 +69,8 @@ def offline_index(html: str) -> str:
 
 class ViewerAssets:
     """The viewer's files under `root/<rerun version>/`, extracted on first use (one
-    extraction at a time in this process; several processes sharing the directory may each
-    extract, and the first to finish wins the rename)."""
+    extraction at a time, across the processes sharing the directory: the others wait for it
+    and use its copy)."""
 
     def __init__(self, root: Path) -> None:
         self.root = root
@@ -90,8 +91,13 @@ class ViewerAssets:
         if (target / COMPLETE_MARK).exists():
             return target
         with self._lock:
-            if not (target / COMPLETE_MARK).exists():
-                self._extract(target)
+            self.root.mkdir(parents=True, exist_ok=True)
+            # one extraction at a time across processes too (`vsss serve --web-processes`):
+            # none may remove a copy that another process has just put in place
+            with (self.root / ".lock").open("a") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                if not (target / COMPLETE_MARK).exists():
+                    self._extract(target)
         return target
 
     def _extract(self, target: Path) -> None:

@@ -12,23 +12,20 @@ not bound) are None, and an agent's `source` (a path on the server) is never sho
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import datetime as dt
 import math
-import threading
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import pandas as pd
 from sqlalchemy import ColumnElement, Select, func, or_, select
-from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm import Session, load_only, selectinload
 
 from analytics.kpis import ROBOT_KPIS, TEAM_KPIS
-from analytics.ratings import fit_davidson, head_to_head
 from arena.variation import Variation, profile_name
-from league.leaderboard import distinct_games, leaderboard
+from league.boards import fingerprint, head_to_head_board, read_board, scope_of
 from league.models import (
     MATCH_STATUSES,
     TOURNAMENT_STATUSES,
@@ -36,12 +33,11 @@ from league.models import (
     Event,
     Match,
     RobotKpi,
+    StoredBoard,
     TeamKpi,
     Tournament,
     TournamentEntry,
 )
-from league.queries import games_frame
-from web.charts import SvgCache
 from web.services import ServiceError, progress
 
 MAX_PAGE = 1_000_000
@@ -216,14 +212,45 @@ def list_tournaments(
     return {"items": items, "total": total, "page": page, "per_page": per_page}
 
 
-def get_tournament(session: Session, tournament_id: int) -> dict[str, Any]:
-    """One tournament (`tournament_view`) with its distinct games per pairing."""
+def require_tournament(session: Session, tournament_id: int) -> Tournament:
+    """The tournament, or a 404."""
     tournament = session.get(Tournament, tournament_id)
     if tournament is None:
         raise ServiceError(404, f"no tournament with id {tournament_id}")
-    pairings = distinct_games(session, tournament_id=tournament_id)
-    rows = [{k: _plain(v) for k, v in r.items()} for r in pairings.to_dict("records")]
-    return tournament_view(tournament) | {"pairings": rows}
+    return tournament
+
+
+def tournament_version(session: Session, tournament_id: int) -> tuple | None:
+    """A value that changes whenever the tournament's page would: its row and, per match
+    status, the count, id sum and last id of its matches (see `agent_version`); None: no
+    such tournament. Its board is versioned apart (`board_view`)."""
+    t = session.get(Tournament, tournament_id)
+    if t is None:
+        return None
+    rows = session.execute(
+        select(Match.status, func.count(Match.id), func.sum(Match.id), func.max(Match.id))
+        .where(Match.tournament_id == tournament_id)
+        .group_by(Match.status)
+        .order_by(Match.status)
+    ).all()
+    row = (t.status, t.planned, t.finished, t.failed, t.matches_per_s, iso(t.updated_at),
+           iso(t.finished_at), t.result)  # fmt: skip
+    return repr(row), tuple(tuple(r) for r in rows)
+
+
+def get_tournament(session: Session, tournament_id: int) -> dict[str, Any]:
+    """One tournament (`tournament_view`) with its distinct games per pairing (as of its
+    stored board: none before the worker fits it)."""
+    tournament = require_tournament(session, tournament_id)
+    board = read_board(session, tournament_id)  # the stored board's, like its standings
+    view = tournament_view(tournament) | {"pairings": [] if board is None else board.pairings}
+    playing = session.scalar(
+        select(func.count(Match.id)).where(
+            Match.tournament_id == tournament_id, Match.status == "running"
+        )
+    )
+    view["progress"] = view["progress"] | {"playing": int(playing or 0)}
+    return view
 
 
 def _check_status(status: str, allowed: Sequence[str]) -> None:
@@ -234,151 +261,80 @@ def _check_status(status: str, allowed: Sequence[str]) -> None:
 # --- ratings ----------------------------------------------------------------------------------
 
 
-# The latest leaderboard per (database, tournament), with the finished matches' fingerprint
-# it was computed at. The bootstrap intervals cost about 0.3 s even for a small league (more
-# under load), and the board only changes when a match is recorded, so most views are a
-# lookup. While one thread recomputes a board that a new match made stale, the others are
-# served the previous one (stale while revalidating: under 50 clients a new result must not
-# set 50 threads refitting the same model); only a board never computed is waited for.
-@dataclasses.dataclass
-class _Board:
-    lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
-    version: tuple | None = None
-    rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+# The boards are stored results (`league.boards`): the tournament worker refits them while
+# matches are recorded, and a request reads the stored one, never fitting anything. A view
+# also says how many matches were recorded since the board was fitted (the worker is at most
+# a few seconds behind; with no worker running, the page says so).
 
 
-class BoardCache:
-    """The latest leaderboards of one app, the least recently used dropped past `size`."""
+@dataclasses.dataclass(frozen=True, slots=True)
+class BoardView:
+    """A stored board as a page or the API shows it. `rows`: league.leaderboard.COLUMNS and
+    `agent_id` per row, best Elo first; `head_to_head`: `league.boards.head_to_head_board`;
+    `intervals`: "bootstrap" or "analytic" (None: no board stored yet); `matches`: the
+    recorded matches it reflects, `recorded`: those recorded now."""
 
-    def __init__(self, size: int = 64) -> None:
-        self.size = size
-        self._boards: collections.OrderedDict[tuple, _Board] = collections.OrderedDict()
-        self._lock = threading.Lock()
+    scope: str
+    intervals: str | None
+    matches: int
+    recorded: int
+    fitted_at: str | None
+    bootstrap_at: str | None
+    fit_s: float | None
+    version: str  # the board and the matches it is compared with: a cache key, an ETag
 
-    def board(self, session: Session, tournament_id: int | None) -> _Board:
-        bind = session.get_bind()
-        key = (str(bind.url), id(bind), tournament_id)
-        with self._lock:
-            board = self._boards.get(key)
-            if board is None:
-                board = self._boards[key] = _Board()
-            self._boards.move_to_end(key)
-            while len(self._boards) > self.size:
-                self._boards.popitem(last=False)
-        return board
-
-
-def board_version(session: Session, tournament_id: int | None = None) -> tuple:
-    """A value that changes whenever a match is recorded (in the tournament, if given): a
-    cache key for anything drawn from the finished matches."""
-    query = select(func.count(Match.id), func.max(Match.id), func.max(Match.finished_at)).where(
-        Match.status.in_(("finished", "failed"))
-    )
-    if tournament_id is not None:
-        query = query.where(Match.tournament_id == tournament_id)
-    count, last_id, last_at = session.execute(query).one()
-    return (count, last_id, None if last_at is None else str(last_at))
+    @property
+    def behind(self) -> int:
+        """Matches recorded since the board was fitted (they are not in it yet)."""
+        return max(0, self.recorded - self.matches)
 
 
-def leaderboard_snapshot(
-    session: Session, boards: BoardCache, *, tournament_id: int | None = None
-) -> tuple[tuple, list[dict[str, Any]]]:
-    """(version, rows): the leaderboard and the `board_version` it was computed at, which is
-    the current one unless another thread is recomputing it right now (then the previous
-    board, at most one recompute behind)."""
-    current = board_version(session, tournament_id)
-    if not current[0]:  # nothing recorded (or no such tournament): no entry to evict others
-        return current, []
-    board = boards.board(session, tournament_id)
-    if board.version == current:
-        return board.version, board.rows
-    if board.version is not None and not board.lock.acquire(blocking=False):
-        return board.version, board.rows  # someone else is recomputing: serve the last one
-    if board.version is None:
-        board.lock.acquire()  # the first board of this league: wait for whoever computes it
-    try:
-        if board.version != current:
-            frame = leaderboard(session, tournament_id=tournament_id)
-            board.rows = [{k: _plain(v) for k, v in r.items()} for r in frame.to_dict("records")]
-            board.version = current
-        return board.version, board.rows
-    finally:
-        board.lock.release()
+def board_view(session: Session, tournament_id: int | None = None) -> BoardView:
+    """What the stored board of the league (or of one tournament) is, without its rows:
+    two small queries (`board_content` reads the rows)."""
+    current = fingerprint(session, tournament_id)
+    scope = scope_of(tournament_id)
+    board = session.scalars(
+        select(StoredBoard)
+        .where(StoredBoard.scope == scope)
+        .options(
+            load_only(
+                StoredBoard.version, StoredBoard.matches, StoredBoard.intervals,
+                StoredBoard.fitted_at, StoredBoard.bootstrap_at, StoredBoard.fit_s,
+            )
+        )
+    ).one_or_none()  # fmt: skip
+    if board is None:
+        return BoardView(scope, None, 0, current.matches, None, None, None,
+                         f"{scope}|none|{current.version}")  # fmt: skip
+    fitted = iso(board.fitted_at)
+    return BoardView(
+        scope, board.intervals, board.matches, current.matches, fitted, iso(board.bootstrap_at),
+        board.fit_s, f"{scope}|{board.version}|{board.intervals}|{fitted}|{current.version}",
+    )  # fmt: skip
 
 
-def leaderboard_rows(
-    session: Session, boards: BoardCache, *, tournament_id: int | None = None
-) -> list[dict[str, Any]]:
-    """The leaderboard (league.leaderboard.COLUMNS per row, best Elo first) with agent ids.
-
-    Over every finished match, or one tournament's; a tournament with no finished match yet
-    (or one that does not exist) has an empty board. See `leaderboard_snapshot`.
-    """
-    return versioned_leaderboard(session, boards, tournament_id=tournament_id)[1]
-
-
-def versioned_leaderboard(
-    session: Session, boards: BoardCache, *, tournament_id: int | None = None
-) -> tuple[tuple, list[dict[str, Any]]]:
-    """(version, rows): `leaderboard_rows` and the `board_version` those rows are at (a
-    page cached under that version holds exactly that board)."""
-    version, rows = leaderboard_snapshot(session, boards, tournament_id=tournament_id)
-    ids = {a.label: a.id for a in session.scalars(select(Agent))}
-    return version, [{"agent_id": ids.get(r["agent"])} | dict(r) for r in rows]
+def board_content(
+    session: Session, tournament_id: int | None = None
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """(rows, head_to_head) of the stored board, empty where none is stored. They are the
+    stored JSON's: callers copy before changing them."""
+    board = read_board(session, tournament_id)
+    if board is None:
+        return [], head_to_head_board(pd.DataFrame(), [])
+    return board.rows, board.head_to_head
 
 
-def database_key(session: Session) -> tuple[str, int]:
-    """Which league a cached value belongs to (one process may serve several, as tests do)."""
-    bind = session.get_bind()
-    return (str(bind.url), id(bind))
-
-
-def cached_head_to_head(
-    session: Session, cache: SvgCache, tournament_id: int | None = None
-) -> dict[str, Any]:
-    """`head_to_head_view`, kept in `cache` by league (or tournament) `board_version`: a new
-    result computes it again, other views are a lookup. An empty result (no finished match,
-    an unknown tournament) costs one query and is not kept, so made-up tournament ids take
-    no room from real ones. The dict is shared: callers must not change it."""
-    version = board_version(session, tournament_id)
-    if not version[0]:
-        return head_to_head_view(session, tournament_id)
-    key = ("head-to-head", database_key(session), tournament_id, version)
-    return cache.get(key, lambda: head_to_head_view(session, tournament_id))
+def leaderboard_rows(session: Session, *, tournament_id: int | None = None) -> list[dict[str, Any]]:
+    """The stored leaderboard's rows (league.leaderboard.COLUMNS and `agent_id`, best Elo
+    first): over every finished match, or one tournament's (empty for one with no board)."""
+    return board_content(session, tournament_id)[0]
 
 
 def head_to_head_view(session: Session, tournament_id: int | None = None) -> dict[str, Any]:
-    """Who beat whom: square matrices over the agents, in Elo order (the leaderboard's).
-
-    `points[i][j]` is the points agent i took from its games against agent j (win 1, draw
-    0.5, over both colours), `score[i][j]` the same per game and `goal_diff[i][j]` i's goals
-    minus j's; all three are None where the two never met and on the diagonal. `games[i][j]`
-    counts their games (0 where they never met).
-    """
-    games = games_frame(session, tournament_id=tournament_id)
-    if games.empty:
-        return {"agents": [], "points": [], "score": [], "goal_diff": [], "games": []}
-    # the leaderboard sorts the Davidson point estimates; its bootstrap does not move them
-    order = list(fit_davidson(games).elo.sort_index().sort_values(ascending=False).index)
-    score, goal_diff = (m.reindex(index=order, columns=order) for m in head_to_head(games))
-    pairs = pd.concat(
-        [games[["blue", "yellow"]], games[["yellow", "blue"]].set_axis(["blue", "yellow"], axis=1)]
-    )
-    counts = pd.crosstab(pairs["blue"], pairs["yellow"]).reindex(
-        index=order, columns=order, fill_value=0
-    )
-    points = score * counts
-
-    def matrix(frame: pd.DataFrame) -> list[list[Any]]:
-        return [[_plain(v) for v in row] for row in frame.to_numpy(dtype=float).tolist()]
-
-    return {
-        "agents": order,
-        "points": matrix(points),
-        "score": matrix(score),
-        "goal_diff": matrix(goal_diff),
-        "games": counts.astype(int).to_numpy().tolist(),
-    }
+    """Who beat whom (`league.boards.head_to_head_board`), from the stored board: square
+    matrices over the agents in Elo order."""
+    return board_content(session, tournament_id)[1]
 
 
 # --- matches ----------------------------------------------------------------------------------
@@ -469,6 +425,17 @@ def get_match(
             "per_page": events_per_page,
         },
     }
+
+
+def match_version(session: Session, match_id: int) -> tuple | None:
+    """A value that changes whenever the match's page would (its status and result; a
+    recorded match never changes again); None: no such match."""
+    row = session.execute(
+        select(Match.status, Match.claimed_by, Match.finished_at, Match.trajectory_sha256).where(
+            Match.id == match_id
+        )
+    ).one_or_none()
+    return None if row is None else (row[0], row[1], iso(row[2]), row[3])
 
 
 def _event_item(event: Event) -> dict[str, Any]:

@@ -100,7 +100,12 @@ def test_two_processes_opening_a_new_database_at_once_both_migrate_it(database_u
         start = manager.Barrier(2)
         results = [pool.apply_async(open_when_released, (database_url, start)) for _ in range(2)]
         revisions = [r.get(timeout=120) for r in results]
-    assert revisions == ["0004", "0004"]
+    from alembic.script import ScriptDirectory
+
+    from league.db import alembic_config
+
+    head = ScriptDirectory.from_config(alembic_config()).get_current_head()
+    assert revisions == [head, head]
 
 
 FIRST_REVISION_ROWS = [  # ids from each table's own sequence: 1 and 2, 1, 1

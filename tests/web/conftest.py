@@ -14,6 +14,7 @@ from fastapi.testclient import TestClient
 from agents.bundle import pack_bundle
 from agents.registry import SHIPPED_DIR
 from league.batch import play_batch
+from league.boards import refresh_boards
 from league.db import Database, open_database
 from league.registration import resolve_participants
 from league.schedule import TournamentConfig
@@ -64,6 +65,9 @@ def web(request, tmp_path, monkeypatch, web_backend) -> Web:
     else:
         monkeypatch.setenv("VSSS_DATABASE_URL", request.getfixturevalue("postgres_url"))
     monkeypatch.setenv("VSSS_MAX_UPLOAD_BYTES", str(2 * 1024 * 1024))
+    # every request looks its page's version up (a test reads its own writes at once);
+    # tests/web/test_stored_boards.py checks the reuse
+    monkeypatch.setenv("VSSS_PAGE_VERSION_TTL_S", "0")
     get_settings.cache_clear()
     db = open_database(get_settings().database)
     with db.session() as session:
@@ -95,8 +99,11 @@ def bundle_zip(tmp_path) -> Callable[..., Path]:
     return make
 
 
-def play_small_tournament(db: Database, data_dir: Path, refs=("scripted", "random")) -> int:
-    """A finished 1-pair round robin of 100-step deterministic matches (2), recorded; its id."""
+def play_small_tournament(
+    db: Database, data_dir: Path, refs=("scripted", "random"), *, refit: bool = True
+) -> int:
+    """A finished 1-pair round robin of 100-step deterministic matches (2), recorded; its id.
+    With `refit`, the boards are then refitted (as the worker's board keeper does)."""
     with db.session() as session:
         agents = resolve_participants(session, list(refs))
         # the nominal kickoffs: the page tests read this league's known results
@@ -111,6 +118,8 @@ def play_small_tournament(db: Database, data_dir: Path, refs=("scripted", "rando
         from league.models import Tournament
 
         session.get(Tournament, tid).status = "finished"
+    if refit:
+        refresh_boards(db)
     return tid
 
 

@@ -194,6 +194,7 @@ def test_a_tournament_is_stored_pending_and_not_played_in_the_request(web):
     assert tournament["created_by"] == "alice"
     assert tournament["progress"] == {
         "planned": 3, "finished": 0, "failed": 0, "fraction": 0.0, "eta_s": None,
+        "playing": 0,
     }  # fmt: skip
     assert [e["label"] for e in tournament["entries"]] == ["scripted", "random"]
     assert tournament["config"]["match_steps"] == 200

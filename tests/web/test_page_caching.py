@@ -17,7 +17,7 @@ from web.routes import pages
 @pytest.fixture
 def counts(monkeypatch):
     """How often the expensive steps ran: the board page's table, an agent page's match list
-    and KPI chart, a match page's reads, head-to-head's model."""
+    and KPI chart, a match page's reads."""
     seen: dict[str, int] = {}
 
     def counting(module, name: str) -> None:
@@ -33,7 +33,6 @@ def counts(monkeypatch):
     counting(views, "list_matches")
     counting(charts, "kpi_trend_chart")
     counting(views, "get_match")
-    counting(views, "head_to_head")
     return seen
 
 
@@ -140,22 +139,3 @@ def test_a_match_page_is_one_cache_entry_whatever_the_host(web, played, counts):
     page = web.client.get("/matches/1").text
     assert "evil.example" not in page and "h39.example" not in page  # nothing of theirs is kept
     assert 'href="/api/matches/1/replay.rrd"' in page  # the download link is relative
-
-
-def test_head_to_head_is_computed_once_per_league_version(web, played, play, counts):
-    first = web.client.get("/api/head-to-head").json()
-    by_tournament = web.client.get("/api/head-to-head", params={"tournament": played}).json()
-    assert first == by_tournament and sorted(first["agents"]) == ["random", "scripted"]
-    for _ in range(3):
-        assert web.client.get("/api/head-to-head").json() == first
-        web.client.get(f"/tournaments/{played}")  # the tournament page shares the cache
-    assert counts["head_to_head"] == 2  # the league's and the tournament's
-    play(("scripted", "still"))
-    assert "still" in web.client.get("/api/head-to-head").json()["agents"]
-    assert counts["head_to_head"] == 3
-    # an unknown tournament is answered (empty) without taking a cache entry
-    for tid in range(1000, 1100):
-        made_up = web.client.get("/api/head-to-head", params={"tournament": tid})
-        assert made_up.status_code == 200 and made_up.json()["agents"] == []
-    assert web.client.get("/api/head-to-head", params={"tournament": played}).json() == first
-    assert counts["head_to_head"] == 3

@@ -569,6 +569,10 @@ def test_charts_are_small_self_contained_svg():
     assert_svg(svg)
     assert len(svg) < 40_000
     assert all(i.startswith("ratings-") for i in re.findall(r'\sid="([^"]+)"', svg))
+    trend = charts.kpi_trend_chart([3] * 200, [1] * 200, possession=[0.5] * 200)  # the page's most
+    assert_svg(trend)
+    assert len(trend) < 40_000
+    assert all(i.startswith("kpi-trend-") for i in re.findall(r'\sid="([^"]+)"', trend))
     assert charts.score_colour(None) == "transparent"
     assert charts.score_colour(1.0) != charts.score_colour(0.0)
 
@@ -659,6 +663,7 @@ def test_a_recorded_match_page_is_the_same_from_the_cache(web, played):
 
 def test_the_tournament_page_shows_its_variation_and_warns_of_repeated_games(web):
     from league.batch import play_batch
+    from league.boards import refresh_boards
     from league.registration import resolve_participants
     from league.schedule import TournamentConfig
     from league.store import claim_batch, create_tournament, job_for, record_outcome
@@ -673,6 +678,7 @@ def test_the_tournament_page_shows_its_variation_and_warns_of_repeated_games(web
         jobs = [job_for(m) for m in claim_batch(session, tid, "test", size=10)]
     for outcome in play_batch(jobs):
         assert record_outcome(web.db, outcome, runner_id="test", data_dir=web.data_dir)
+    refresh_boards(web.db)  # the worker's board keeper
     html = web.client.get(f"/tournaments/{tid}").text
     assert "deterministic" in text_of(html, r"<dt>Variation</dt>\s*<dd>(.*?)</dd>")
     rows = table(html, "distinct")

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Any
+
+from fastapi import APIRouter, Request, Response
 
 from web import views
-from web.deps import CachesDep, SessionDep
+from web.conditional import check, etag
+from web.deps import CachesDep, SessionDep, recent
 from web.schemas import (
     EventsPerPageQuery,
     HeadToHead,
@@ -24,15 +27,32 @@ router = APIRouter(prefix="/api")
 
 
 @router.get("/leaderboard", response_model=list[LeaderboardRow], tags=["leaderboard"])
-def get_leaderboard(session: SessionDep, caches: CachesDep) -> list[dict]:
-    """Ratings and results over every finished match the league recorded, best Elo first."""
-    return views.leaderboard_rows(session, caches.boards)
+def get_leaderboard(
+    request: Request, response: Response, session: SessionDep, caches: CachesDep
+) -> Any:
+    """Ratings and results over every finished match the league recorded, best Elo first:
+    the board the tournament worker last fitted (a few seconds behind the matches at most
+    while it plays). Conditional: send its `ETag` back in `If-None-Match` for a 304."""
+    board = recent(caches, session, ("board", None), lambda: views.board_view(session))
+    tag = etag("leaderboard", None, board.version)
+    return check(request, response, tag) or views.leaderboard_rows(session)
 
 
 @router.get("/head-to-head", response_model=HeadToHead, tags=["leaderboard"], responses=errors(422))
-def get_head_to_head(session: SessionDep, caches: CachesDep, tournament: IdQuery = None) -> dict:
-    """Who beat whom, over every finished match or one tournament's, in leaderboard order."""
-    return views.cached_head_to_head(session, caches.h2h, tournament)
+def get_head_to_head(
+    request: Request,
+    response: Response,
+    session: SessionDep,
+    caches: CachesDep,
+    tournament: IdQuery = None,
+) -> Any:
+    """Who beat whom, over every finished match or one tournament's, in leaderboard order
+    (from the stored board, as `/api/leaderboard`)."""
+    board = recent(
+        caches, session, ("board", tournament), lambda: views.board_view(session, tournament)
+    )
+    tag = etag("head-to-head", tournament, board.version)
+    return check(request, response, tag) or views.head_to_head_view(session, tournament)
 
 
 @router.get("/matches", response_model=MatchPage, tags=["matches"], responses=errors(422))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import logging
+from collections.abc import Callable
 from html import escape
 from http import HTTPStatus
 from typing import Annotated, Any
@@ -22,6 +23,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 from jinja2 import Environment, PackageLoader, select_autoescape
 from markupsafe import Markup
+from starlette.concurrency import run_in_threadpool
 
 from arena.variation import PROFILES
 from league.db import Database
@@ -29,6 +31,7 @@ from league.models import User
 from league.queries import events_frame
 from league.tournaments import FINAL_STATUSES
 from web import charts, services, views
+from web.conditional import client_has, conditional, etag, not_modified, tagged
 from web.deps import DatabaseDep, SettingsDep, app_state, user_for_token
 from web.presenters import (
     MODES,
@@ -59,6 +62,8 @@ EVENTS_PER_PAGE = 100
 RESULTS_PER_PAGE = 100
 MAX_MESSAGE = 300  # a ?msg= flash is cut to this many characters
 TREND_MATCHES = 200  # the agent page charts its latest matches
+MAX_CACHED_RESULTS_PAGE = 20  # a tournament's results pages kept, at most
+_STALE = object()  # no fresh version known
 
 
 # --- rendering --------------------------------------------------------------------------------
@@ -67,6 +72,11 @@ TREND_MATCHES = 200  # the agent page charts its latest matches
 def _db_key(db: Database) -> tuple[str, int]:
     """Which league a cached page belongs to (one process may serve several, as tests do)."""
     return (str(db.engine.url), id(db.engine))
+
+
+def _recent(request: Request, db: Database, key: tuple, look_up: Callable[[], Any]) -> Any:
+    """`look_up()` (a version a page is keyed by), reused for `page_version_ttl_s`."""
+    return app_state(request).caches.versions.get((*_db_key(db), *key), look_up)
 
 
 def _last_page(total: int, per_page: int) -> int:
@@ -139,22 +149,48 @@ def _user(db: Database, token: str) -> User:
 
 @router.get("/", response_class=HTMLResponse)
 @router.get("/leaderboard", response_class=HTMLResponse, name="leaderboard_page")
-def leaderboard_page(
+async def leaderboard_page(
     request: Request,
     db: DatabaseDep,
     sort: str | None = None,
     order: str | None = None,
-) -> HTMLResponse:
-    """Every agent that played, by Elo (or the column asked for)."""
+) -> Response:
+    """Every agent that played, by Elo (or the column asked for), as the worker last fitted
+    the board; a whole page per board version, and a 304 for a browser that holds it."""
     caches = app_state(request).caches
     sort, order = normalise_sort(sort, order)  # unknown values: the default table
+    board = caches.versions.peek((*_db_key(db), "board", None))
+    if board is not None:  # the fast path, on the event loop: nothing to look up or render
+        tag = etag("board-page", board.version, request.url.path, sort, order)
+        if client_has(request.headers, tag):
+            return not_modified(tag)
+        key = ("board-page", _db_key(db), board.version, request.url.path, sort, order)
+        if (cached := caches.board_pages.get(key)) is not None:
+            return tagged(HTMLResponse(cached), tag)
+    return await run_in_threadpool(_leaderboard_page, request, db, sort, order)
+
+
+def _leaderboard_page(request: Request, db: Database, sort: str, order: str) -> Response:
+    caches = app_state(request).caches
     with db.session() as session:
-        version, rows = views.versioned_leaderboard(session, caches.boards)
-    # a whole page at one league version: a busy page costs a lookup, not a render
-    key = ("board-page", _db_key(db), version, request.url.path, sort, order)
-    cached = caches.board_pages.get(key)
-    if cached is not None:
-        return HTMLResponse(cached)
+        board = _recent(request, db, ("board", None), lambda: views.board_view(session))
+        tag = etag("board-page", board.version, request.url.path, sort, order)
+        if client_has(request.headers, tag):
+            return not_modified(tag)
+        # a whole page at one board version: a busy page costs a lookup, not a render
+        key = ("board-page", _db_key(db), board.version, request.url.path, sort, order)
+        # built once per version however many ask at once (the others wait for it)
+        cached = caches.board_pages.get(key, lambda: _board_page(
+            request, board, [dict(r) for r in views.leaderboard_rows(session)],
+            sort=sort, order=order,
+        ))  # fmt: skip
+    return tagged(HTMLResponse(cached), tag)
+
+
+def _board_page(
+    request: Request, board: views.BoardView, rows: list[dict[str, Any]], *, sort: str, order: str
+) -> bytes:
+    caches = app_state(request).caches
     for rank, row in enumerate(rows, start=1):
         row["rank"] = rank
     chart = None
@@ -171,9 +207,10 @@ def leaderboard_page(
             ),
         )
     table = sort_leaderboard(rows, sort=sort, order=order)
-    response = _render(request, "leaderboard.html", table=table, chart=Markup(chart or ""))
-    caches.board_pages.put(key, bytes(response.body))
-    return response
+    response = _render(
+        request, "leaderboard.html", table=table, chart=Markup(chart or ""), board=board
+    )
+    return bytes(response.body)
 
 
 # --- agents -----------------------------------------------------------------------------------
@@ -214,13 +251,15 @@ def upload_page(
 
 def _agent(
     request: Request, db: Database, *, agent_id: int, status: int = 200, page: int = 1,
-    cache: bool = False, **extra: Any,
+    cache: bool = False, version: Any = _STALE, **extra: Any,
 ) -> HTMLResponse:  # fmt: skip
     """The agent page; with `cache`, kept by the agent's version (`views.agent_version`: a
-    match of its that starts or ends, or its retirement, makes a new one)."""
+    match of its that starts or ends, or its retirement, makes a new one), the one given or
+    else read first (the page is then at least as new as its key)."""
     caches = app_state(request).caches
     with db.session() as session:
-        version = views.agent_version(session, agent_id)  # read first: the page is as new
+        if version is _STALE:
+            version = views.agent_version(session, agent_id)
         key = ("agent-page", _db_key(db), agent_id, page, version)
         if cache and version is not None:
             cached = caches.pages.get(key)
@@ -251,17 +290,50 @@ def _agent(
 
 
 @router.get("/agents/{agent_id}", response_class=HTMLResponse, name="agent_page")
-def agent_page(
+async def agent_page(
     request: Request,
     agent_id: Id,
     db: DatabaseDep,
     page: Page = 1,
     msg: str | None = None,
 ) -> HTMLResponse:
-    """One agent: its manifest, matches and KPI trends."""
+    """One agent: its manifest, matches and KPI trends (a 304 for a browser that holds the
+    page at the agent's version)."""
     if msg:  # a note after a redirect: shown once, not kept
-        return _agent(request, db, agent_id=agent_id, page=page, message=_flash(msg))
-    return _agent(request, db, agent_id=agent_id, page=page, cache=True)
+        return await run_in_threadpool(
+            functools.partial(_agent, request, db, agent_id=agent_id, page=page,
+                              message=_flash(msg))
+        )  # fmt: skip
+    caches = app_state(request).caches
+    version = caches.versions.peek((*_db_key(db), "agent", agent_id), _STALE)
+    if version is not _STALE and version is not None:  # the fast path (see the board's)
+        tag = etag("agent-page", agent_id, page, version)
+        if client_has(request.headers, tag):
+            return not_modified(tag)
+        key = ("agent-page", _db_key(db), agent_id, page, version)
+        if (cached := caches.pages.get(key)) is not None:
+            return tagged(HTMLResponse(cached), tag)
+    return await run_in_threadpool(_agent_page, request, db, agent_id, page)
+
+
+def _agent_page(request: Request, db: Database, agent_id: int, page: int) -> Response:
+    with db.session() as session:
+        version = _recent(
+            request, db, ("agent", agent_id), lambda: views.agent_version(session, agent_id)
+        )
+    tag = etag("agent-page", agent_id, page, version)
+    if client_has(request.headers, tag):
+        return not_modified(tag)
+    if page == 1 and version is not None:  # the busy page: built once per version
+        key = ("agent-page", _db_key(db), agent_id, page, version)
+        body = app_state(request).caches.pages.get(key, lambda: bytes(
+            _agent(request, db, agent_id=agent_id, page=page, version=version).body
+        ))  # fmt: skip
+        return tagged(HTMLResponse(body), tag)
+    return conditional(
+        request, tag,
+        lambda: _agent(request, db, agent_id=agent_id, page=page, cache=True, version=version),
+    )  # fmt: skip
 
 
 @router.post("/agents/{agent_id}/delete", response_class=HTMLResponse)
@@ -337,27 +409,59 @@ def _tournament(
 ) -> HTMLResponse:  # fmt: skip
     with db.session() as session:
         tournament = views.get_tournament(session, tournament_id)
-        board = views.leaderboard_rows(
-            session, app_state(request).caches.boards, tournament_id=tournament_id
-        )
-        h2h = dict(views.cached_head_to_head(session, app_state(request).caches.h2h, tournament_id))
+        board_info = views.board_view(session, tournament_id)
+        board, h2h = views.board_content(session, tournament_id)
         results = views.list_matches(
             session, tournament_id=tournament_id, page=page, per_page=RESULTS_PER_PAGE
         )
+    h2h = dict(h2h)
     h2h["colours"] = [[charts.score_colour(s) for s in row] for row in h2h["score"]]
     final = tournament["status"] in FINAL_STATUSES
     return _render(
         request, "tournament.html", status=status, t=tournament, board=board, h2h=h2h,
-        results=results, final=final, **extra,
+        board_info=board_info, results=results, final=final, **extra,
     )  # fmt: skip
 
 
 @router.get("/tournaments/{tournament_id}", response_class=HTMLResponse, name="tournament_page")
-def tournament_page(
+async def tournament_page(
     request: Request, tournament_id: Id, db: DatabaseDep, page: Page = 1
-) -> HTMLResponse:
-    """One tournament: status and progress, head-to-head, standings and results."""
-    return _tournament(request, db, tournament_id=tournament_id, page=page)
+) -> Response:
+    """One tournament: status and progress, head-to-head, standings and results; kept by
+    its version and its board's (a page refreshing every 3 s costs a lookup, or a 304)."""
+    caches = app_state(request).caches
+    found = caches.versions.peek((*_db_key(db), "tournament", tournament_id))
+    if found is not None and found[0] is not None:  # the fast path (see the board's)
+        version, board = found
+        tag = etag("tournament-page", tournament_id, page, version, board.version)
+        if client_has(request.headers, tag):
+            return not_modified(tag)
+        key = ("tournament-page", _db_key(db), tournament_id, page, version, board.version)
+        if (cached := caches.pages.get(key)) is not None:
+            return tagged(HTMLResponse(cached), tag)
+    return await run_in_threadpool(_tournament_page, request, db, tournament_id, page)
+
+
+def _tournament_page(request: Request, db: Database, tournament_id: int, page: int) -> Response:
+    caches = app_state(request).caches
+    with db.session() as session:
+        version, board = _recent(request, db, ("tournament", tournament_id), lambda: (
+            views.tournament_version(session, tournament_id),
+            views.board_view(session, tournament_id),
+        ))  # fmt: skip
+    if version is None:
+        raise ServiceError(404, f"no tournament with id {tournament_id}")
+    tag = etag("tournament-page", tournament_id, page, version, board.version)
+    if client_has(request.headers, tag):
+        return not_modified(tag)
+    key = ("tournament-page", _db_key(db), tournament_id, page, version, board.version)
+
+    def build() -> bytes:
+        return bytes(_tournament(request, db, tournament_id=tournament_id, page=page).body)
+
+    if page <= MAX_CACHED_RESULTS_PAGE:  # built once per version; crafted pages take no room
+        return tagged(HTMLResponse(caches.pages.get(key, build)), tag)
+    return tagged(HTMLResponse(build()), tag)
 
 
 @router.post("/tournaments/{tournament_id}/cancel", response_class=HTMLResponse)
@@ -380,10 +484,37 @@ def cancel_page(
 
 
 @router.get("/matches/{match_id}", response_class=HTMLResponse, name="match_page")
-def match_page(
+async def match_page(
     request: Request, match_id: Id, db: DatabaseDep, events_page: Page = 1
-) -> HTMLResponse:
-    """One match: the score, team and robot KPIs, possession, zones, events and the replay."""
+) -> Response:
+    """One match: the score, team and robot KPIs, possession, zones, events and the replay
+    (a 304 for a browser that holds the page of the match as it is)."""
+    state = app_state(request)
+    version = state.caches.versions.peek((*_db_key(db), "match", match_id))
+    if version is not None and version[0] in ("finished", "failed"):  # the fast path
+        tag = etag("match-page", match_id, events_page, version, str(request.base_url),
+                   state.viewer_url)  # fmt: skip
+        if client_has(request.headers, tag):
+            return not_modified(tag)
+        key = ("match-page", _db_key(db), match_id, events_page)
+        if (body := state.caches.pages.get(key)) is not None:
+            return tagged(_with_replay(request, match_id, body), tag)
+    return await run_in_threadpool(_match_page_checked, request, db, match_id, events_page)
+
+
+def _match_page_checked(
+    request: Request, db: Database, match_id: int, events_page: int
+) -> Response:
+    with db.session() as session:
+        version = _recent(
+            request, db, ("match", match_id), lambda: views.match_version(session, match_id)
+        )
+    tag = etag("match-page", match_id, events_page, version, str(request.base_url),
+               app_state(request).viewer_url)  # fmt: skip
+    return conditional(request, tag, lambda: _match_page(request, db, match_id, events_page))
+
+
+def _match_page(request: Request, db: Database, match_id: int, events_page: int) -> HTMLResponse:
     caches = app_state(request).caches
     key = ("match-page", _db_key(db), match_id, events_page)
     # only recorded matches are kept (they never change), and only their real events pages
@@ -394,8 +525,12 @@ def match_page(
             caches.pages.put(key, body)
     else:
         body = cached
-    # the replay section names this server's absolute URL (the viewer is another origin): it
-    # is rendered for each request, never kept in the cache
+    return _with_replay(request, match_id, body)
+
+
+def _with_replay(request: Request, match_id: int, body: bytes) -> HTMLResponse:
+    # the replay section names this server's absolute URL (the viewer wants one): it is
+    # rendered for each request, never kept in the cache
     replay = viewer_fragment(request, match_id, viewer_url=app_state(request).viewer_url)
     return HTMLResponse(body.replace(REPLAY_SLOT.encode(), replay.encode(), 1))
 

@@ -15,10 +15,12 @@ own few files are served; any other name is a 404.
 
 from __future__ import annotations
 
+import functools
 import weakref
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import FileResponse, RedirectResponse
+from jinja2 import Environment, PackageLoader, Template, select_autoescape
 from starlette.types import Receive, Scope, Send
 
 from league.replays import ReplayBusy, ReplayError, ReplayLease
@@ -106,16 +108,22 @@ def viewer_file(request: Request, name: str = "index.html") -> FileResponse:
     return FileResponse(path, media_type=VIEWER_FILES[name], headers={"Cache-Control": cache})
 
 
+@functools.cache
+def _replay_template() -> Template:
+    env = Environment(loader=PackageLoader("web", "templates"), autoescape=select_autoescape())
+    return env.get_template("fragments/replay.html")
+
+
 def viewer_fragment(request: Request, match_id: int, *, viewer_url: str | None) -> str:
     """The match page's replay section (HTML), for the web pages to include. The download
     link is relative; the viewer is given the replay's absolute URL, as this request reached
     the server (the pages put this into each response, never a cache): on the same origin
-    when the viewer is the app's own (`VIEWER_PATH`)."""
-    from jinja2 import Environment, PackageLoader, select_autoescape
-
-    env = Environment(loader=PackageLoader("web", "templates"), autoescape=select_autoescape())
+    when the viewer is the app's own (`VIEWER_PATH`). The viewer takes no relative URL (it
+    reads one as a file path): behind a TLS proxy the scheme comes from its
+    `X-Forwarded-Proto`, which uvicorn trusts from `FORWARDED_ALLOW_IPS` (default: loopback).
+    """
     rrd_path = request.url_for("get_replay", match_id=match_id).path
     rrd_url = str(request.url_for("get_replay", match_id=match_id)) if viewer_url else None
-    return env.get_template("fragments/replay.html").render(
+    return _replay_template().render(
         match_id=match_id, rrd_path=rrd_path, rrd_url=rrd_url, viewer_url=viewer_url
     )

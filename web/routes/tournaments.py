@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Any
+
+from fastapi import APIRouter, Request, Response
 
 from web import services, views
-from web.deps import CachesDep, CurrentUser, DatabaseDep, SessionDep
+from web.conditional import check, etag
+from web.deps import CachesDep, CurrentUser, DatabaseDep, SessionDep, recent
 from web.schemas import (
     IdPath,
     LeaderboardRow,
@@ -67,11 +70,23 @@ def get_tournament(tournament_id: IdPath, session: SessionDep) -> dict:
     responses=errors(404, 422),
 )
 def tournament_leaderboard(
-    tournament_id: IdPath, session: SessionDep, caches: CachesDep
-) -> list[dict]:
-    """The tournament's ratings and results so far (its finished matches only)."""
-    views.get_tournament(session, tournament_id)  # a 404 for a tournament that is not there
-    return views.leaderboard_rows(session, caches.boards, tournament_id=tournament_id)
+    tournament_id: IdPath,
+    request: Request,
+    response: Response,
+    session: SessionDep,
+    caches: CachesDep,
+) -> Any:
+    """The tournament's ratings and results so far (its finished matches only), from its
+    stored board (see `/api/leaderboard`)."""
+    views.require_tournament(session, tournament_id)  # a 404 for one that is not there
+    board = recent(
+        caches, session, ("board", tournament_id),
+        lambda: views.board_view(session, tournament_id),
+    )  # fmt: skip
+    tag = etag("leaderboard", tournament_id, board.version)
+    return check(request, response, tag) or views.leaderboard_rows(
+        session, tournament_id=tournament_id
+    )
 
 
 @router.post(
