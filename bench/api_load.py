@@ -1,6 +1,6 @@
 """How the web service holds up under load while its worker plays a tournament.
 
-    .venv/bin/python bench/api_load.py [--clients 50] [--duration 20] [--max-requests 20000]
+    .venv/bin/python bench/api_load.py [--clients 50] [--duration 20] [--max-requests 200000]
                                        [--web-processes 1] [--revalidate]
 
 Loopback only. Starts `vsss serve` (a subprocess, no viewer, one worker process, and `--web-
@@ -268,7 +268,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--duration", type=float, default=20.0, help="seconds of load")
-    parser.add_argument("--max-requests", type=int, default=20_000)
+    parser.add_argument("--max-requests", type=int, default=200_000)
     parser.add_argument(
         "--web-processes", type=int, default=1, help="web server processes (vsss serve's option)"
     )

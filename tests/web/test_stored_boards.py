@@ -11,6 +11,7 @@ from sqlalchemy import delete
 import analytics.ratings
 import league.boards
 import league.leaderboard
+from league.boards import refresh_boards
 from league.models import StoredBoard
 from tests.web.conftest import play_small_tournament
 
@@ -160,3 +161,17 @@ def test_the_cached_fast_path_serves_the_same_page_and_304(web, played, path):
     assert again.text == first.text and again.headers["etag"] == first.headers["etag"]
     held = web.client.get(path, headers={"If-None-Match": first.headers["etag"]})
     assert held.status_code == 304 and held.content == b""
+
+
+def test_an_analytic_board_says_so_until_its_bootstrap(web, played):
+    from league.boards import refit
+
+    with web.db.session() as session:
+        session.execute(delete(StoredBoard))
+    refit(web.db, None, intervals="analytic")
+    page = text(web.client.get("/"))
+    assert "Intervals: analytic" in page and "none has run yet" in page
+    assert "95 % analytic intervals" in page
+    refresh_boards(web.db)
+    page = text(web.client.get("/"))
+    assert "Intervals: bootstrap" in page and "95 % bootstrap intervals" in page
