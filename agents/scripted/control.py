@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable
 
 from agents.scripted.geometry import DT_S, MAX_SPEED_MPS, wrap
 
@@ -19,6 +20,11 @@ TURN_GAIN = 0.55  # turn command per radian of heading error
 TURN_DAMPING = 0.006  # turn command per rad/s of measured spin
 ARRIVED_M = 0.015
 BRAKE_MPS2 = 4.0  # planned deceleration when arriving (the drive manages 7.6 m/s^2)
+# StuckGuard's defaults (the scripted team's guards, and `batch`'s)
+GUARD_WINDOW = 20
+GUARD_ESCAPE_STEPS = 12
+GUARD_MIN_MOVE_M = 0.025
+GUARD_MIN_SHARE = 0.15
 
 
 def wheels(v: float, w: float) -> Wheels:
@@ -101,6 +107,15 @@ def push_toward(robot: list[float], tx: float, ty: float, speed: float = 1.0) ->
     return go_to_point(robot, tx, ty, speed=speed, slow_radius_m=1e-3)
 
 
+def left_sum(values: Iterable[float]) -> float:
+    """The sum added up left to right, as CPython 3.11's `sum` does (3.12's compensates the
+    rounding): the same on every version, and the same as `batch`'s running of the guards."""
+    total = 0.0
+    for value in values:
+        total += value
+    return total
+
+
 def spin(direction: float) -> Wheels:
     """Spin in place: counter-clockwise for direction > 0."""
     d = 1.0 if direction > 0 else -1.0
@@ -117,10 +132,10 @@ class StuckGuard:
 
     def __init__(
         self,
-        window: int = 20,
-        escape_steps: int = 12,
-        min_move_m: float = 0.025,
-        min_share: float = 0.15,
+        window: int = GUARD_WINDOW,
+        escape_steps: int = GUARD_ESCAPE_STEPS,
+        min_move_m: float = GUARD_MIN_MOVE_M,
+        min_share: float = GUARD_MIN_SHARE,
     ):
         self.window = window
         self.escape_steps = escape_steps
@@ -153,7 +168,7 @@ class StuckGuard:
         self._efforts.append(0.5 * (command[0] + command[1]))
         if len(self._poses) < self.window:
             return command
-        effort = sum(self._efforts) / self.window
+        effort = left_sum(self._efforts) / self.window
         x0, y0, th0 = self._poses[0]
         moved = math.hypot(robot[0] - x0, robot[1] - y0)
         expected = abs(effort) * MAX_SPEED_MPS * self.window * DT_S

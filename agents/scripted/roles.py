@@ -31,6 +31,7 @@ WALL_PUSH_MAX_X_M = -0.35  # in the own third, where a waiting ball draws oppone
 KEEPER_X_M = -0.70
 KEEPER_MAX_Y_M = GOAL_HALF_WIDTH_M - 0.025
 AIM_YS_M = (-0.12, 0.0, 0.12)  # candidate aim points across the opponent's goal mouth
+SWITCH_MARGIN_M = 0.12  # how much better placed the defender must be to take over the attack
 
 
 def _segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by: float):

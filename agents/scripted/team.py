@@ -5,21 +5,35 @@ toward the opponent goal attacks, with some hysteresis so the roles do not flick
 other team's kickoff both of them first wall off the centre (`kickoff.KickoffWall`). Every
 command goes through a per-robot `StuckGuard`, which backs a robot off a wall or another robot
 when it has been pushing without moving.
+
+For lockstep matches (`reset_batch`, `act_batch`: how `agents.play.play_matches`, and so the
+league, calls every team) a batch of at least `BATCH_MIN_ROWS` matches is played at once in
+numpy by `batch.ScriptedBatch`, which keeps each match's memory as arrays; a smaller batch is
+played by one plain-float copy per match, which numpy's cost per call makes faster there (a
+numpy batch of one costs 18 times `act`; bench/scripted_batch.py). `act` stays the plain-float
+code. tests/agents/test_scripted_batch.py checks that every path gives the same actions, bit
+for bit.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from agents.base import BaseTeam, TeamObservation
 from agents.scripted import roles
+from agents.scripted.batch import ScriptedBatch
 from agents.scripted.control import StuckGuard
 from agents.scripted.geometry import HALF_LENGTH_M
 from agents.scripted.kickoff import KickoffWall
+from agents.scripted.roles import SWITCH_MARGIN_M
+from arena.observe import ACTION_SHAPE
 
-SWITCH_MARGIN_M = 0.12  # how much better placed the defender must be to take over the attack
+__all__ = ["BATCH_MIN_ROWS", "SWITCH_MARGIN_M", "ScriptedTeam"]
+
+BATCH_MIN_ROWS = 32  # where numpy overtakes the plain-float rows (bench/scripted_batch.py)
 
 
 class ScriptedTeam(BaseTeam):
@@ -27,11 +41,15 @@ class ScriptedTeam(BaseTeam):
 
     name = "scripted"
     privileged = True
+    batch_min_rows = BATCH_MIN_ROWS  # per team, so that tests and benches can pick a path
 
     def __init__(self, switch_margin_m: float = SWITCH_MARGIN_M) -> None:
         self.switch_margin_m = float(switch_margin_m)
         self._guards = [StuckGuard() for _ in range(3)]
         self.kickoff_wall = KickoffWall()
+        # the lockstep matches of the last reset_batch: arrays, or a few plain-float copies
+        self.batch: ScriptedBatch | None = None
+        self._rows: list[ScriptedTeam] | None = None
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -44,6 +62,10 @@ class ScriptedTeam(BaseTeam):
             guard.reset()
 
     def act(self, observation: TeamObservation) -> np.ndarray:
+        return np.array(self.wheels(observation), dtype=np.float32)
+
+    def wheels(self, observation: TeamObservation) -> list[tuple[float, float]]:
+        """The three robots' [left, right] wheels, in [-1, 1] (NaN as 0), as floats."""
         state = observation.state
         if state is None:
             raise ValueError("ScriptedTeam is privileged: it needs TeamObservation.state")
@@ -54,14 +76,52 @@ class ScriptedTeam(BaseTeam):
         ball = state.ball.tolist()
         commands = self.plan(robots, ball)
         rows = zip(self._guards, robots[:3], commands, strict=True)
-        out = np.array(
-            [
-                guard.filter(robot, cmd, enabled=self._may_back_off(i, robot, ball))
-                for i, (guard, robot, cmd) in enumerate(rows)
-            ],
-            dtype=np.float32,
-        )
-        return np.clip(np.nan_to_num(out), -1.0, 1.0)
+        out = []
+        for i, (guard, robot, cmd) in enumerate(rows):
+            left, right = guard.filter(robot, cmd, enabled=self._may_back_off(i, robot, ball))
+            out.append((_bounded(left), _bounded(right)))
+        return out
+
+    def reset_batch(self, seeds: Sequence[int | None]) -> None:
+        """Start len(seeds) lockstep matches (no randomness: the seeds are unused)."""
+        n = len(seeds)
+        if n >= self.batch_min_rows:
+            self.batch, self._rows = ScriptedBatch(n, switch_margin_m=self.switch_margin_m), None
+        else:
+            self.batch, self._rows = None, [ScriptedTeam(self.switch_margin_m) for _ in range(n)]
+
+    def reset_rows(self, rows: Sequence[int]) -> None:
+        """Start new matches in these rows of the last `reset_batch` (a row also starts afresh
+        by itself when its step is not after its last one)."""
+        if self.batch is not None:
+            self.batch.reset(np.asarray(rows, dtype=np.int64))
+        elif self._rows is not None:
+            for i in rows:
+                self._rows[i].reset()
+        else:
+            raise RuntimeError("reset_rows before reset_batch")
+
+    def act_batch(self, observations: Sequence[TeamObservation]) -> np.ndarray:
+        """(n, 3, 2) float32 actions, `act`'s for each match of the last `reset_batch`. A row
+        whose step is not after its last one starts a new match, as in `act`."""
+        n, rows = len(observations), self._rows
+        held = len(self.batch) if self.batch is not None else len(rows) if rows is not None else -1
+        if held != n:
+            raise RuntimeError(
+                f"act_batch got {n} observations: call reset_batch with one seed per match first"
+            )
+        if n == 0:
+            return np.zeros((0, *ACTION_SHAPE), dtype=np.float32)
+        if rows is not None:  # a few rows: the plain-float code, one match after another
+            wheels = [row.wheels(o) for row, o in zip(rows, observations, strict=True)]
+            return np.array(wheels, dtype=np.float32)
+        states = [o.state for o in observations]
+        if any(state is None for state in states):
+            raise ValueError("ScriptedTeam is privileged: it needs TeamObservation.state")
+        robots = np.stack([state.robots for state in states])
+        ball = np.stack([state.ball for state in states])
+        step = np.array([o.step for o in observations], dtype=np.int64)
+        return self.batch.act(robots, ball, step)
 
     def plan(self, robots: list[list[float]], ball: list[float]):
         """The three robots' wheel commands, before the stuck guards."""
@@ -107,3 +167,12 @@ class ScriptedTeam(BaseTeam):
         behind = dfd[0] < ball[0] - 0.03
         near = math.hypot(dfd[0] - ball[0], dfd[1] - ball[1]) < 0.4
         return behind and near
+
+
+def _bounded(value: float) -> float:
+    """`value` in [-1, 1], NaN as 0: np.clip(np.nan_to_num(float32)), as the team's actions
+    always were, without numpy's cost per call (clamping before the float32 rounding gives
+    the same floats, since that rounding is monotonic and keeps 1.0)."""
+    if value != value:
+        return 0.0
+    return -1.0 if value < -1.0 else 1.0 if value > 1.0 else value
