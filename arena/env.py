@@ -22,6 +22,10 @@ time) re-placed the bodies, the terms get no previous state, so the ball telepor
 count as ball progress. Extra terms (a trainer's subtask reward) plug in through
 `reward_terms`.
 
+Infos are cheap by default: "score" and "events" (objects the match has built anyway). The
+per-term rewards ("reward_<term>") cost a float per term and robot every step, so they are
+added only on request: `reward_terms_info=True`.
+
 Episode end: in rsoccer mode a goal terminates the episode; the match clock truncates it in
 every mode. In match and official modes a goal is followed by a kickoff and play continues.
 """
@@ -42,8 +46,9 @@ from arena.events import FreeBall, GoalKick, HalfTime, Kickoff, Penalty
 from arena.match import Match, StepResult
 from arena.observe import ACTION_SHAPE, NORM_BOUND, OBS_SIZE
 from arena.opponent import Opponent, OUOpponent
-from arena.rewards import DEFAULT_TERMS, RewardTerm, compute_rewards
+from arena.rewards import DEFAULT_TERMS, RewardFunction, RewardTerm
 from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
+from arena.vector import VsssVectorEnv as VsssVectorEnv  # re-exported: N matches, one env
 
 ENV_NAME = "vsss_3v3_v0"
 TEAM_ENV_ID = "vsss/VsssTeam-v0"
@@ -64,6 +69,7 @@ class _Runner:
         opponent: Opponent | None,
         terms: Sequence[RewardTerm] | None,
         free_rows: dict[Side, list[int]],
+        reward_teams: Sequence[int],
     ) -> None:
         self.match = Match(cfg)
         self.opponent = OUOpponent() if opponent is None else opponent
@@ -71,6 +77,8 @@ class _Runner:
         for term in self.terms:
             if not isinstance(term, RewardTerm):
                 raise TypeError(f"reward term {term!r} does not satisfy arena.rewards.RewardTerm")
+        self.reward_function = RewardFunction(self.terms)
+        self.reward_teams = tuple(reward_teams)  # team indices whose rewards are wanted
         self._opponent_reset = getattr(self.opponent, "reset", None)
         # (team, team index, rows the opponent drives), only for teams with such rows
         self._free = [
@@ -113,17 +121,17 @@ class _Runner:
         return new, prev
 
     def rewards(
-        self, new: StepResult, prev: WorldState | None, t: int
-    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Per-robot reward and its terms for team index `t`."""
-        return compute_rewards(
-            prev,
-            new.state,
-            TEAMS[t],
-            new.wheel_mps[t * ROBOTS_PER_TEAM : (t + 1) * ROBOTS_PER_TEAM],
-            terms=self.terms,
-            goal=new.goal,
-        )
+        self, new: StepResult, prev: WorldState | None
+    ) -> tuple[list[float], list[list[float]]]:
+        """The per-robot rewards of the robots of `reward_teams` (three, or six in world
+        order) and, per key of `reward_function.keys`, each term's per-robot values (Python
+        floats: see `arena.rewards.RewardFunction`)."""
+        function = self.reward_function
+        if len(self.reward_teams) == len(TEAMS):  # both teams in one pass
+            return function.all_robots(prev, new.state, new.wheel_mps, goal=new.goal)
+        (t,) = self.reward_teams
+        rows = slice(t * ROBOTS_PER_TEAM, (t + 1) * ROBOTS_PER_TEAM)
+        return function(prev, new.state, TEAMS[t], new.wheel_mps[rows], goal=new.goal)
 
 
 class _RunnerAccess:
@@ -172,9 +180,10 @@ class VsssParallelEnv(_RunnerAccess, ParallelEnv):
     (ball; the robot itself; its two teammates; the three opponents), see `arena.observe`.
 
     ## Rewards
-    rSoccer's per-robot VSSMA reward (module docstring). `infos[agent]` holds each term as a
-    float ("reward_goal", "reward_ball_grad", "reward_move", "reward_energy", and one per
-    custom term), "score" (blue, yellow) and "events", the step's typed match events.
+    rSoccer's per-robot VSSMA reward (module docstring). `infos[agent]` holds "score" (blue,
+    yellow) and "events", the step's typed match events; with `reward_terms_info=True` also
+    each term as a float ("reward_goal", "reward_ball_grad", "reward_move", "reward_energy",
+    and one per custom term), which sum to the reward.
 
     ## Episode End
     All agents terminate at a goal in rsoccer mode and truncate at the end of the match clock.
@@ -182,7 +191,8 @@ class VsssParallelEnv(_RunnerAccess, ParallelEnv):
     ## Arguments
     cfg: ArenaConfig, default rsoccer mode. controlled: the agents to control (default all).
     opponent: the `Opponent` for the other robots (default `OUOpponent`). reward_terms: the
-    reward terms (default `arena.rewards.DEFAULT_TERMS`).
+    reward terms (default `arena.rewards.DEFAULT_TERMS`). reward_terms_info: add the per-term
+    rewards to the infos (default False).
 
     ## Version History
     v0: initial version.
@@ -198,8 +208,10 @@ class VsssParallelEnv(_RunnerAccess, ParallelEnv):
         controlled: Sequence[str] | None = None,
         opponent: Opponent | None = None,
         reward_terms: Sequence[RewardTerm] | None = None,
+        reward_terms_info: bool = False,
     ) -> None:
         self.cfg = cfg if cfg is not None else ArenaConfig(mode=Mode.RSOCCER)
+        self.reward_terms_info = reward_terms_info
         self.possible_agents = list(AGENTS)
         chosen = set(AGENTS if controlled is None else controlled)
         unknown = sorted(chosen - set(AGENTS))
@@ -219,13 +231,17 @@ class VsssParallelEnv(_RunnerAccess, ParallelEnv):
         for i, a in enumerate(AGENTS):
             if a not in chosen:
                 free[TEAMS[i // ROBOTS_PER_TEAM]].append(i % ROBOTS_PER_TEAM)
-        # teams with controlled robots: (team index, [(agent, row)])
-        self._teams = [
-            (t, [(a, row) for a, tt, row in self._slots if tt == t])
-            for t in range(len(TEAMS))
-            if any(tt == t for _, tt, _ in self._slots)
+        # the rewards are computed for the teams with controlled robots; (agent, team index,
+        # row, index of its robot in the runner's rewards) in agent order
+        teams = sorted({t for _, t, _ in self._slots})
+        self._outputs = [
+            (a, t, row, row + ROBOTS_PER_TEAM * teams.index(t)) for a, t, row in self._slots
         ]
-        self._runner = _Runner(self.cfg, opponent, reward_terms, free)
+        self._runner = _Runner(self.cfg, opponent, reward_terms, free, teams)
+        # the runner's actions as (6, 2) in world robot order, and the controlled agents' rows
+        self._actions = self._runner.actions.reshape(len(AGENTS), 2)
+        rows = [AGENTS.index(a) for a in self.controlled]
+        self._rows = slice(None) if len(rows) == len(AGENTS) else np.array(rows)
         self._observation_spaces = {a: _obs_space() for a in AGENTS}
         self._action_spaces = {a: _act_space() for a in AGENTS}
         self.state_space = spaces.Box(-np.inf, np.inf, (4 + 6 * 2 * ROBOTS_PER_TEAM,), np.float32)
@@ -273,38 +289,53 @@ class VsssParallelEnv(_RunnerAccess, ParallelEnv):
         if not self.agents:
             raise RuntimeError("the episode is over (or never started): call reset()")
         runner = self._runner
-        buf = runner.actions
-        for agent, t, row in self._slots:
-            try:
-                action = actions[agent]
-            except KeyError:
-                raise ValueError(f"missing action for agent {agent!r}") from None
-            buf[t, row] = _robot_action(agent, action)
-        if len(actions) != len(self._slots):
-            extra = sorted(map(str, set(actions) - set(self.controlled)))
-            raise ValueError(f"actions for agents that are not controlled: {extra}")
+        self._actions[self._rows] = self._stacked(actions)
         result, prev = runner.step()
         score, events = result.score, result.events
+        keys = runner.reward_function.keys if self.reward_terms_info else None
+        values, columns = runner.rewards(result, prev)
+        team_obs = (result.obs_blue, result.obs_yellow)
         obs: dict[str, np.ndarray] = {}
         rewards: dict[str, float] = {}
         infos: dict[str, dict[str, Any]] = {}
-        for t, members in self._teams:
-            reward, terms = runner.rewards(result, prev, t)
-            values = reward.tolist()
-            columns = [(k, v.tolist()) for k, v in terms.items()]
-            team_obs = result.obs(TEAMS[t])
-            for agent, row in members:
-                obs[agent] = team_obs[row]
-                rewards[agent] = values[row]
-                info = {k: v[row] for k, v in columns}
-                info["score"] = score
-                info["events"] = events
-                infos[agent] = info
+        for agent, t, row, k in self._outputs:
+            obs[agent] = team_obs[t][row]
+            rewards[agent] = values[k]
+            # a fresh dict per agent: a caller may keep or extend an agent's info
+            if keys is None:
+                infos[agent] = {"score": score, "events": events}
+            else:
+                info = {key: column[k] for key, column in zip(keys, columns, strict=True)}
+                infos[agent] = {**info, "score": score, "events": events}
         terminations = dict.fromkeys(self.agents, result.terminated)
         truncations = dict.fromkeys(self.agents, result.truncated)
         if result.terminated or result.truncated:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
+
+    def _stacked(self, actions: dict[str, Any]) -> np.ndarray:
+        """The controlled agents' actions as one (n, 2) array, in `controlled` order.
+
+        One `np.array` over the six actions costs less than half of checking and copying them
+        one by one; only when it does not come out as (n, 2) real numbers are they checked one
+        by one, to name the agent at fault.
+        """
+        try:
+            rows = [actions[agent] for agent in self.controlled]
+        except KeyError:
+            missing = next(a for a in self.controlled if a not in actions)
+            raise ValueError(f"missing action for agent {missing!r}") from None
+        if len(actions) != len(rows):
+            extra = sorted(map(str, set(actions) - set(self.controlled)))
+            raise ValueError(f"actions for agents that are not controlled: {extra}")
+        try:
+            stacked = np.array(rows)
+        except (ValueError, TypeError):  # ragged or not numbers: named below
+            stacked = None
+        if stacked is None or stacked.shape != (len(rows), 2) or stacked.dtype.kind not in "biuf":
+            checked = zip(self.controlled, rows, strict=True)
+            stacked = np.array([_robot_action(agent, action) for agent, action in checked])
+        return stacked
 
     def state(self) -> np.ndarray:
         """Global state, world frame SI units, float32 (40,): ball x, y, vx, vy, then per
@@ -343,7 +374,8 @@ class VsssTeamEnv(_RunnerAccess, gymnasium.Env[np.ndarray, np.ndarray]):
 
     ## Rewards
     The mean of the three robots' rSoccer rewards. `info["rewards"]` is the (3,) per-robot
-    reward, `info["reward_<term>"]` each term's (3,) contribution, plus "score" and "events".
+    reward, plus "score" and "events"; with `reward_terms_info=True` also
+    `info["reward_<term>"]`, each term's (3,) contribution.
 
     ## Episode End
     terminated at a goal in rsoccer mode; truncated at the end of the match clock (the match
@@ -351,7 +383,8 @@ class VsssTeamEnv(_RunnerAccess, gymnasium.Env[np.ndarray, np.ndarray]):
 
     ## Arguments
     cfg (default rsoccer mode), team ("blue"), opponent (drives the other team, default
-    `OUOpponent`), reward_terms (default `arena.rewards.DEFAULT_TERMS`).
+    `OUOpponent`), reward_terms (default `arena.rewards.DEFAULT_TERMS`), reward_terms_info
+    (add the per-term rewards to the info, default False).
 
     ## Version History
     v0: initial version.
@@ -366,15 +399,17 @@ class VsssTeamEnv(_RunnerAccess, gymnasium.Env[np.ndarray, np.ndarray]):
         team: Side = "blue",
         opponent: Opponent | None = None,
         reward_terms: Sequence[RewardTerm] | None = None,
+        reward_terms_info: bool = False,
     ) -> None:
         if team not in TEAMS:
             raise ValueError(f"unknown team {team!r}: expected 'blue' or 'yellow'")
         self.cfg = cfg if cfg is not None else ArenaConfig(mode=Mode.RSOCCER)
         self.team: Side = team
+        self.reward_terms_info = reward_terms_info
         self._t = TEAMS.index(team)
         rows = list(range(ROBOTS_PER_TEAM))
         free: dict[Side, list[int]] = {tm: ([] if tm == team else rows) for tm in TEAMS}
-        self._runner = _Runner(self.cfg, opponent, reward_terms, free)
+        self._runner = _Runner(self.cfg, opponent, reward_terms, free, [self._t])
         self.action_space = spaces.Box(-1.0, 1.0, ACTION_SHAPE, np.float32)
         self.observation_space = spaces.Box(
             -NORM_BOUND, NORM_BOUND, (ROBOTS_PER_TEAM, OBS_SIZE), np.float32
@@ -391,13 +426,16 @@ class VsssTeamEnv(_RunnerAccess, gymnasium.Env[np.ndarray, np.ndarray]):
         runner = self._runner
         runner.actions[self._t] = _team_action(action)
         result, prev = runner.step()
-        reward, terms = runner.rewards(result, prev, self._t)
-        info: dict[str, Any] = {"rewards": reward, **terms}
+        reward, columns = runner.rewards(result, prev)
+        info: dict[str, Any] = {"rewards": np.array(reward)}
+        if self.reward_terms_info:
+            keys = runner.reward_function.keys
+            info.update((k, np.array(c)) for k, c in zip(keys, columns, strict=True))
         info["score"] = result.score
         info["events"] = result.events
         return (
             result.obs(self.team),
-            sum(reward.tolist()) / ROBOTS_PER_TEAM,  # the mean, without numpy's overhead
+            sum(reward) / ROBOTS_PER_TEAM,  # the mean, without numpy's overhead
             result.terminated,
             result.truncated,
             info,

@@ -30,7 +30,7 @@ from arena.events import (
     Timeout,
     robot_label,
 )
-from arena.observe import action_to_wheels, observation, observations, validate_actions
+from arena.observe import action_to_wheels, checked_actions, observation, observations
 from arena.physics import Physics
 from arena.state import TEAMS, Side, WorldState, other_team
 from arena.variation import Restart, VisionNoise, perturb
@@ -140,18 +140,17 @@ class Match:
             raise RuntimeError("call reset() before step()")
         if self._step >= self._length:
             raise RuntimeError("the match is over: call reset() to start a new one")
-        blue = validate_actions(blue_actions, "blue")
-        yellow = validate_actions(yellow_actions, "yellow")
+        blue = checked_actions(blue_actions, "blue")
+        yellow = checked_actions(yellow_actions, "yellow")
         prev = self._state
         self._step += 1
         events, self._pending = self._pending, []
-        # both teams at once, in world robot order: a mirrored team's left wheel is its robot's
-        # right wheel
-        world = np.empty((6, 2))
+        # both teams at once, in world robot order, copied into one fresh float64 array: a
+        # mirrored team's left wheel is its robot's right wheel
         if self._swapped:  # blue attacks -x: blue sees the mirrored world
-            world[:3], world[3:] = blue[:, ::-1], yellow
+            world = np.concatenate((blue[:, ::-1], yellow), dtype=np.float64)
         else:
-            world[:3], world[3:] = blue, yellow[:, ::-1]
+            world = np.concatenate((blue, yellow[:, ::-1]), dtype=np.float64)
         wheels, invalid = action_to_wheels(world, mirrored=False, cfg=self.cfg)
         if self._wheel_rng is not None:
             wheels = self._noisy_wheels(wheels)
@@ -255,15 +254,17 @@ class Match:
         # on them before the state's angles are wrapped
         poses = full[:, :3].copy()
         if moving:
-            velocities = full[:, 3:]
-            np.subtract(poses, self._poses, out=velocities)
+            # on the contiguous copy, then stored: a ufunc writing into the strided block of
+            # `full` costs about twice as much
+            velocities = poses - self._poses
             velocities *= 1.0 / self.cfg.dt_s
+            full[:, 3:] = velocities
         else:
             full[:, 3:] = 0.0
         self._poses = poses
         _wrap_in_place(full[:, 2])
         full.setflags(write=False)
-        ball = full[0, _BALL_COLUMNS]  # a copy: make it read-only too
+        ball = full[0].take(_BALL_COLUMNS)  # a copy: make it read-only too
         ball.setflags(write=False)
         return WorldState(
             step=self._step,

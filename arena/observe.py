@@ -143,6 +143,8 @@ def observations(
 def validate_actions(actions: object, team: Side) -> np.ndarray:
     """Check a team's actions and return them as a fresh float64 (3, 2) array.
 
+    `checked_actions` without the copy.
+
     Args:
         actions: Array-like of shape (3, 2), [left, right] per robot; any real numeric dtype.
         team: The team, named in error messages.
@@ -153,12 +155,22 @@ def validate_actions(actions: object, team: Side) -> np.ndarray:
     Raises:
         ValueError: On None, a ragged or non-numeric input, or a wrong shape.
     """
+    return checked_actions(actions, team).astype(np.float64)
+
+
+def checked_actions(actions: object, team: Side) -> np.ndarray:
+    """Check a team's actions (as `validate_actions`) and return them as an array, the input
+    itself when it already is one: for a caller that copies them anyway.
+
+    Raises:
+        ValueError: On None, a ragged or non-numeric input, or a wrong shape.
+    """
     if (
         type(actions) is np.ndarray
         and actions.shape == ACTION_SHAPE
         and actions.dtype.kind in "biuf"
     ):
-        return actions.astype(np.float64)  # the common case, checked first
+        return actions  # the common case, checked first
     expected = f"shape {ACTION_SHAPE} (left, right wheel per robot)"
     if actions is None:
         raise ValueError(f"{team} actions must be an array of {expected}, got None")
@@ -172,7 +184,7 @@ def validate_actions(actions: object, team: Side) -> np.ndarray:
         )
     if arr.shape != ACTION_SHAPE:
         raise ValueError(f"{team} actions must have {expected}, got shape {arr.shape}")
-    return arr.astype(np.float64)
+    return arr
 
 
 def action_to_wheels(

@@ -97,11 +97,12 @@ class Physics:
         layout = pb.get_body_layout(_FIELDS)
         self._stride = layout.float_stride
         self._read_buf = pb.Buffer()
+        self._read_bodies = _body_reader(space, self._read_buf)
         pos, ang = layout[pb.BodyFields.POSITION][0], layout[pb.BodyFields.ANGLE][0]
         vel, angvel = layout[pb.BodyFields.VELOCITY][0], layout[pb.BodyFields.ANGULAR_VELOCITY][0]
         self._state_index = (dyn_rows[:, None], np.array([pos, pos + 1, ang, vel, vel + 1, angvel]))
-        # the drive reads the robots' poses and body velocities straight from the last read
-        self._drive_index = (dyn_rows[1:, None], np.array([pos, pos + 1, ang, vel, vel + 1]))
+        # the drive starts from the robots' poses and body velocities of the last read
+        self._robot_rows: list[list[float]] = []
         self._drive = _DriveCalls(self.controls, self.grips, self.slides)
         self.read()
 
@@ -217,11 +218,13 @@ class Physics:
 
         The velocities are the bodies' own; observations use finite differences instead.
         """
-        self._read_buf.clear()
-        pb.get_space_bodies(self.space, _FIELDS, self._read_buf)
+        self._read_bodies()
         raw = np.frombuffer(self._read_buf.float_buf(), dtype=np.float64)
-        self._raw = raw.reshape(-1, self._stride)
-        return self._raw[self._state_index]  # a new array: the caller may keep or change it
+        full = raw.reshape(-1, self._stride)[self._state_index]  # a new array: the caller
+        # may keep or change it; the drive's inputs are taken now, as floats: x, y, theta,
+        # vx, vy of each robot
+        self._robot_rows = full[1:, :5].tolist()
+        return full
 
     def step(self, wheel_mps: np.ndarray) -> None:
         """Advance one env step with (6, 2) [left, right] wheel rim speeds (world robot order).
@@ -247,13 +250,13 @@ class Physics:
         set_anchor, set_groove_a, set_groove_b = d.anchor, d.groove_a, d.groove_b
         # six robots: plain floats and direct C calls beat numpy calls on tiny arrays
         for (body, grip, slide), (left, right), robot in zip(
-            d.robots, wheel_mps.tolist(), self._raw[self._drive_index].tolist(), strict=True
+            d.robots, wheel_mps.tolist(), self._robot_rows, strict=True
         ):
             speed = 0.5 * (left + right)
             omega = (right - left) * turn
-            x, y, theta = robot[0], robot[1], robot[2]
+            x, y, theta, vx, vy = robot
             cos_t, sin_t = math.cos(theta), math.sin(theta)
-            forward = robot[3] * cos_t + robot[4] * sin_t  # current speed along the heading
+            forward = vx * cos_t + vy * sin_t  # current speed along the heading
             # the groove must move with the robot: at its mean speed over the step, which the
             # drive's force cap limits
             forward += 0.5 * max(-dv_max, min(dv_max, speed - forward))
@@ -348,6 +351,37 @@ class _DriveCalls:
 
 def _set(name: str, obj: object, value: object) -> None:
     setattr(obj, name, value)
+
+
+def _body_reader(space: pymunk.Space, buffer: pb.Buffer):
+    """A function that fills `buffer` with every body's `_FIELDS`, as `buffer.clear()` then
+    `pymunk.batch.get_space_bodies` do.
+
+    pymunk's function builds its C arguments on every call (about 1.5 µs, more than Chipmunk's
+    walk over the bodies); they never change here, so they are built once when pymunk exposes
+    its internals.
+    """
+    handle = getattr(space, "_space", None)
+    floats, ints = getattr(buffer, "_float_arr", None), getattr(buffer, "_int_arr", None)
+    if handle is None or floats is None or ints is None or not hasattr(pb.lib, "cpSpaceEachBody"):
+
+        def read() -> None:
+            buffer.clear()
+            pb.get_space_bodies(space, _FIELDS, buffer)
+
+        return read
+    data = pb.ffi.new("pmBatchedData *")
+    data.fields = _FIELDS.value
+    data.floatArray = floats
+    data.intArray = ints
+    visit = pb.ffi.addressof(pb.lib, "pmSpaceBodyGetIteratorFuncBatched")
+    each_body = pb.lib.cpSpaceEachBody
+
+    def read() -> None:
+        buffer.clear()
+        each_body(handle, visit, data)
+
+    return read
 
 
 def _fast_stepper(space: pymunk.Space):

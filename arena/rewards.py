@@ -5,17 +5,24 @@ steps give the sum of the reward terms: 0.8·ball_grad (shared by the team) + 0.
 robot) + 2e-4·energy (per robot). Each term is a small object satisfying `RewardTerm`, so a
 trainer can add its own (e.g. a subtask reward) through `compute_rewards(terms=...)` without
 editing the arena.
+
+The envs evaluate the terms through `RewardFunction`, in plain Python floats and for both
+teams in one pass: for a handful of robots numpy's per-call overhead is most of the cost of an
+array operation, so the built-in terms also offer `floats` (one team) and `floats_all` (all six
+robots), the same values as lists. `compute_rewards` is `RewardFunction` with the results as
+arrays, so the two give the same numbers bit for bit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from arena.state import ROBOTS_PER_TEAM, Side, WorldState
+from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
 
 GOAL_REWARD = 10.0
 
@@ -25,7 +32,15 @@ _POTENTIAL_X_M = 0.75 + 0.10
 
 @runtime_checkable
 class RewardTerm(Protocol):
-    """One weighted reward term, evaluated for the three robots of a team."""
+    """One weighted reward term, evaluated for the three robots of a team.
+
+    A term may also define `floats(prev, state, team, wheel_mps) -> list[float]`, the same
+    three values as Python floats, and `floats_all(prev, state, wheel_mps) -> list[float]`,
+    the six robots' values (blue's, then yellow's; `wheel_mps` (6, 2) in world robot order);
+    `RewardFunction` then calls those instead (the built-in terms do: for a handful of robots
+    Python floats are several times cheaper than numpy arrays, and one pass over both teams
+    reads the state once).
+    """
 
     @property
     def name(self) -> str:
@@ -83,15 +98,37 @@ class BallGradient:
     def __call__(
         self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
+        return np.array(self.floats(prev, state, team, wheel_mps))
+
+    def floats(
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
+    ) -> list[float]:
+        """The three robots' values as Python floats (see `RewardTerm`)."""
         if prev is None:  # no previous potential right after a reset
-            return np.zeros(ROBOTS_PER_TEAM)
+            return [0.0] * ROBOTS_PER_TEAM
+        value = self._value(state.attack_sign(team), state.ball.tolist(), prev.ball.tolist())
+        return [value] * ROBOTS_PER_TEAM
+
+    def floats_all(
+        self, prev: WorldState | None, state: WorldState, wheel_mps: np.ndarray
+    ) -> list[float]:
+        """All six robots' values, blue's then yellow's (see `RewardTerm`)."""
+        if prev is None:
+            return [0.0] * (2 * ROBOTS_PER_TEAM)
+        ball, prev_ball = state.ball.tolist(), prev.ball.tolist()
+        blue, yellow = (self._value(state.attack_sign(t), ball, prev_ball) for t in TEAMS)
+        return [blue] * ROBOTS_PER_TEAM + [yellow] * ROBOTS_PER_TEAM
+
+    def _value(self, sign: float, ball: list[float], prev_ball: list[float]) -> float:
+        """The weighted gradient of the team whose attack sign is `sign`."""
         # Both potentials use the current state's attack direction, so that a side swap
-        # between prev and state cannot show up as a jump in the potential.
-        px, py = prev.ball[:2].tolist()
-        phi = team_ball_potential(state, team)
-        phi_prev = ball_potential(state.attack_sign(team) * px, py)
+        # between prev and state cannot show up as a jump in the potential (phi is
+        # `team_ball_potential(state, team)`)
+        bx, by, px, py = ball[0], ball[1], prev_ball[0], prev_ball[1]
+        phi = ball_potential(sign * bx, by)
+        phi_prev = ball_potential(sign * px, py)
         grad = min(max((phi - phi_prev) * 3.0 / self.dt_s, -5.0), 5.0)
-        return np.full(ROBOTS_PER_TEAM, self.weight * grad)
+        return self.weight * grad
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -104,17 +141,32 @@ class Move:
     def __call__(
         self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
-        # Plain float arithmetic over the three rows: about 2 µs, where the same in numpy
+        return np.array(self.floats(prev, state, team, wheel_mps))
+
+    def floats(
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
+    ) -> list[float]:
+        """The three robots' values as Python floats (see `RewardTerm`)."""
+        return self._values(state.ball.tolist(), state.team_robots(team).tolist())
+
+    def floats_all(
+        self, prev: WorldState | None, state: WorldState, wheel_mps: np.ndarray
+    ) -> list[float]:
+        """All six robots' values, blue's then yellow's (see `RewardTerm`)."""
+        return self._values(state.ball.tolist(), state.robots.tolist())
+
+    def _values(self, ball: list[float], robots: list[list[float]]) -> list[float]:
+        # Plain float arithmetic over the rows: about 2 µs for three, where the same in numpy
         # ufuncs on (3,) arrays costs about 6 µs in call overhead.
-        bx, by = state.ball[:2].tolist()
+        bx, by = ball[0], ball[1]
         out = []
-        for x, y, _, vx, vy, _ in state.team_robots(team).tolist():
+        for x, y, _, vx, vy, _ in robots:
             dx, dy = bx - x, by - y
             dist = math.hypot(dx, dy)
             # a robot exactly on the ball centre has no direction to it: count 0, not NaN
             move = (dx * vx + dy * vy) / dist / 0.4 if dist > 0.0 else 0.0
             out.append(self.weight * min(max(move, -5.0), 5.0))
-        return np.array(out)
+        return out
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -128,11 +180,131 @@ class Energy:
     def __call__(
         self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
     ) -> np.ndarray:
-        w = np.asarray(wheel_mps, dtype=np.float64)
-        return (np.abs(w[:, 0]) + np.abs(w[:, 1])) * (-self.weight / self.wheel_radius_m)
+        return np.array(self.floats(prev, state, team, wheel_mps))
+
+    def floats(
+        self, prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
+    ) -> list[float]:
+        """The three robots' values as Python floats (see `RewardTerm`)."""
+        return self._values(wheel_mps)
+
+    def floats_all(
+        self, prev: WorldState | None, state: WorldState, wheel_mps: np.ndarray
+    ) -> list[float]:
+        """All six robots' values, blue's then yellow's (see `RewardTerm`)."""
+        return self._values(wheel_mps)
+
+    def _values(self, wheel_mps: np.ndarray) -> list[float]:
+        scale = -self.weight / self.wheel_radius_m
+        wheels = np.asarray(wheel_mps, dtype=np.float64).tolist()
+        return [(abs(left) + abs(right)) * scale for left, right in wheels]
 
 
 DEFAULT_TERMS: tuple[RewardTerm, ...] = (BallGradient(), Move(), Energy())
+
+
+TermFloats = Callable[[WorldState | None, WorldState, Side, np.ndarray], list[float]]
+AllFloats = Callable[[WorldState | None, WorldState, np.ndarray], list[float]]
+
+
+class RewardFunction:
+    """The per-robot rewards of one step and their terms, in Python floats: of one team
+    (`__call__`) or of all six robots (`all_robots`).
+
+    Built once per env from its terms. `keys` are the info keys, "reward_goal" then
+    "reward_<term.name>" per term, built once here rather than every step.
+    """
+
+    def __init__(self, terms: Sequence[RewardTerm] = DEFAULT_TERMS) -> None:
+        self.terms = tuple(terms)
+        self.keys = ("reward_goal", *(f"reward_{term.name}" for term in self.terms))
+        self._floats = [_floats_of(term) for term in self.terms]
+        self._floats_all = [
+            _floats_all_of(term, floats)
+            for term, floats in zip(self.terms, self._floats, strict=True)
+        ]
+
+    def __call__(
+        self,
+        prev: WorldState | None,
+        state: WorldState,
+        team: Side,
+        wheel_mps: np.ndarray,
+        *,
+        goal: Side | None = None,
+    ) -> tuple[list[float], list[list[float]]]:
+        """(reward, columns): the three robots' rewards, and per key of `keys` the three
+        robots' values, whose sum is the reward (arguments as `compute_rewards`)."""
+        if goal is not None:  # the ±10 and nothing else
+            reward = [GOAL_REWARD if goal == team else -GOAL_REWARD] * ROBOTS_PER_TEAM
+            return reward, [reward, *([0.0] * ROBOTS_PER_TEAM for _ in self.terms)]
+        columns = [[0.0] * ROBOTS_PER_TEAM]
+        # summed robot by robot in term order, as numpy's `reward += value` does: same floats
+        r0 = r1 = r2 = 0.0
+        for floats in self._floats:
+            column = floats(prev, state, team, wheel_mps)
+            v0, v1, v2 = column
+            r0, r1, r2 = r0 + v0, r1 + v1, r2 + v2
+            columns.append(column)
+        return [r0, r1, r2], columns
+
+    def all_robots(
+        self,
+        prev: WorldState | None,
+        state: WorldState,
+        wheel_mps: np.ndarray,
+        *,
+        goal: Side | None = None,
+    ) -> tuple[list[float], list[list[float]]]:
+        """`__call__` for both teams at once: six rewards and six values per key, blue's then
+        yellow's, from the (6, 2) wheel speeds of all robots (world order). The same floats
+        as two `__call__`s."""
+        if goal is not None:
+            blue = GOAL_REWARD if goal == "blue" else -GOAL_REWARD
+            reward = [blue] * ROBOTS_PER_TEAM + [-blue] * ROBOTS_PER_TEAM
+            return reward, [reward, *([0.0] * len(reward) for _ in self.terms)]
+        reward = [0.0] * (2 * ROBOTS_PER_TEAM)
+        columns = [[0.0] * (2 * ROBOTS_PER_TEAM)]
+        for floats_all in self._floats_all:
+            column = floats_all(prev, state, wheel_mps)
+            # term by term, robot by robot: the additions of `__call__`, in its order
+            reward = [r + v for r, v in zip(reward, column, strict=True)]
+            columns.append(column)
+        return reward, columns
+
+
+def _floats_of(term: RewardTerm) -> TermFloats:
+    """The term's `floats` where it has one, else its array result checked and converted."""
+    floats = getattr(term, "floats", None)
+    if callable(floats):
+        return floats
+
+    def call(
+        prev: WorldState | None, state: WorldState, team: Side, wheel_mps: np.ndarray
+    ) -> list[float]:
+        value = np.asarray(term(prev, state, team, wheel_mps), dtype=np.float64)
+        if value.shape != (ROBOTS_PER_TEAM,):
+            raise ValueError(
+                f"reward term {term.name!r} returned shape {value.shape}, "
+                f"expected ({ROBOTS_PER_TEAM},)"
+            )
+        return value.tolist()
+
+    return call
+
+
+def _floats_all_of(term: RewardTerm, floats: TermFloats) -> AllFloats:
+    """The term's `floats_all` where it has one, else its `floats` (or call) team by team."""
+    floats_all = getattr(term, "floats_all", None)
+    if callable(floats_all):
+        return floats_all
+
+    def call(prev: WorldState | None, state: WorldState, wheel_mps: np.ndarray) -> list[float]:
+        n = ROBOTS_PER_TEAM
+        blue = floats(prev, state, "blue", wheel_mps[:n])
+        return [*blue, *floats(prev, state, "yellow", wheel_mps[n:])]
+
+    return call
 
 
 def compute_rewards(
@@ -160,21 +332,7 @@ def compute_rewards(
         "reward_<term.name>" to (3,) arrays whose sum is the reward. On a goal step only the
         ±10 is given and the term entries are zeros.
     """
-    if goal is not None:
-        reward = np.full(ROBOTS_PER_TEAM, GOAL_REWARD if goal == team else -GOAL_REWARD)
-        info = {"reward_goal": reward.copy()}
-        for term in terms:
-            info[f"reward_{term.name}"] = np.zeros(ROBOTS_PER_TEAM)
-        return reward, info
-    info = {"reward_goal": np.zeros(ROBOTS_PER_TEAM)}
-    reward = np.zeros(ROBOTS_PER_TEAM)
-    for term in terms:
-        value = np.asarray(term(prev, state, team, wheel_mps), dtype=np.float64)
-        if value.shape != (ROBOTS_PER_TEAM,):
-            raise ValueError(
-                f"reward term {term.name!r} returned shape {value.shape}, "
-                f"expected ({ROBOTS_PER_TEAM},)"
-            )
-        info[f"reward_{term.name}"] = value
-        reward += value
-    return reward, info
+    function = RewardFunction(terms)
+    reward, columns = function(prev, state, team, wheel_mps, goal=goal)
+    info = {key: np.array(column) for key, column in zip(function.keys, columns, strict=True)}
+    return np.array(reward), info

@@ -3,6 +3,7 @@ and two physics floors.
 
     .venv/bin/python bench/arena_speed.py [--steps 20000] [--repeats 3]
     .venv/bin/python bench/arena_speed.py --profiles   # Match.step under each variation profile
+    .venv/bin/python bench/arena_speed.py --vs-rsoccer [--rounds 3]   # against rSoccer's env
 
 - match:      `Match.step` with both teams' observations, events and rules (match mode).
 - pettingzoo: `VsssParallelEnv.step`, all six robots controlled, rewards included.
@@ -14,14 +15,31 @@ and two physics floors.
 
 Actions are Ornstein-Uhlenbeck noise (rSoccer's default opponent), generated before timing.
 Each figure is the best of `--repeats` runs, on CPU 0 where the OS allows pinning.
+
+--vs-rsoccer times our training env against rSoccer's VSSMA-v0 as its anchor script runs it
+(`../shared/tools/rsoccer_speed.py`, with the python that `../shared/tools/rsoccer-anchor.sh`
+builds): uniform random actions, a reset at each episode end, rsoccer mode. Ours is timed in
+two set-ups: `VsssParallelEnv` with all six robots as agents (default infos), and with the
+three blue robots as agents and yellow driven by the OU opponent (what VSSMA-v0 does, and what
+our trainers run); and `Match.step` alone under the same actions, the env's ceiling. The two
+sides take turns, ours then theirs, for `--rounds` rounds, on one core (CPU 0 where the OS
+allows pinning; rSoccer's process under `taskset -c`): on a shared machine the ratio within a
+round is the figure that counts, and the median of the rounds' ratios is the summary.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import json
 import os
 import platform
+import shutil
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -165,6 +183,96 @@ def compare_profiles(steps: int, repeats: int) -> None:
         print(f"{name:16s} {rate:10,.0f} steps/s  {1e6 / rate:6.1f} us/step  {rate / base:5.2f}x")
 
 
+RSOCCER_PYTHON = Path.home() / ".cache/rsoccer-anchor/venv/bin/python"
+RSOCCER_SCRIPT = Path(__file__).resolve().parents[2] / "shared/tools/rsoccer_speed.py"
+
+
+def env_rate(steps: int, *, controlled: tuple[str, ...] | None) -> float:
+    """Steps per second of `VsssParallelEnv` in rsoccer mode, as rSoccer's anchor is run:
+    uniform random actions (1,000 drawn before timing, reused in turn), reset at episode end."""
+    from arena.env import VsssParallelEnv
+
+    env = VsssParallelEnv(cfg=ArenaConfig(mode=Mode.RSOCCER), controlled=controlled)
+    agents = env.controlled
+    draws = np.random.default_rng(0).uniform(-1, 1, (1000, len(agents), 2)).astype(np.float32)
+    actions = [dict(zip(agents, row, strict=True)) for row in draws]
+    env.reset(seed=0)
+    started = time.perf_counter()
+    for k in range(steps):
+        env.step(actions[k % len(actions)])
+        if not env.agents:
+            env.reset()
+    return steps / (time.perf_counter() - started)
+
+
+def bare_match_rate(steps: int) -> float:
+    """Steps per second of `Match.step` alone under `env_rate`'s actions and resets: the
+    ceiling of the env in rsoccer mode (no env, no rewards)."""
+    match = Match(ArenaConfig(mode=Mode.RSOCCER))
+    draws = np.random.default_rng(0).uniform(-1, 1, (1000, 2, 3, 2))
+    match.reset(seed=0)
+    started = time.perf_counter()
+    for k in range(steps):
+        blue, yellow = draws[k % len(draws)]
+        if match.step(blue, yellow).done:
+            match.reset(seed=k)
+    return steps / (time.perf_counter() - started)
+
+
+def rsoccer_rate(python: Path, script: Path, steps: int, cpu: int | None) -> float:
+    """rSoccer VSSMA-v0's steps per second from its anchor script, on core `cpu`."""
+    pin = ["taskset", "-c", str(cpu)] if cpu is not None and shutil.which("taskset") else []
+    out = subprocess.run(
+        [*pin, str(python), str(script), str(steps)],
+        check=True, capture_output=True, text=True,
+    ).stdout  # fmt: skip
+    return float(json.loads(out.strip().splitlines()[-1])["steps_per_s"])
+
+
+def compare_rsoccer(args: argparse.Namespace, cpu: int | None) -> None:
+    """Ours and rSoccer's, alternating round by round, both on core `cpu`; the ratio (ours /
+    theirs) per round."""
+    python, script = Path(args.rsoccer_python), Path(args.rsoccer_script)
+    if not python.exists() or not script.exists():
+        sys.exit(
+            f"rSoccer anchor not found ({python}, {script}): build it with "
+            "../shared/tools/rsoccer-anchor.sh, or pass --rsoccer-python / --rsoccer-script"
+        )
+    blue = ("blue_0", "blue_1", "blue_2")
+    setups = {
+        "six agents": functools.partial(env_rate, controlled=None),
+        "blue + OU": functools.partial(env_rate, controlled=blue),
+        "Match.step": bare_match_rate,
+    }
+    env_rate(1000, controlled=None)  # warm up: imports, caches
+    core = "unpinned" if cpu is None else f"CPU {cpu}"
+    print(
+        f"python {platform.python_version()}, {platform.machine()}, rsoccer mode, {core}; "
+        f"ours {args.steps} steps, rSoccer VSSMA-v0 {args.rsoccer_steps} steps per round"
+    )
+    print(f"{'round':>6}  {'rSoccer':>9}  " + "  ".join(f"{n:>21}" for n in setups))
+    theirs_all: list[float] = []
+    rates: dict[str, list[float]] = {name: [] for name in setups}
+    ratios: dict[str, list[float]] = {name: [] for name in setups}
+    for k in range(1, args.rounds + 1):
+        ours = {name: rate_of(args.steps) for name, rate_of in setups.items()}
+        theirs = rsoccer_rate(python, script, args.rsoccer_steps, cpu)
+        theirs_all.append(theirs)
+        cells = []
+        for name, rate in ours.items():
+            rates[name].append(rate)
+            ratios[name].append(rate / theirs)
+            cells.append(f"{rate:8,.0f} /s {rate / theirs:6.1f}x")
+        print(f"{k:>6}  {theirs:6,.0f} /s  " + "  ".join(f"{c:>21}" for c in cells))
+    cells = [
+        f"{statistics.median(rates[n]):8,.0f} /s {statistics.median(ratios[n]):6.1f}x"
+        for n in setups
+    ]
+    print(f"{'median':>6}  {statistics.median(theirs_all):6,.0f} /s  "
+          + "  ".join(f"{c:>21}" for c in cells))  # fmt: skip
+    print("(the median ratio is the median of the rounds' ratios: ours / rSoccer)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=20000)
@@ -173,11 +281,24 @@ def main() -> None:
         "--profiles", action="store_true",
         help="time Match.step under every arena.variation profile instead, alternating",
     )  # fmt: skip
+    parser.add_argument(
+        "--vs-rsoccer", action="store_true",
+        help="time the training env against rSoccer's VSSMA-v0, alternating (module doc)",
+    )  # fmt: skip
+    parser.add_argument("--rounds", type=int, default=3, help="--vs-rsoccer rounds")
+    parser.add_argument("--rsoccer-steps", type=int, default=5000)
+    parser.add_argument("--rsoccer-python", default=str(RSOCCER_PYTHON))
+    parser.add_argument("--rsoccer-script", default=str(RSOCCER_SCRIPT))
     args = parser.parse_args()
+    cpu = None
     if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+        cpu = sorted(os.sched_getaffinity(0))[0]
+        os.sched_setaffinity(0, {cpu})
     if args.profiles:
         compare_profiles(args.steps, args.repeats)
+        return
+    if args.vs_rsoccer:
+        compare_rsoccer(args, cpu)
         return
     cfg = ArenaConfig(mode=Mode.MATCH)
     actions = ou_actions(args.steps, seed=0)

@@ -19,7 +19,7 @@ from arena.env import (
     VsssTeamEnv,
     parallel_env,
 )
-from arena.rewards import DEFAULT_TERMS, GOAL_REWARD
+from arena.rewards import DEFAULT_TERMS, GOAL_REWARD, compute_rewards
 from arena.state import Side, WorldState
 
 SHORT = ArenaConfig(mode="rsoccer", match_steps=60)
@@ -114,7 +114,7 @@ def test_episode_ends_with_truncation() -> None:
 
 
 def test_rsoccer_goal_terminates() -> None:
-    env = VsssParallelEnv(cfg=ArenaConfig(mode="rsoccer"))
+    env = VsssParallelEnv(cfg=ArenaConfig(mode="rsoccer"), reward_terms_info=True)
     env.reset(seed=0)
     shoot(env)
     for _ in range(40):
@@ -133,7 +133,7 @@ def test_rsoccer_goal_terminates() -> None:
 # --- rewards and infos ----------------------------------------------------------------------
 def test_infos_hold_reward_terms_and_custom_term() -> None:
     terms = (*DEFAULT_TERMS, BallX())
-    env = VsssParallelEnv(cfg=SHORT, reward_terms=terms)
+    env = VsssParallelEnv(cfg=SHORT, reward_terms=terms, reward_terms_info=True)
     env.reset(seed=1)
     rng = np.random.default_rng(0)
     for _ in range(3):
@@ -151,8 +151,64 @@ def test_infos_hold_reward_terms_and_custom_term() -> None:
         assert isinstance(info["events"], tuple)
 
 
+def test_infos_are_cheap_by_default_and_rewards_the_same() -> None:
+    """Without `reward_terms_info` the infos hold only the score and the events; the rewards
+    (and everything else) are those of an env that reports the terms, bit for bit."""
+    plain = VsssParallelEnv(cfg=SHORT)
+    full = VsssParallelEnv(cfg=SHORT, reward_terms_info=True)
+    (obs_p, infos_p), (obs_f, infos_f) = plain.reset(seed=4), full.reset(seed=4)
+    assert all(set(info) == {"score", "events"} for info in infos_p.values())
+    rng = np.random.default_rng(1)
+    steps = 0
+    while plain.agents:
+        actions = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in plain.agents}
+        obs_p, rew_p, term_p, trunc_p, infos_p = plain.step(actions)
+        obs_f, rew_f, term_f, trunc_f, infos_f = full.step(actions)
+        steps += 1
+        assert all(np.array_equal(obs_p[a], obs_f[a]) for a in obs_f)
+        assert rew_p == rew_f and term_p == term_f and trunc_p == trunc_f
+        for a, info in infos_p.items():
+            assert set(info) == {"score", "events"}
+            assert info["score"] == infos_f[a]["score"] and info["events"] == infos_f[a]["events"]
+            assert {k: v for k, v in infos_f[a].items() if not k.startswith("reward_")} == info
+            assert infos_f[a] is not info
+    assert steps > 10
+    infos_p["blue_0"]["mine"] = 1  # each agent's info is its own dict
+    assert "mine" not in infos_p["blue_1"]
+
+
+def test_env_rewards_are_compute_rewards() -> None:
+    """The env's float path (`RewardFunction`) gives `compute_rewards`' numbers bit for bit,
+    through goals and restarts (match mode) and with a custom term."""
+    terms = (*DEFAULT_TERMS, BallX())
+    env = VsssParallelEnv(cfg=ArenaConfig(mode="match", match_steps=600), reward_terms=terms,
+                          reward_terms_info=True)  # fmt: skip
+    env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    prev, restarts = None, 0  # the first step after a reset has no previous state
+    while env.agents:
+        actions = {a: rng.uniform(-1, 1, 2) for a in env.agents}
+        _, rewards, _, _, infos = env.step(actions)
+        result = env._runner.result  # noqa: SLF001
+        kinds = {e.kind for e in result.events}
+        if kinds & {"kickoff", "free_ball"}:  # a restart re-placed the bodies: no prev
+            prev, restarts = None, restarts + 1
+        for t, team in enumerate(("blue", "yellow")):
+            wheels = result.wheel_mps[3 * t : 3 * t + 3]
+            reward, info = compute_rewards(prev, result.state, team, wheels, terms=terms,
+                                           goal=result.goal)  # fmt: skip
+            for k in range(3):
+                agent = f"{team}_{k}"
+                assert rewards[agent] == reward[k]
+                assert {key: infos[agent][key] for key in info} == {
+                    key: value[k] for key, value in info.items()
+                }
+        prev = result.state
+    assert restarts >= 1
+
+
 def test_first_step_has_no_ball_gradient() -> None:
-    env = VsssParallelEnv(cfg=SHORT)
+    env = VsssParallelEnv(cfg=SHORT, reward_terms_info=True)
     env.reset(seed=2)
     _, _, _, _, infos = env.step({a: np.ones(2) for a in env.agents})
     assert all(infos[a]["reward_ball_grad"] == 0.0 for a in AGENTS)
@@ -161,7 +217,7 @@ def test_first_step_has_no_ball_gradient() -> None:
 def test_restart_step_has_no_ball_gradient() -> None:
     # a still ball at the kickoff mark is a free ball after 5 s: the ball jumps to a free-ball
     # mark, which must not count as ball progress
-    env = VsssParallelEnv(cfg=ArenaConfig(mode="match", match_steps=400))
+    env = VsssParallelEnv(cfg=ArenaConfig(mode="match", match_steps=400), reward_terms_info=True)
     env.reset(seed=0)
     for _ in range(300):
         _, _, _, _, infos = env.step(zero_actions(env))
@@ -174,7 +230,7 @@ def test_restart_step_has_no_ball_gradient() -> None:
 
 
 def test_match_mode_keeps_playing_after_goal() -> None:
-    env = VsssParallelEnv(cfg=ArenaConfig(mode="match", match_steps=400))
+    env = VsssParallelEnv(cfg=ArenaConfig(mode="match", match_steps=400), reward_terms_info=True)
     env.reset(seed=0)
     shoot(env)
     for _ in range(40):
@@ -291,7 +347,7 @@ def test_team_env_check_env() -> None:
 
 
 def test_team_env_make_and_check() -> None:
-    env = gymnasium.make(TEAM_ENV_ID, cfg=SHORT)
+    env = gymnasium.make(TEAM_ENV_ID, cfg=SHORT, reward_terms_info=True)
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=0)
     assert obs.shape == (3, 40) and obs.dtype == np.float32
@@ -305,6 +361,19 @@ def test_team_env_make_and_check() -> None:
         info["rewards"],
     )
     env.close()
+
+
+def test_team_env_info_terms_on_request() -> None:
+    plain = VsssTeamEnv(cfg=SHORT)
+    full = VsssTeamEnv(cfg=SHORT, reward_terms_info=True)
+    plain.reset(seed=2), full.reset(seed=2)
+    action = np.full((3, 2), 0.5, np.float32)
+    _, reward, _, _, info = plain.step(action)
+    _, reward_full, _, _, info_full = full.step(action)
+    assert set(info) == {"rewards", "score", "events"}
+    assert reward == reward_full
+    np.testing.assert_array_equal(info["rewards"], info_full["rewards"])
+    assert {"reward_goal", "reward_ball_grad", "reward_move", "reward_energy"} <= set(info_full)
 
 
 def test_team_env_truncates_and_seeds() -> None:

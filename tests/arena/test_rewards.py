@@ -14,6 +14,7 @@ from arena.rewards import (
     BallGradient,
     Energy,
     Move,
+    RewardFunction,
     RewardTerm,
     ball_potential,
     compute_rewards,
@@ -182,3 +183,28 @@ def test_term_with_wrong_shape_is_an_error() -> None:
 
     with pytest.raises(ValueError, match="bad"):
         compute_rewards(None, make_state(), "blue", NO_WHEELS, terms=(Bad(),))
+
+
+@pytest.mark.parametrize("swapped", [False, True])
+def test_reward_function_all_robots_is_compute_rewards_per_team(swapped: bool) -> None:
+    """Both teams in one pass give each team's `compute_rewards` bit for bit: no previous
+    state, a goal for either team, and a term without `floats` (called team by team)."""
+    rng = np.random.default_rng(5)
+    terms = (BallGradient(weight=0.7), Move(), Energy(weight=3e-4), Subtask())
+    function = RewardFunction(terms)
+    assert function.keys == (
+        "reward_goal", "reward_ball_grad", "reward_move", "reward_energy", "reward_subtask"
+    )  # fmt: skip
+    for case in range(40):
+        robots = rng.uniform(-0.7, 0.7, (6, 6))
+        prev = None if case % 5 == 0 else make_state(rng.uniform(-0.8, 0.8, 2), robots, swapped)
+        state = make_state(rng.uniform(-0.8, 0.8, 2), robots, swapped)
+        wheels = rng.uniform(-1.2, 1.2, (6, 2))
+        goal = {3: "blue", 4: "yellow"}.get(case % 5)
+        reward, columns = function.all_robots(prev, state, wheels, goal=goal)
+        for t, team in enumerate(("blue", "yellow")):
+            rows = slice(3 * t, 3 * t + 3)
+            want, info = compute_rewards(prev, state, team, wheels[rows], terms=terms, goal=goal)
+            assert reward[rows] == want.tolist()
+            for key, column in zip(function.keys, columns, strict=True):
+                assert column[rows] == info[key].tolist(), key
