@@ -24,8 +24,10 @@ BLUE = ("blue_0", "blue_1", "blue_2")
 
 
 def run(name: str, episodes: int) -> dict[str, float]:
+    # reward_terms_info: the per-term rewards in the infos, which this bench sums
     env = VsssParallelEnv(cfg=ArenaConfig(mode=Mode.RSOCCER), controlled=BLUE,
-                          opponent=TeamOpponent(make_builtin("random")))  # fmt: skip
+                          opponent=TeamOpponent(make_builtin("random")),
+                          reward_terms_info=True)  # fmt: skip
     rng = np.random.default_rng(0)
     team = None if name in ("zero", "uniform") else TeamOpponent(make_team(name))
     totals: dict[str, float] = {}
