@@ -208,19 +208,12 @@ def bootstrap_mean(
 
     One value gives (v, v, v); no values give three NaNs. `values` must be one-dimensional.
     """
-    data = np.asarray(values, dtype=np.float64)
-    if data.ndim != 1:
-        raise ValueError(f"values must be one-dimensional, got shape {data.shape}")
     if not isinstance(n_boot, int) or n_boot < 1:
         raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    n = data.size
-    if n == 0:
-        return float("nan"), float("nan"), float("nan")
-    mean = float(data.mean())
-    if n == 1:
-        return mean, mean, mean
+    data, trivial = _sample(values, confidence)
+    if trivial is not None:
+        return trivial
+    n, mean = data.size, float(data.mean())
     means = np.empty(n_boot)
     chunk = max(1, _MAX_BOOT_CELLS // n)  # bound the memory of the resample block
     for start in range(0, n_boot, chunk):
@@ -240,19 +233,30 @@ def normal_mean(values: np.ndarray, *, confidence: float = 0.95) -> tuple[float,
     is 1.96), as the percentile bootstrap's is. One value gives (v, v, v); no values give three
     NaNs. `values` must be one-dimensional.
     """
+    data, trivial = _sample(values, confidence)
+    if trivial is not None:
+        return trivial
+    n, mean = data.size, float(data.mean())
+    half = NormalDist().inv_cdf(0.5 + confidence / 2) * float(data.std(ddof=1)) / n**0.5
+    return mean, mean - half, mean + half
+
+
+def _sample(
+    values: np.ndarray, confidence: float
+) -> tuple[np.ndarray, tuple[float, float, float] | None]:
+    """The values as a float64 vector, checked, and the interval when it needs no method:
+    three NaNs for no values, (v, v, v) for one; None otherwise."""
     data = np.asarray(values, dtype=np.float64)
     if data.ndim != 1:
         raise ValueError(f"values must be one-dimensional, got shape {data.shape}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    n = data.size
-    if n == 0:
-        return float("nan"), float("nan"), float("nan")
-    mean = float(data.mean())
-    if n == 1:
-        return mean, mean, mean
-    half = NormalDist().inv_cdf(0.5 + confidence / 2) * float(data.std(ddof=1)) / n**0.5
-    return mean, mean - half, mean + half
+    if data.size == 0:
+        return data, (float("nan"), float("nan"), float("nan"))
+    if data.size == 1:
+        only = float(data[0])
+        return data, (only, only, only)
+    return data, None
 
 
 def agent_kpi_summary(

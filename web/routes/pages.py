@@ -79,6 +79,22 @@ def _recent(request: Request, db: Database, key: tuple, look_up: Callable[[], An
     return app_state(request).caches.versions.get((*_db_key(db), *key), look_up)
 
 
+def _board_page_ids(
+    request: Request, db: Database, board: views.BoardView, sort: str, order: str
+) -> tuple[str, tuple]:
+    """(ETag, page-cache key) of a leaderboard page: the fast and the slow path must agree."""
+    parts = (board.version, request.url.path, sort, order)
+    return etag("board-page", *parts), ("board-page", _db_key(db), *parts)
+
+
+def _tournament_page_ids(
+    db: Database, tournament_id: int, page: int, version: Any, board: views.BoardView
+) -> tuple[str, tuple]:
+    """(ETag, page-cache key) of a tournament page (see `_board_page_ids`)."""
+    parts = (tournament_id, page, version, board.version)
+    return etag("tournament-page", *parts), ("tournament-page", _db_key(db), *parts)
+
+
 def _last_page(total: int, per_page: int) -> int:
     return max(1, -(-total // per_page))
 
@@ -161,10 +177,9 @@ async def leaderboard_page(
     sort, order = normalise_sort(sort, order)  # unknown values: the default table
     board = caches.versions.peek((*_db_key(db), "board", None))
     if board is not None:  # the fast path, on the event loop: nothing to look up or render
-        tag = etag("board-page", board.version, request.url.path, sort, order)
+        tag, key = _board_page_ids(request, db, board, sort, order)
         if client_has(request.headers, tag):
             return not_modified(tag)
-        key = ("board-page", _db_key(db), board.version, request.url.path, sort, order)
         if (cached := caches.board_pages.get(key)) is not None:
             return tagged(HTMLResponse(cached), tag)
     return await run_in_threadpool(_leaderboard_page, request, db, sort, order)
@@ -174,11 +189,10 @@ def _leaderboard_page(request: Request, db: Database, sort: str, order: str) -> 
     caches = app_state(request).caches
     with db.session() as session:
         board = _recent(request, db, ("board", None), lambda: views.board_view(session))
-        tag = etag("board-page", board.version, request.url.path, sort, order)
+        tag, key = _board_page_ids(request, db, board, sort, order)
         if client_has(request.headers, tag):
             return not_modified(tag)
         # a whole page at one board version: a busy page costs a lookup, not a render
-        key = ("board-page", _db_key(db), board.version, request.url.path, sort, order)
         # built once per version however many ask at once (the others wait for it)
         cached = caches.board_pages.get(key, lambda: _board_page(
             request, board, [dict(r) for r in views.leaderboard_rows(session)],
@@ -433,10 +447,9 @@ async def tournament_page(
     found = caches.versions.peek((*_db_key(db), "tournament", tournament_id))
     if found is not None and found[0] is not None:  # the fast path (see the board's)
         version, board = found
-        tag = etag("tournament-page", tournament_id, page, version, board.version)
+        tag, key = _tournament_page_ids(db, tournament_id, page, version, board)
         if client_has(request.headers, tag):
             return not_modified(tag)
-        key = ("tournament-page", _db_key(db), tournament_id, page, version, board.version)
         if (cached := caches.pages.get(key)) is not None:
             return tagged(HTMLResponse(cached), tag)
     return await run_in_threadpool(_tournament_page, request, db, tournament_id, page)
@@ -451,10 +464,9 @@ def _tournament_page(request: Request, db: Database, tournament_id: int, page: i
         ))  # fmt: skip
     if version is None:
         raise ServiceError(404, f"no tournament with id {tournament_id}")
-    tag = etag("tournament-page", tournament_id, page, version, board.version)
+    tag, key = _tournament_page_ids(db, tournament_id, page, version, board)
     if client_has(request.headers, tag):
         return not_modified(tag)
-    key = ("tournament-page", _db_key(db), tournament_id, page, version, board.version)
 
     def build() -> bytes:
         return bytes(_tournament(request, db, tournament_id=tournament_id, page=page).body)
