@@ -28,6 +28,11 @@ added only on request: `reward_terms_info=True`.
 
 Episode end: in rsoccer mode a goal terminates the episode; the match clock truncates it in
 every mode. In match and official modes a goal is followed by a kickoff and play continues.
+
+Rendering: `render_mode="rgb_array"` makes `render()` return the current frame, a fresh
+(H, W, 3) uint8 top-down image (`arena.render`), at `metadata["render_fps"]` = 1 / dt_s frames
+a second. The renderer is built on the first `render()` call, so an env that never renders
+pays nothing for it, and `step` is the same in every render mode.
 """
 
 from __future__ import annotations
@@ -46,15 +51,15 @@ from arena.events import FreeBall, GoalKick, HalfTime, Kickoff, Penalty
 from arena.match import Match, StepResult
 from arena.observe import ACTION_SHAPE, NORM_BOUND, OBS_SIZE
 from arena.opponent import Opponent, OUOpponent
+from arena.render import RENDER_MODES, FieldRenderer, checked_render_mode, render_match
 from arena.rewards import DEFAULT_TERMS, RewardFunction, RewardTerm
-from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
+from arena.state import AGENTS, ROBOTS_PER_TEAM, SEED_HIGH, TEAMS, Side, WorldState
 from arena.vector import VsssVectorEnv as VsssVectorEnv  # re-exported: N matches, one env
 
 ENV_NAME = "vsss_3v3_v0"
 TEAM_ENV_ID = "vsss/VsssTeam-v0"
-AGENTS: tuple[str, ...] = tuple(f"{team}_{i}" for team in TEAMS for i in range(ROBOTS_PER_TEAM))
+RENDER_FPS = 40  # 1 / ArenaConfig().dt_s: one frame per step
 
-_SEED_HIGH = 2**63 - 1
 # events whose restart re-placed the bodies during the step: the reward terms then get no
 # previous state (on a goal step the ±10 replaces the terms anyway)
 _RESTARTS = (FreeBall, Penalty, GoalKick, HalfTime, Kickoff)
@@ -91,7 +96,7 @@ class _Runner:
         self._fresh = True
 
     def reset(self, rng: np.random.Generator) -> StepResult:
-        match_seed, opponent_seed = rng.integers(_SEED_HIGH, size=2).tolist()
+        match_seed, opponent_seed = rng.integers(SEED_HIGH, size=2).tolist()
         if self._opponent_reset is not None:
             self._opponent_reset(opponent_seed)
         self.result = self.match.reset(seed=match_seed)
@@ -150,6 +155,45 @@ class _RunnerAccess:
         return self._runner.opponent
 
 
+class _Rendering:
+    """`render_mode="rgb_array"` for both envs: the renderer is built on the first frame."""
+
+    _runner: _Runner
+    cfg: ArenaConfig
+    metadata: dict[str, Any]
+    render_mode: str | None
+    _renderer: FieldRenderer | None
+
+    def _init_render(self, render_mode: str | None) -> None:
+        self.render_mode = checked_render_mode(render_mode)
+        self._renderer = None
+        fps = 1.0 / self.cfg.dt_s
+        if fps != self.metadata["render_fps"]:  # a config with another dt_s: its own frame rate
+            self.metadata = {**self.metadata, "render_fps": fps}
+
+    def render(self) -> np.ndarray | None:
+        """The current frame as a new (H, W, 3) uint8 array when render_mode is "rgb_array";
+        None before the first reset (as Gymnasium's own envs do), and None with a warning when
+        no render_mode was given."""
+        if self.render_mode is None:
+            spec = getattr(self, "spec", None)  # set by gymnasium.make
+            example = (
+                f'gymnasium.make("{spec.id}", render_mode="rgb_array")'
+                if spec is not None
+                else f'{type(self).__name__}(render_mode="rgb_array")'
+            )
+            gymnasium.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                f"You can specify the render_mode at initialization, e.g. {example}"
+            )
+            return None
+        if self._runner.result is None:
+            return None
+        if self._renderer is None:
+            self._renderer = FieldRenderer(self.cfg)
+        return render_match(self._runner.match, self._renderer)
+
+
 def _rows_index(rows: list[int]) -> slice | np.ndarray:
     """An index for `rows` of a team's (3, 2) actions; a slice (cheaper) for the whole team."""
     return slice(None) if sorted(rows) == list(range(ROBOTS_PER_TEAM)) else np.array(rows)
@@ -163,7 +207,7 @@ def _act_space() -> spaces.Box:
     return spaces.Box(-1.0, 1.0, (2,), np.float32)
 
 
-class VsssParallelEnv(_RunnerAccess, ParallelEnv):
+class VsssParallelEnv(_RunnerAccess, _Rendering, ParallelEnv):
     """VSSS 3v3 robot soccer, one PettingZoo agent per robot.
 
     ## Agents
@@ -192,14 +236,14 @@ class VsssParallelEnv(_RunnerAccess, ParallelEnv):
     cfg: ArenaConfig, default rsoccer mode. controlled: the agents to control (default all).
     opponent: the `Opponent` for the other robots (default `OUOpponent`). reward_terms: the
     reward terms (default `arena.rewards.DEFAULT_TERMS`). reward_terms_info: add the per-term
-    rewards to the infos (default False).
+    rewards to the infos (default False). render_mode: None (default) or "rgb_array", for
+    `render()` frames (module docstring).
 
     ## Version History
     v0: initial version.
     """
 
-    metadata = {"name": ENV_NAME, "render_modes": []}
-    render_mode: str | None = None
+    metadata = {"name": ENV_NAME, "render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
     def __init__(
         self,
@@ -209,8 +253,10 @@ class VsssParallelEnv(_RunnerAccess, ParallelEnv):
         opponent: Opponent | None = None,
         reward_terms: Sequence[RewardTerm] | None = None,
         reward_terms_info: bool = False,
+        render_mode: str | None = None,
     ) -> None:
         self.cfg = cfg if cfg is not None else ArenaConfig(mode=Mode.RSOCCER)
+        self._init_render(render_mode)
         self.reward_terms_info = reward_terms_info
         self.possible_agents = list(AGENTS)
         chosen = set(AGENTS if controlled is None else controlled)
@@ -362,7 +408,7 @@ def parallel_env(**kwargs: Any) -> VsssParallelEnv:
     return VsssParallelEnv(**kwargs)
 
 
-class VsssTeamEnv(_RunnerAccess, gymnasium.Env[np.ndarray, np.ndarray]):
+class VsssTeamEnv(_RunnerAccess, _Rendering, gymnasium.Env[np.ndarray, np.ndarray]):
     """VSSS 3v3 robot soccer for one team's three robots as a single Gymnasium agent.
 
     ## Action Space
@@ -384,13 +430,14 @@ class VsssTeamEnv(_RunnerAccess, gymnasium.Env[np.ndarray, np.ndarray]):
     ## Arguments
     cfg (default rsoccer mode), team ("blue"), opponent (drives the other team, default
     `OUOpponent`), reward_terms (default `arena.rewards.DEFAULT_TERMS`), reward_terms_info
-    (add the per-term rewards to the info, default False).
+    (add the per-term rewards to the info, default False), render_mode (None or "rgb_array",
+    for `render()` frames, see the module docstring; `gymnasium.make` passes it through).
 
     ## Version History
     v0: initial version.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
     def __init__(
         self,
@@ -400,10 +447,12 @@ class VsssTeamEnv(_RunnerAccess, gymnasium.Env[np.ndarray, np.ndarray]):
         opponent: Opponent | None = None,
         reward_terms: Sequence[RewardTerm] | None = None,
         reward_terms_info: bool = False,
+        render_mode: str | None = None,
     ) -> None:
         if team not in TEAMS:
             raise ValueError(f"unknown team {team!r}: expected 'blue' or 'yellow'")
         self.cfg = cfg if cfg is not None else ArenaConfig(mode=Mode.RSOCCER)
+        self._init_render(render_mode)
         self.team: Side = team
         self.reward_terms_info = reward_terms_info
         self._t = TEAMS.index(team)

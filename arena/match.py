@@ -35,7 +35,7 @@ from arena.physics import Physics
 from arena.state import TEAMS, Side, WorldState, other_team
 from arena.variation import Restart, VisionNoise, perturb
 
-_BALL_COLUMNS = np.array([0, 1, 3, 4])  # x, y, vx, vy of the ball's row
+BALL_COLUMNS = np.array([0, 1, 3, 4])  # x, y, vx, vy of the ball's row
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -161,15 +161,8 @@ class Match:
         raw = physics.read()
         if 0.0 < math.hypot(raw[0, 3], raw[0, 4]) < self.cfg.ball_stop_speed_mps:
             physics.stop_ball()
-        state = self._snapshot(raw, moving=True)
-        events.extend(self.detector.update(state, physics.touches))
-        goal = self._apply_rules(state, events)
-        if self._state is None:  # a restart re-placed the bodies
-            state = self._snapshot(physics.read(), moving=False)
-        elif goal is not None:  # rsoccer mode: the episode ends where the goal was scored
-            state = dataclasses.replace(state, score=(self._score[0], self._score[1]))
-        self._state = state
-        terminated = goal is not None and self.cfg.mode is Mode.RSOCCER
+        state, goal, terminated = self._judge(self._snapshot(raw, moving=True), physics.touches,
+                                              events)  # fmt: skip
         truncated = self._step >= self._length
         if terminated:
             self._step = self._length  # the episode is over
@@ -184,18 +177,9 @@ class Match:
         robot: int | None = None,
     ) -> None:
         """Record an agent fault (AgentError, Timeout or Forfeit) for the next step's events."""
-        step = self._step + 1
         ball = self._state.ball if self._state is not None else np.zeros(4)
         self._pending.append(
-            kind(
-                step=step,
-                sim_time_s=step * self.cfg.dt_s,
-                team=team,
-                robot=robot,
-                x=float(ball[0]),
-                y=float(ball[1]),
-                message=str(message),
-            )
+            fault_event(kind, team, message, robot, self._step + 1, ball, self.cfg)
         )
 
     def pending_events(self) -> tuple[Event, ...]:
@@ -203,6 +187,25 @@ class Match:
         return tuple(self._pending)
 
     # --- internals ----------------------------------------------------------------------
+    def _judge(
+        self, state: WorldState, touches: list[int], events: list[Event]
+    ) -> tuple[WorldState, Side | None, bool]:
+        """The events and rules of the step that produced `state` (snapshot of the moved
+        bodies; `touches` the robot rows that started touching the ball): appends the events
+        and returns (the step's final state, the team that scored, whether the episode ended).
+
+        `arena.batch.MatchBatch` calls it for the matches of a batch in which something may
+        happen this step, so both step paths judge with this one code.
+        """
+        events.extend(self.detector.update(state, touches))
+        goal = self._apply_rules(state, events)
+        if self._state is None:  # a restart re-placed the bodies
+            state = self._snapshot(self._physics.read(), moving=False)
+        elif goal is not None:  # rsoccer mode: the episode ends where the goal was scored
+            state = dataclasses.replace(state, score=(self._score[0], self._score[1]))
+        self._state = state
+        return state, goal, goal is not None and self.cfg.mode is Mode.RSOCCER
+
     def _start_variation(self, seed: int | None) -> None:
         """The match's variation generators, one stream each, from the match seed alone (the
         first kicker's draw from `self._rng` is unchanged, so `deterministic` plays as before)."""
@@ -264,7 +267,7 @@ class Match:
         self._poses = poses
         _wrap_in_place(full[:, 2])
         full.setflags(write=False)
-        ball = full[0].take(_BALL_COLUMNS)  # a copy: make it read-only too
+        ball = full[0].take(BALL_COLUMNS)  # a copy: make it read-only too
         ball.setflags(write=False)
         return WorldState(
             step=self._step,
@@ -401,6 +404,27 @@ class Match:
             self._place(rules.goal_kick_placement(defending, gk_y, cfg, attack_sign=sign))
             return True
         return False
+
+
+def fault_event(
+    kind: type[AgentError | Timeout | Forfeit],
+    team: Side,
+    message: str,
+    robot: int | None,
+    step: int,
+    ball: np.ndarray,
+    cfg: ArenaConfig,
+) -> Event:
+    """The event of an agent fault reported for `step`, placed at the ball's position."""
+    return kind(
+        step=step,
+        sim_time_s=step * cfg.dt_s,
+        team=team,
+        robot=robot,
+        x=float(ball[0]),
+        y=float(ball[1]),
+        message=str(message),
+    )
 
 
 def _wrap_in_place(angle_rad: np.ndarray) -> None:

@@ -140,6 +140,35 @@ def observations(
     return both[:ROBOTS_PER_TEAM], both[ROBOTS_PER_TEAM:]
 
 
+def batch_observations(
+    ball: np.ndarray,
+    robots: np.ndarray,
+    swapped: np.ndarray,
+    *,
+    max_speed_mps: float = DEFAULT_MAX_SPEED_MPS,
+) -> np.ndarray:
+    """`observations` of n states at once, bit for bit: (n, 6, 40) float32, each match's
+    blue rows then its yellow rows.
+
+    Args:
+        ball: (n, 4) balls; robots: (n, 6, 6) robots; swapped: (n,) bool, the states' sides.
+        max_speed_mps: Speed normaliser (rSoccer's max_v).
+    """
+    n = len(ball)
+    theta = robots[..., 2]
+    feat = np.concatenate((ball, robots.reshape(n, -1), np.sin(theta), np.cos(theta)), axis=1)
+    buf = np.empty((n, 2 * _N_FEAT), dtype=np.float32)
+    half = buf[:, :_N_FEAT]
+    np.divide(feat, _divisor(max_speed_mps), out=half, casting="same_kind")
+    np.maximum(half, -NORM_BOUND, out=half)
+    np.minimum(half, NORM_BOUND, out=half)
+    np.negative(half, out=buf[:, _N_FEAT:])
+    obs = buf.take(_PAIR_INDEX[0], axis=1)  # the usual case: nobody has swapped sides
+    if swapped.any():
+        obs[swapped] = buf[swapped].take(_PAIR_INDEX[1], axis=1)
+    return obs
+
+
 def validate_actions(actions: object, team: Side) -> np.ndarray:
     """Check a team's actions and return them as a fresh float64 (3, 2) array.
 

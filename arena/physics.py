@@ -35,11 +35,11 @@ from arena.config import ArenaConfig
 WALL_TYPE, BALL_TYPE, ROBOT_TYPE = 1, 2, 3
 # beyond this turning radius a command is driven as a straight line (and the centre of rotation
 # would sit far outside the field)
-_MAX_ARC_RADIUS_M = 100.0
-_GROOVE_M = 0.5  # half length of the lateral-grip groove, longer than a step's travel
+MAX_ARC_RADIUS_M = 100.0
+GROOVE_M = 0.5  # half length of the lateral-grip groove, longer than a step's travel
 N_ROBOTS = 6
 
-_FIELDS = (
+BODY_FIELDS = (
     pb.BodyFields.POSITION
     | pb.BodyFields.ANGLE
     | pb.BodyFields.VELOCITY
@@ -94,7 +94,7 @@ class Physics:
         pb.get_space_bodies(space, pb.BodyFields.BODY_ID, id_buf)
         order = {body_id: row for row, body_id in enumerate(memoryview(id_buf.int_buf()).cast("P"))}
         dyn_rows = np.array([order[b.id] for b in [self.ball, *self.robots]])
-        layout = pb.get_body_layout(_FIELDS)
+        layout = pb.get_body_layout(BODY_FIELDS)
         self._stride = layout.float_stride
         self._read_buf = pb.Buffer()
         self._read_bodies = _body_reader(space, self._read_buf)
@@ -162,7 +162,7 @@ class Physics:
         grip.max_bias = 0.0
         grip.max_force = cfg.robot_mass_kg * cfg.robot_accel_mps2
         # lateral grip on its own: the robot's centre may not slide across the drive direction
-        slide = pymunk.GrooveJoint(control, body, (-_GROOVE_M, 0.0), (_GROOVE_M, 0.0), (0, 0))
+        slide = pymunk.GrooveJoint(control, body, (-GROOVE_M, 0.0), (GROOVE_M, 0.0), (0, 0))
         slide.max_bias = 0.0
         slide.max_force = cfg.robot_mass_kg * 9.81 * cfg.robot_lateral_grip_mu
         yaw = pymunk.GearJoint(control, body, 0.0, 1.0)
@@ -260,7 +260,7 @@ class Physics:
             # the groove must move with the robot: at its mean speed over the step, which the
             # drive's force cap limits
             forward += 0.5 * max(-dv_max, min(dv_max, speed - forward))
-            if abs(omega) * _MAX_ARC_RADIUS_M > max(abs(speed), abs(forward)):
+            if abs(omega) * MAX_ARC_RADIUS_M > max(abs(speed), abs(forward)):
                 # offsets from the centre of rotation are multiples of -n_left = (sin, -cos)
                 robot_r, grip_r = forward / omega, speed / omega
                 fx, fy = robot_r * sin_t, -robot_r * cos_t  # the robot, seen from the centre
@@ -274,7 +274,7 @@ class Physics:
                 set_velocity(body, (speed * cos_t, speed * sin_t))
             set_angle(body, 0.0)  # so that the local offsets above are world offsets
             set_spin(body, omega)
-            gx, gy = _GROOVE_M * cos_t, _GROOVE_M * sin_t  # the groove runs along the heading
+            gx, gy = GROOVE_M * cos_t, GROOVE_M * sin_t  # the groove runs along the heading
             set_groove_a(slide, (fx - gx, fy - gy))
             set_groove_b(slide, (fx + gx, fy + gy))
         self.touches.clear()
@@ -295,7 +295,7 @@ def _surface_friction(cfg: ArenaConfig) -> float:
     return math.sqrt(cfg.robot_friction)
 
 
-def _chipmunk_lib():
+def chipmunk_lib():
     """Chipmunk's cffi library inside pymunk, or None if this pymunk hides it."""
     lib = getattr(getattr(pymunk, "_chipmunk", None), "lib", None)
     needed = (
@@ -325,7 +325,7 @@ class _DriveCalls:
         grips: list[pymunk.PivotJoint],
         slides: list[pymunk.GrooveJoint],
     ) -> None:
-        lib = _chipmunk_lib()
+        lib = chipmunk_lib()
         bodies = [getattr(c, "_body", None) for c in controls]
         joints = [getattr(j, "_constraint", None) for j in grips + slides]
         if lib is not None and None not in bodies and None not in joints:
@@ -354,7 +354,7 @@ def _set(name: str, obj: object, value: object) -> None:
 
 
 def _body_reader(space: pymunk.Space, buffer: pb.Buffer):
-    """A function that fills `buffer` with every body's `_FIELDS`, as `buffer.clear()` then
+    """A function that fills `buffer` with every body's `BODY_FIELDS`, as `buffer.clear()` then
     `pymunk.batch.get_space_bodies` do.
 
     pymunk's function builds its C arguments on every call (about 1.5 µs, more than Chipmunk's
@@ -367,11 +367,11 @@ def _body_reader(space: pymunk.Space, buffer: pb.Buffer):
 
         def read() -> None:
             buffer.clear()
-            pb.get_space_bodies(space, _FIELDS, buffer)
+            pb.get_space_bodies(space, BODY_FIELDS, buffer)
 
         return read
     data = pb.ffi.new("pmBatchedData *")
-    data.fields = _FIELDS.value
+    data.fields = BODY_FIELDS.value
     data.floatArray = floats
     data.intArray = ints
     visit = pb.ffi.addressof(pb.lib, "pmSpaceBodyGetIteratorFuncBatched")
@@ -391,7 +391,7 @@ def _fast_stepper(space: pymunk.Space):
     callbacks (about 2.5 µs a call, as much as the C step itself here); the arena never adds or
     removes anything while stepping, so it calls Chipmunk directly when pymunk exposes it.
     """
-    lib = _chipmunk_lib()
+    lib = chipmunk_lib()
     handle = getattr(space, "_space", None)
     if lib is None or handle is None:
         return space.step

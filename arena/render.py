@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from arena.match import Match
 
 DEFAULT_WIDTH = 640
+RENDER_MODES: tuple[str, ...] = ("rgb_array",)  # what the envs' render_mode accepts (or None)
 FIELD_COLOUR = (38, 120, 58)
 GOAL_COLOUR = (30, 96, 46)  # the goals' floor, a shade darker than the field
 SURROUND_COLOUR = (34, 34, 38)  # walls and everything outside them
@@ -185,6 +186,15 @@ class FieldRenderer:
 def render_match(match: Match, renderer: FieldRenderer) -> np.ndarray:
     """A frame of `match`'s current state (its score included); `match.reset` must have run."""
     return renderer.frame(match.state)
+
+
+def checked_render_mode(render_mode: str | None) -> str | None:
+    """An env's `render_mode` argument, or a ValueError naming the modes there are."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(
+            f"unknown render_mode {render_mode!r}: expected None or one of {list(RENDER_MODES)}"
+        )
+    return render_mode
 
 
 # --- helpers --------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
 GOAL_REWARD = 10.0
 
 # rSoccer's ball potential: distances in cm to points 0.10 m behind each goal line
-_POTENTIAL_X_M = 0.75 + 0.10
+POTENTIAL_X_M = 0.75 + 0.10
 
 
 @runtime_checkable
@@ -75,9 +75,10 @@ def ball_potential(ball_x_m: float, ball_y_m: float) -> float:
     Returns:
         The potential, a float.
     """
-    dx_a = (_POTENTIAL_X_M - ball_x_m) * 100.0
-    dx_d = (_POTENTIAL_X_M + ball_x_m) * 100.0
-    dy2 = 2.0 * (ball_y_m * 100.0) ** 2
+    dx_a = (POTENTIAL_X_M - ball_x_m) * 100.0
+    dx_d = (POTENTIAL_X_M + ball_x_m) * 100.0
+    dy = ball_y_m * 100.0
+    dy2 = 2.0 * (dy * dy)  # a product, not `**`: numpy computes the very same floats
     return ((-math.sqrt(dx_a * dx_a + dy2) + math.sqrt(dx_d * dx_d + dy2)) / 150.0 - 1.0) / 2.0
 
 
@@ -162,7 +163,7 @@ class Move:
         out = []
         for x, y, _, vx, vy, _ in robots:
             dx, dy = bx - x, by - y
-            dist = math.hypot(dx, dy)
+            dist = math.sqrt(dx * dx + dy * dy)  # not hypot: the same floats as numpy's
             # a robot exactly on the ball centre has no direction to it: count 0, not NaN
             move = (dx * vx + dy * vy) / dist / 0.4 if dist > 0.0 else 0.0
             out.append(self.weight * min(max(move, -5.0), 5.0))

@@ -22,6 +22,10 @@ Side = Literal["blue", "yellow"]
 TEAMS: tuple[Side, Side] = ("blue", "yellow")
 ROBOTS_PER_TEAM = 3
 
+# the envs' agents, in world robot order: blue_0..blue_2, then yellow_0..yellow_2
+AGENTS: tuple[str, ...] = tuple(f"{team}_{i}" for team in TEAMS for i in range(ROBOTS_PER_TEAM))
+SEED_HIGH = 2**63 - 1  # the envs draw their match seeds from [0, SEED_HIGH)
+
 BALL_X, BALL_Y, BALL_VX, BALL_VY = range(4)
 R_X, R_Y, R_THETA, R_VX, R_VY, R_OMEGA = range(6)
 

@@ -16,9 +16,9 @@ terminated or truncated set; the next `step` resets that match instead of steppi
 ignores its actions and returns its first observation with reward 0 and both flags False.
 The reset continues the match's own RNG stream, as the single env's `reset()` without a seed.
 
-Each match is one `Match`, stepped through its public API: its physics, rules, events, action
-decoding and observations stay per match. Done for the N matches at once in numpy: the action
-checks, the stacking of observations and states, and the default reward terms
+The N matches are one `arena.batch.MatchBatch`: each match has its own pymunk space, and
+everything else (action decoding, the drive, the snapshot, observations, and which matches may
+see an event this step) is done for all N at once in numpy, as are the default reward terms
 (`arena.rewards.DEFAULT_TERMS`), computed from the stacked states. Other reward terms are
 called per match and team, as the single env does.
 """
@@ -26,38 +26,30 @@ called per match and team, as the single env does.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from typing import Any
 
+import gymnasium
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from arena.batch import BatchStep, MatchBatch
 from arena.config import ArenaConfig, Mode
-from arena.events import FreeBall, GoalKick, HalfTime, Kickoff, Penalty
-from arena.match import Match, StepResult
 from arena.observe import NORM_BOUND, OBS_SIZE
+from arena.render import RENDER_MODES, FieldRenderer, checked_render_mode
 from arena.rewards import (
     DEFAULT_TERMS,
     GOAL_REWARD,
+    POTENTIAL_X_M,
     BallGradient,
     Energy,
     Move,
     RewardTerm,
-    ball_potential,
 )
-from arena.state import ROBOTS_PER_TEAM, TEAMS, WorldState
-
-# The single env's agent order, its range of match seeds and the events after which its reward
-# terms get no previous state. arena.env is to re-export this module's env, so importing them
-# from there would make an import cycle; tests/arena/test_vector.py checks that they agree with
-# arena.env's (AGENTS directly, the other two through the trajectories).
-AGENTS: tuple[str, ...] = tuple(f"{team}_{i}" for team in TEAMS for i in range(ROBOTS_PER_TEAM))
-SEED_HIGH = 2**63 - 1
-RESTART_EVENTS = (FreeBall, Penalty, GoalKick, HalfTime, Kickoff)
+from arena.state import AGENTS, ROBOTS_PER_TEAM, SEED_HIGH, TEAMS, WorldState
 
 N_AGENTS = len(AGENTS)
 NO_GOAL = -1  # in StepBatch.goal: no goal this step; else the scoring team's index
@@ -74,11 +66,11 @@ class StepBatch:
     previous state (not on the first step after a reset, nor on a step whose restart re-placed
     the bodies), `stepped` (N,): the match was stepped (False where it was reset instead).
     `states` and `prevs` hold the `WorldState`s (a prev is None where `has_prev` is False) for
-    the terms computed per match.
+    the terms computed per match, and are None when every term is batched.
     """
 
-    states: list[WorldState]
-    prevs: list[WorldState | None]
+    states: list[WorldState] | None
+    prevs: list[WorldState | None] | None
     ball: np.ndarray
     robots: np.ndarray
     prev_ball: np.ndarray
@@ -89,20 +81,20 @@ class StepBatch:
     stepped: np.ndarray
 
     @classmethod
-    def of(cls, results: list[StepResult], prevs: list[WorldState | None], *,
-           prev_ball: np.ndarray, stepped: np.ndarray) -> StepBatch:  # fmt: skip
-        """Stack the new `results`; `prev_ball` is the last batch's `ball`."""
-        states = [r.state for r in results]
+    def of(cls, out: BatchStep, swapped: np.ndarray, *, prev_ball: np.ndarray,
+           has_prev: np.ndarray, stepped: np.ndarray, states: list[WorldState] | None,
+           prevs: list[WorldState | None] | None) -> StepBatch:  # fmt: skip
+        """The batch's step `out`; `prev_ball` is the last batch's `ball`."""
         return cls(
             states=states,
             prevs=prevs,
-            ball=stacked([s.ball for s in states]),
-            robots=stacked([s.robots for s in states]),
+            ball=out.ball,
+            robots=out.robots,
             prev_ball=prev_ball,
-            swapped=np.array([s.swapped for s in states]),
-            wheel_mps=stacked([r.wheel_mps for r in results]),
-            goal=np.array([NO_GOAL if r.goal is None else TEAMS.index(r.goal) for r in results]),
-            has_prev=np.array([p is not None for p in prevs]),
+            swapped=swapped,
+            wheel_mps=out.wheel_mps,
+            goal=out.goal,
+            has_prev=has_prev,
             stepped=stepped,
         )
 
@@ -113,17 +105,16 @@ def stacked(arrays: list[np.ndarray]) -> np.ndarray:
 
 
 def team_potentials(ball: np.ndarray, swapped: np.ndarray) -> np.ndarray:
-    """(N, 2) ball potential φ of each match seen from blue and from yellow.
-
-    Calls `arena.rewards.ball_potential` on each value rather than restating it in numpy: numpy's
-    square and libm's `pow` (Python's `**`) differ in the last bit for about one value in a
-    thousand, and the rewards must equal the single env's. A plain loop: two calls a match.
-    """
-    phi = []
-    for (bx, by), blue_attacks_minus_x in zip(ball[:, :2].tolist(), swapped.tolist(), strict=True):
-        sign = -1.0 if blue_attacks_minus_x else 1.0  # WorldState.attack_sign("blue")
-        phi.append((ball_potential(sign * bx, by), ball_potential(-sign * bx, by)))
-    return np.array(phi).reshape(len(phi), 2)
+    """(N, 2) ball potential φ of each match seen from blue and from yellow: the formula of
+    `arena.rewards.ball_potential` on arrays (IEEE sums, products and square roots, so the
+    same floats)."""
+    sign = np.where(swapped, -1.0, 1.0)  # WorldState.attack_sign("blue")
+    x = np.stack((sign * ball[:, 0], -sign * ball[:, 0]), axis=1)
+    dy = ball[:, 1, None] * 100.0
+    dy2 = 2.0 * (dy * dy)
+    dx_a = (POTENTIAL_X_M - x) * 100.0
+    dx_d = (POTENTIAL_X_M + x) * 100.0
+    return ((-np.sqrt(dx_a * dx_a + dy2) + np.sqrt(dx_d * dx_d + dy2)) / 150.0 - 1.0) / 2.0
 
 
 class BatchRewards:
@@ -141,6 +132,8 @@ class BatchRewards:
                 raise TypeError(f"reward term {term!r} does not satisfy arena.rewards.RewardTerm")
         self.terms = tuple(terms)
         self.keys = ("reward_goal", *(f"reward_{t.name}" for t in self.terms))
+        # whether a term needs each match's WorldStates (one not evaluated on arrays)
+        self.per_match = any(type(t) not in (BallGradient, Move, Energy) for t in self.terms)
         # the last step's potentials, and the sides they were taken from
         self._phi = np.zeros((num_envs, 2))
         self._phi_swapped = np.zeros(num_envs, dtype=bool)
@@ -188,10 +181,7 @@ class BatchRewards:
             robots = batch.robots
             dx = batch.ball[:, 0, None] - robots[..., 0]
             dy = batch.ball[:, 1, None] - robots[..., 1]
-            # math.hypot, not np.hypot: the two differ in the last bit for some inputs
-            dist = np.fromiter(
-                map(math.hypot, dx.ravel().tolist(), dy.ravel().tolist()), np.float64, dx.size
-            ).reshape(dx.shape)
+            dist = np.sqrt(dx * dx + dy * dy)  # Move's own formula
             with np.errstate(divide="ignore", invalid="ignore"):
                 move = (dx * robots[..., 3] + dy * robots[..., 4]) / dist / 0.4
             move = np.where(dist > 0.0, move, 0.0)  # a robot on the ball centre: 0, not NaN
@@ -205,6 +195,7 @@ class BatchRewards:
     def _per_match(term: RewardTerm, batch: StepBatch) -> np.ndarray:
         """A term the batch does not know, called as the single env calls it (not on goals)."""
         out = np.zeros((len(batch.goal), N_AGENTS))
+        assert batch.states is not None and batch.prevs is not None
         for i in np.flatnonzero(batch.stepped & (batch.goal == NO_GOAL)).tolist():
             for t, team in enumerate(TEAMS):
                 rows = slice(t * ROBOTS_PER_TEAM, (t + 1) * ROBOTS_PER_TEAM)
@@ -241,11 +232,16 @@ class VsssVectorEnv(VectorEnv):
     num_envs: the number of matches. mode: the arena mode (default rsoccer), a shorthand for
     `cfg=ArenaConfig(mode=...)`. cfg: the ArenaConfig of every match. reward_terms: as the
     single env's (default `arena.rewards.DEFAULT_TERMS`). reward_terms_info: add the per-term
-    rewards to the infos (default False, as the single env). No opponent: every robot is an
-    agent.
+    rewards to the infos (default False, as the single env). render_mode: None (default) or
+    "rgb_array": `render()` then returns one frame per match. No opponent: every robot is an
+    agent; `state(i)` gives match i's world state to a caller that drives some robots itself.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": list(RENDER_MODES),
+        "render_fps": 40,  # 1 / ArenaConfig().dt_s: one frame per step
+    }
 
     def __init__(
         self,
@@ -255,6 +251,7 @@ class VsssVectorEnv(VectorEnv):
         cfg: ArenaConfig | None = None,
         reward_terms: Sequence[RewardTerm] | None = None,
         reward_terms_info: bool = False,
+        render_mode: str | None = None,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -264,6 +261,10 @@ class VsssVectorEnv(VectorEnv):
             raise ValueError(f"mode={mode!r} contradicts cfg.mode={cfg.mode.value!r}")
         self.cfg = cfg
         self.num_envs = num_envs
+        self.render_mode = checked_render_mode(render_mode)
+        self._renderer: FieldRenderer | None = None  # built on the first frame
+        if 1.0 / cfg.dt_s != self.metadata["render_fps"]:
+            self.metadata = {**self.metadata, "render_fps": 1.0 / cfg.dt_s}
         self.reward_terms_info = reward_terms_info
         self.possible_agents = list(AGENTS)
         self.agents = list(AGENTS)
@@ -273,11 +274,12 @@ class VsssVectorEnv(VectorEnv):
         self.single_action_space = spaces.Box(-1.0, 1.0, (N_AGENTS, 2), np.float32)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self.matches = [Match(cfg) for _ in range(num_envs)]
+        self.batch = MatchBatch(cfg, num_envs)
         terms = DEFAULT_TERMS if reward_terms is None else reward_terms
         self._rewards = BatchRewards(terms, num_envs)
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
-        self._results: list[StepResult] | None = None
+        self._started = False
+        self._states: list[WorldState] | None = None  # for per-match reward terms only
         self._ball = np.zeros((num_envs, 4))  # the last step's balls, stacked
         self._fresh = np.ones(num_envs, dtype=bool)  # no previous state for the reward terms
         self._autoreset = np.zeros(num_envs, dtype=bool)
@@ -292,46 +294,71 @@ class VsssVectorEnv(VectorEnv):
         match, None (or a None entry) continues that match's RNG stream (fresh entropy the
         first time). `options` is accepted and ignored, as by the single env."""
         seeds = self._seeds(seed)
-        results = [self._reset_match(i, s) for i, s in enumerate(seeds)]
-        self._results = results
-        self._ball = stacked([r.state.ball for r in results])
+        self._reset_matches(list(range(self.num_envs)), seeds)
+        self._started = True
         self._autoreset[:] = False
-        return self._stack_obs(results), self._base_infos(results)
+        out = self.batch.last
+        self._ball = out.ball
+        self._states = self._all_states()
+        return out.obs, self._base_infos(out)
 
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Advance every match 0.025 s (or reset it: next-step autoreset)."""
-        if self._results is None:
+        if not self._started:
             raise RuntimeError("call reset() before step()")
         acts = self._validate(actions)
-        old = self._results
         stepped = ~self._autoreset
-        results: list[StepResult] = []
-        prevs: list[WorldState | None] = []
-        for i, match in enumerate(self.matches):
-            if stepped[i]:
-                new = match.step(acts[i, :ROBOTS_PER_TEAM], acts[i, ROBOTS_PER_TEAM:])
-                restarted = new.events and any(isinstance(e, RESTART_EVENTS) for e in new.events)
-                prevs.append(None if self._fresh[i] or restarted else old[i].state)
-                self._fresh[i] = False
-            else:
-                new = self._reset_match(i, None)
-                prevs.append(None)
-            results.append(new)
-        batch = StepBatch.of(results, prevs, prev_ball=self._ball, stepped=stepped)
-        self._ball = batch.ball
-        rewards, terms = self._rewards(batch)
-        terminated = np.array([r.terminated for r in results])
-        truncated = np.array([r.truncated for r in results])
-        self._results = results
+        batch = self.batch
+        out = batch.step(acts[:, :ROBOTS_PER_TEAM], acts[:, ROBOTS_PER_TEAM:], stepped)
+        has_prev = stepped & ~self._fresh & ~out.restarted
+        self._fresh &= ~stepped
+        again = np.flatnonzero(self._autoreset).tolist()
+        if again:  # next-step autoreset: these matches start afresh instead of stepping
+            self._reset_matches(again, [None] * len(again))
+            out = batch.last
+        prevs = states = None
+        if self._rewards.per_match:
+            old = self._states
+            assert old is not None
+            states = self._all_states()
+            prevs = [old[i] if has_prev[i] else None for i in range(self.num_envs)]
+            self._states = states
+        swapped = batch.swapped.copy()
+        step = StepBatch.of(out, swapped, prev_ball=self._ball, has_prev=has_prev,
+                            stepped=stepped, states=states, prevs=prevs)  # fmt: skip
+        self._ball = out.ball
+        rewards, terms = self._rewards(step)
+        terminated, truncated = out.terminated.copy(), out.truncated.copy()
+        terminated[again] = truncated[again] = False
         self._autoreset = terminated | truncated
-        infos = self._base_infos(results)
+        infos = self._base_infos(out)
         if self.reward_terms_info:
             for key, value in terms.items():
                 infos[key] = value
                 infos[f"_{key}"] = stepped
-        return self._stack_obs(results), rewards, terminated, truncated, infos
+        return out.obs, rewards, terminated, truncated, infos
+
+    def state(self, i: int) -> WorldState:
+        """Match i's current world state (privileged: for an opponent that reads it)."""
+        return self.batch.state(i)
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One new (H, W, 3) uint8 frame per match, as `SyncVectorEnv.render` returns them,
+        when render_mode is "rgb_array"; None before the first reset or without a render_mode
+        (with a warning)."""
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                "You are calling render method without specifying any render mode: "
+                'VsssVectorEnv(..., render_mode="rgb_array")'
+            )
+            return None
+        if not self._started:
+            return None
+        if self._renderer is None:
+            self._renderer = FieldRenderer(self.cfg)
+        return tuple(self._renderer.frame(self.batch.state(i)) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release: each match's pymunk space goes with the match."""
@@ -348,17 +375,25 @@ class VsssVectorEnv(VectorEnv):
             raise ValueError(f"a list of seeds must have num_envs={n} entries, got {len(seeds)}")
         return seeds
 
-    def _reset_match(self, i: int, seed: int | None) -> StepResult:
-        """Reset match i as `VsssParallelEnv.reset(seed)` resets its match."""
-        if seed is not None or self._rngs[i] is None:
-            self._rngs[i], _ = seeding.np_random(seed)
-        rng = self._rngs[i]
-        assert rng is not None
-        # the single env draws an opponent seed too: drawn (and unused, every robot being an
-        # agent) so that the stream's next match seed is the single env's
-        match_seed, _opponent_seed = rng.integers(SEED_HIGH, size=2).tolist()
-        self._fresh[i] = True
-        return self.matches[i].reset(seed=match_seed)
+    def _reset_matches(self, indices: list[int], seeds: Sequence[int | None]) -> None:
+        """Reset matches `indices` as `VsssParallelEnv.reset(seed)` resets its match."""
+        match_seeds = []
+        for i, seed in zip(indices, seeds, strict=True):
+            if seed is not None or self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random(seed)
+            rng = self._rngs[i]
+            assert rng is not None
+            # the single env draws an opponent seed too: drawn (and unused, every robot being
+            # an agent) so that the stream's next match seed is the single env's
+            match_seed, _opponent_seed = rng.integers(SEED_HIGH, size=2).tolist()
+            match_seeds.append(match_seed)
+        self._fresh[indices] = True
+        self.batch.reset(indices, match_seeds)
+
+    def _all_states(self) -> list[WorldState] | None:
+        if not self._rewards.per_match:
+            return None
+        return [self.batch.state(i) for i in range(self.num_envs)]
 
     def _validate(self, actions: Any) -> np.ndarray:
         """The (N, 6, 2) actions as float64, checked once for all matches (each match's own
@@ -372,18 +407,13 @@ class VsssVectorEnv(VectorEnv):
             )
         return a.astype(np.float64)
 
-    def _stack_obs(self, results: list[StepResult]) -> np.ndarray:
-        """(N, 6, 40): each match's blue rows, then its yellow rows."""
-        halves = [obs for r in results for obs in (r.obs_blue, r.obs_yellow)]
-        return np.concatenate(halves).reshape(self.num_envs, N_AGENTS, OBS_SIZE)
-
-    def _base_infos(self, results: list[StepResult]) -> dict[str, Any]:
+    def _base_infos(self, out: BatchStep) -> dict[str, Any]:
         events = np.empty(self.num_envs, dtype=object)
-        for i, r in enumerate(results):  # one by one: a slice assignment would unpack tuples
-            events[i] = r.events
+        for i, e in enumerate(out.events):  # one by one: a slice assignment would unpack tuples
+            events[i] = e
         every = np.ones(self.num_envs, dtype=bool)
         return {
-            "score": np.array([r.score for r in results], dtype=np.int64),
+            "score": self.batch.score.copy(),
             "_score": every,
             "events": events,
             "_events": every.copy(),

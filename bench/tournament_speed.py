@@ -1,33 +1,59 @@
 """How fast the league plays: CPU per match, matches per minute on one and all cores.
 
-    .venv/bin/python bench/tournament_speed.py [--matches-per-pair 50] [--quick]
+    .venv/bin/python bench/tournament_speed.py [--lineup {paper,mlp}] [--matches-per-pair 50]
+        [--quick]
 
-Four MLP teams (the paper's actor: 40 -> 64 -> 64 -> 2, random weights, so every match is
-a real 2000-step match with moving robots) play a round robin in `match` mode, recorded in a
-fresh SQLite database with events, KPIs and trajectories, exactly as `vsss tournament run`
-does. Figures printed:
+Four teams play a round robin in `match` mode, recorded in a fresh SQLite database with
+events, KPIs and trajectories, exactly as `vsss tournament run` does (bundles registered
+through league.registration, the LocalExecutor with one worker per core). Two lineups:
 
-1. CPU seconds of one 2000-step MLP-vs-MLP match, alone and per match in a lockstep batch
-   of 10 (target: under 0.5 s);
-2. matches per minute of a 4-team round robin with 1 worker and with one worker per core,
-   and the speed-up (target: at least 1.7x on two cores);
-3. wall time of the full round robin with `--matches-per-pair` matches per pairing on all
-   cores (target: 300 matches in under 90 s on the 2-core machine).
+- `paper` (the default): the built-in `scripted`, `random` and `still` teams and the best
+  shipped MLP bundle, `maddpg-v3` (agents/bundles/README.md, the evaluation on today's arena:
+  -5.67 goals a match against scripted where `matd3-v3` has -6.12, and -0.54 against -0.87
+  against `chase`). This is what issue 19 asks the targets of.
+- `mlp`: four MLP teams (the paper's actor: 40 -> 64 -> 64 -> 2, random weights, so every
+  match is a real 2000-step match with moving robots), the lineup of the bench before.
+
+The default is the paper lineup alone, not both: a full run of one lineup takes four minutes
+or more on the 2-core machine, and issue 19's targets are the paper lineup's (the MLP
+lineup's are the bench's older ones, kept to compare with).
+
+Figures printed, each with its lineup, its target and PASS or FAIL:
+
+1. CPU seconds (time.process_time) of one 2000-step match, alone and per match in a
+   lockstep batch of 10 (agents.play.play_matches, record=True as the league plays):
+   scripted vs random for `paper` (target: under 0.25 s in the batch), MLP vs MLP for `mlp`
+   (target: under 0.5 s in the batch);
+2. matches per minute of a small round robin (10 matches per pairing, 60 in all; 4 and 24
+   with `--quick`) with 1 worker and with one worker per core, and the speed-up (target: at
+   least 1.7x on two cores);
+3. wall time of the full round robin, `--matches-per-pair` matches per pairing (6 pairings)
+   on all cores (target: 300 matches in under 90 s on the 2-core machine, pro rata for
+   another count). `--quick` skips it.
+
+The process runs its native thread pools with one thread, as every league worker does
+(LocalExecutor): a second BLAS thread spinning in an MLP forward pass would count as CPU.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
+
+# before numpy is imported: the names agents.sandbox.THREAD_VARS caps for every worker
+os.environ.update(
+    dict.fromkeys(
+        ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS"), "1"
+    )
+)
+
+import argparse
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
-import torch
-
-from agents.export import export_mlp_bundle
 from agents.play import Fixture, play_matches
-from agents.registry import make_team
+from agents.registry import SHIPPED_DIR, make_team
 from arena.config import ArenaConfig
 from league.db import open_database
 from league.executors import LocalExecutor
@@ -36,8 +62,36 @@ from league.runner import TournamentRunner
 from league.schedule import TournamentConfig
 from league.store import create_tournament
 
+BEST_MLP_BUNDLE = "maddpg-v3"  # see the module docstring for why this one
+LOCKSTEP = 10  # matches per lockstep batch, the league runner's default batch size
+SPEED_UP_TARGET = 1.7  # on two cores
+FULL_TARGET_S, FULL_TARGET_MATCHES = 90.0, 300  # on the 2-core machine
+
+
+@dataclass(frozen=True, slots=True)
+class Lineup:
+    """Four teams of a round robin; the first two play the CPU-per-match figure."""
+
+    name: str
+    refs: tuple[str, ...]  # what resolve_participants and make_team take
+    pair: str  # the CPU figure's match, in words
+    cpu_target_s: float  # CPU per match in the lockstep batch
+
+
+def make_lineup(name: str, out: Path) -> Lineup:
+    if name == "paper":
+        refs = ("scripted", "random", "still", str(SHIPPED_DIR / BEST_MLP_BUNDLE))
+        return Lineup(name, refs, pair="scripted-vs-random", cpu_target_s=0.25)
+    refs = tuple(str(p) for p in make_bundles(out / "bundles"))
+    return Lineup(name, refs, pair="MLP-vs-MLP", cpu_target_s=0.5)
+
 
 def make_bundles(out: Path, n: int = 4) -> list[Path]:
+    # imported here: only the MLP lineup needs torch (to write the bundles, not to play them)
+    import torch
+
+    from agents.export import export_mlp_bundle
+
     paths = []
     for i in range(n):
         torch.manual_seed(100 + i)
@@ -55,25 +109,31 @@ def make_bundles(out: Path, n: int = 4) -> list[Path]:
     return paths
 
 
-def cpu_per_match(paths: list[Path]) -> tuple[float, float]:
-    teams = [make_team(paths[0]), make_team(paths[1])]
+def cpu_per_match(lineup: Lineup) -> tuple[float, float]:
+    """CPU seconds of the lineup's first two teams' 2000-step match: alone, and per match in
+    a lockstep batch of `LOCKSTEP` (colours alternating)."""
+    teams = [make_team(lineup.refs[0]), make_team(lineup.refs[1])]
     cfg = ArenaConfig()
     start = time.process_time()
     (report,) = play_matches(teams, [Fixture(0, 1, 1)], cfg=cfg, record=True)
     alone = time.process_time() - start
     assert report.steps == 2000
-    fixtures = [Fixture(i % 2, 1 - i % 2, i // 2) for i in range(10)]
+    fixtures = [Fixture(i % 2, 1 - i % 2, i // 2) for i in range(LOCKSTEP)]
     start = time.process_time()
-    play_matches(teams, fixtures, cfg=cfg, record=True)
+    reports = play_matches(teams, fixtures, cfg=cfg, record=True)
     lockstep = (time.process_time() - start) / len(fixtures)
+    assert all(r.steps == 2000 for r in reports)
     return alone, lockstep
 
 
-def round_robin(paths: list[Path], data: Path, *, per_pair: int, workers: int) -> float:
-    """Wall seconds to play a 4-team round robin (after the workers have started)."""
-    db = open_database(f"sqlite:///{data / f'league-{workers}-{per_pair}.db'}")
+def round_robin(
+    lineup: Lineup, data: Path, *, per_pair: int, workers: int, label: str
+) -> tuple[int, float]:
+    """Matches played and wall seconds of the lineup's round robin, in a fresh database
+    (timed after the workers have started)."""
+    db = open_database(f"sqlite:///{data / f'league-{lineup.name}-{label}.db'}")
     with db.session() as session:
-        agents = resolve_participants(session, [str(p) for p in paths])
+        agents = resolve_participants(session, list(lineup.refs))
         config = TournamentConfig(
             format="round-robin", agents=tuple(a.id for a in agents), matches_per_pair=per_pair
         )
@@ -86,31 +146,68 @@ def round_robin(paths: list[Path], data: Path, *, per_pair: int, workers: int) -
         wall = time.perf_counter() - start
     assert tournament.finished == tournament.planned and tournament.failed == 0
     db.dispose()
-    return wall
+    return tournament.planned, wall
+
+
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
+
+def measure(lineup: Lineup, data: Path, *, per_pair: int, quick: bool, cores: int) -> None:
+    tag = f"[{lineup.name}]"
+    print(f"{tag} lineup: {', '.join(Path(r).name for r in lineup.refs)}")
+    alone, lockstep = cpu_per_match(lineup)
+    target = lineup.cpu_target_s
+    print(
+        f"{tag} CPU per 2000-step {lineup.pair} match: {alone:.3f} s alone, {lockstep:.3f} s "
+        f"in lockstep x{LOCKSTEP} (target < {target} s in lockstep): {verdict(lockstep < target)}"
+    )
+    small = 4 if quick else 10
+    n, one = round_robin(lineup, data, per_pair=small, workers=1, label="1w")
+    _, many = round_robin(lineup, data, per_pair=small, workers=cores, label=f"{cores}w")
+    print(f"{tag} round robin, {n} matches: 1 worker {n / one * 60:.0f} matches/min ({one:.1f} s)")
+    print(
+        f"{tag} round robin, {n} matches: {cores} workers {n / many * 60:.0f} matches/min "
+        f"({many:.1f} s)"
+    )
+    speed_up = one / many
+    print(
+        f"{tag} speed-up on {cores} cores: {speed_up:.2f}x (target >= {SPEED_UP_TARGET}x on 2 "
+        f"cores): {verdict(speed_up >= SPEED_UP_TARGET)}"
+    )
+    if quick:
+        return
+    full, wall = round_robin(lineup, data, per_pair=per_pair, workers=cores, label="full")
+    target_s = FULL_TARGET_S * full / FULL_TARGET_MATCHES
+    target = f"target < {FULL_TARGET_S:.0f} s on 2 cores"
+    if full != FULL_TARGET_MATCHES:
+        target = (
+            f"target < {target_s:.1f} s, pro rata of {FULL_TARGET_MATCHES} in "
+            f"{FULL_TARGET_S:.0f} s on 2 cores"
+        )
+    print(
+        f"{tag} full round robin, {full} matches on {cores} workers: {wall:.1f} s "
+        f"({full / wall * 60:.0f} matches/min; {target}): {verdict(wall < target_s)}"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--lineup",
+        choices=("paper", "mlp"),
+        default="paper",
+        help="paper: scripted, random, still and the best shipped MLP bundle (the issue's "
+        "targets); mlp: four random-weight MLP teams",
+    )
     parser.add_argument("--matches-per-pair", type=int, default=50)
     parser.add_argument("--quick", action="store_true", help="small round robins only")
     args = parser.parse_args()
     cores = os.cpu_count() or 1
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp)
-        paths = make_bundles(data / "bundles")
-        alone, lockstep = cpu_per_match(paths)
-        print(f"CPU per 2000-step MLP match: {alone:.3f} s alone, {lockstep:.3f} s in lockstep x10")
-        per_pair = 4 if args.quick else 10
-        n = 6 * per_pair
-        one = round_robin(paths, data, per_pair=per_pair, workers=1)
-        many = round_robin(paths, data, per_pair=per_pair, workers=cores)
-        print(f"round robin, {n} matches: 1 worker {n / one * 60:.0f} matches/min ({one:.1f} s)")
-        print(f"round robin, {n} matches: {cores} workers {n / many * 60:.0f} matches/min ")
-        print(f"speed-up on {cores} cores: {one / many:.2f}x")
-        if not args.quick:
-            full = 6 * args.matches_per_pair
-            wall = round_robin(paths, data, per_pair=args.matches_per_pair, workers=cores)
-            print(f"full round robin, {full} matches on {cores} workers: {wall:.1f} s")
+        lineup = make_lineup(args.lineup, data)
+        measure(lineup, data, per_pair=args.matches_per_pair, quick=args.quick, cores=cores)
 
 
 if __name__ == "__main__":

@@ -547,7 +547,7 @@ def test_public_pymunk_fallback_matches_the_direct_c_calls(monkeypatch) -> None:
         return np.array(states)
 
     direct = trajectory()
-    monkeypatch.setattr(physics_module, "_chipmunk_lib", lambda: None)
+    monkeypatch.setattr(physics_module, "chipmunk_lib", lambda: None)
     fallback = physics_module.Physics(CFG)
     assert fallback._step_fn == fallback.space.step  # pymunk's own Space.step
     assert fallback._drive.robots[0][0] is fallback.controls[0]  # pymunk objects, not C handles

@@ -257,3 +257,24 @@ def test_gymnasiums_vector_wrappers_take_it():
     obs, rewards, *_, infos = env.step(np.full((2, 6, 2), 3.0))  # clipped to 1 by the wrapper
     assert obs.shape == (2, 6, 40) and rewards.shape == (2, 6)
     assert {"score", "events", "reward_move"} <= set(infos[0])
+
+
+def test_rgb_array_renders_one_frame_per_match():
+    vec = VsssVectorEnv(3, cfg=ArenaConfig(mode="match"), render_mode="rgb_array")
+    assert vec.metadata["render_modes"] == ["rgb_array"] and vec.metadata["render_fps"] == 40
+    assert vec.render() is None  # before the first reset
+    vec.reset(seed=2)
+    first = vec.render()
+    vec.step(np.ones((3, 6, 2), np.float32))
+    frames = vec.render()
+    assert len(frames) == 3 and all(
+        f.shape == first[0].shape and f.dtype == np.uint8 for f in frames
+    )
+    assert not np.array_equal(frames[0], first[0])  # the robots moved
+    with pytest.raises(ValueError, match="render_mode"):
+        VsssVectorEnv(2, render_mode="human")
+    quiet = VsssVectorEnv(2)
+    quiet.reset(seed=0)
+    with pytest.warns(UserWarning, match="render mode"):
+        assert quiet.render() is None
+    assert quiet._renderer is None

@@ -1,0 +1,644 @@
+"""N matches stepped together: each its own pymunk space, everything else in numpy.
+
+batch = MatchBatch(ArenaConfig(mode="match"), n=32)
+batch.reset([0, 1, ...], seeds=[7, 8, ...])       # any subset, any time
+out = batch.step(blue, yellow)                     # (n, 3, 2) each, in each team's frame
+out.obs                                            # (n, 6, 40): blue's three rows, yellow's
+
+A step plays every match (or the `live` ones) exactly as `Match.step` plays it, bit for bit
+(tests/arena/test_batch.py steps both side by side), at a fraction of the Python per match:
+
+- in numpy for all matches at once: the action checks and their decoding, the control bodies'
+  velocities and the joints' anchors (`Physics.step`'s drive, restated on arrays), the
+  snapshot (finite-difference velocities, wrapped angles), the observations, and for each
+  match whether anything can happen this step;
+- per match, only C calls: one `pymunk.batch` write of the control bodies, the 18 joint
+  anchors, the substeps and one `pymunk.batch` read, all into one shared array;
+- a match in which something may happen (a touch, a possession change, a possible shot or
+  goal, a restart due, a foul zone) is judged by its own `Match` with the very code of
+  `Match.step` (`Match._judge`); the screening is conservative: where a float's last bit could
+  change the answer, the match is judged rather than the answer guessed. All other matches
+  had a quiet step, whose only effects (the possession clock, the free-ball counter) are
+  applied on the arrays.
+
+The matches' `Match` objects hold the rarely used state (physics, generators, the detector's
+details); their hot fields (step, score, sides, counters, who holds the ball) live in the
+batch's arrays and are copied into a match before it is judged and back after. Read the
+state through the batch (`state(i)`, `result(i)`), not through `matches[i]`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import operator
+from collections.abc import Sequence
+
+import numpy as np
+import pymunk.batch as pb
+
+from arena.config import ArenaConfig, Mode
+from arena.events import AgentError, Event, Forfeit, Timeout
+from arena.match import BALL_COLUMNS, Match, StepResult, fault_event
+from arena.observe import batch_observations
+from arena.physics import BODY_FIELDS, GROOVE_M, MAX_ARC_RADIUS_M, N_ROBOTS, Physics, chipmunk_lib
+from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
+
+_TOL = 1e-9  # metres or m/s: far above a last-bit difference of hypot, far below any physics
+_PAD = 4  # spare floats after a match's record, so pymunk's buffer never reallocates it
+_NO_ROBOT = -1
+_EMPTY: tuple[Event, ...] = ()
+# the layout of one body's record in pymunk's batch buffers
+_LAYOUT = pb.get_body_layout(BODY_FIELDS)
+_STRIDE = _LAYOUT.float_stride
+_POS = _LAYOUT[pb.BodyFields.POSITION][0]
+_ANG = _LAYOUT[pb.BodyFields.ANGLE][0]
+_VEL = _LAYOUT[pb.BodyFields.VELOCITY][0]
+_SPIN = _LAYOUT[pb.BodyFields.ANGULAR_VELOCITY][0]
+_STATE_COLS = np.array([_POS, _POS + 1, _ANG, _VEL, _VEL + 1, _SPIN])
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class BatchStep:
+    """What one batch step produced; row i is match i (rows of matches not stepped repeat
+    their last values, with no events).
+
+    `ball` (n, 4) and `robots` (n, 6, 6) the states' arrays (read-only), `obs` (n, 6, 40)
+    float32 (blue's robots, then yellow's, each in its team's frame), `wheel_mps` (n, 6, 2),
+    `goal` (n,) int8 (-1, or the scoring team's index), `terminated`, `truncated` and
+    `restarted` (n,) bool (restarted: a restart re-placed the bodies on this step), `events`
+    one tuple per match.
+    """
+
+    ball: np.ndarray
+    robots: np.ndarray
+    obs: np.ndarray
+    wheel_mps: np.ndarray
+    goal: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    restarted: np.ndarray
+    events: list[tuple[Event, ...]]
+
+
+class _Slot:
+    """The C handles through which the batch drives and reads one match's space."""
+
+    __slots__ = ("floats", "get", "set", "setters", "handles", "anchors", "spaces", "touches",
+                 "keep")  # fmt: skip
+
+    def __init__(
+        self, physics: Physics, row: np.ndarray, anchors: list, lib, substeps: int
+    ) -> None:
+        ffi = pb.ffi
+        floats = ffi.new("pmFloatArray *")
+        floats.num, floats.max = 0, row.size  # the _PAD spares: pymunk grows at max - 2
+        floats.arr = ffi.cast("cpFloat *", row.ctypes.data)
+        ints = ffi.new("pmIntArray *")
+        int_store = ffi.new("uintptr_t[]", 8)
+        ints.num, ints.max, ints.arr = 0, 8, int_store
+        data = ffi.new("pmBatchedData *")
+        data.fields = BODY_FIELDS.value
+        data.floatArray = floats
+        data.intArray = ints
+        space = physics.space._space
+        self.floats = floats
+        # cpSpaceEachBody's arguments: read every body's record, or write them back
+        self.get = (space, ffi.addressof(pb.lib, "pmSpaceBodyGetIteratorFuncBatched"), data)
+        self.set = (space, ffi.addressof(pb.lib, "pmSpaceBodySetIteratorFuncBatched"), data)
+        self.spaces = [space] * substeps
+        self.touches = physics.touches  # the list the contact callback appends to
+        handles = [g._constraint for g in physics.grips] + [s._constraint for s in physics.slides]
+        setters = (
+            [lib.cpPivotJointSetAnchorA] * N_ROBOTS
+            + [lib.cpGrooveJointSetGrooveA] * N_ROBOTS
+            + [lib.cpGrooveJointSetGrooveB] * N_ROBOTS
+        )
+        # groove A before groove B, robot by robot, as Physics.step sets them: Chipmunk derives
+        # the groove's normal from both ends when the second is set
+        order = [k for r in range(N_ROBOTS) for k in (r, N_ROBOTS + r, 2 * N_ROBOTS + r)]
+        # the joint setters' calls, as three parallel lists (mapped over: no Python loop); a
+        # groove's two ends are set on the same slide joint
+        self.setters = [setters[k] for k in order]
+        self.handles = [handles[k] if k < 2 * N_ROBOTS else handles[k - N_ROBOTS] for k in order]
+        self.anchors = [anchors[k] for k in order]
+        self.keep = (ints, int_store, row, physics)  # alive as long as the pointers are
+
+
+class MatchBatch:
+    """`n` matches of one ArenaConfig, stepped together (module docstring)."""
+
+    def __init__(self, cfg: ArenaConfig, n: int) -> None:
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"n must be a positive integer, got {n!r}")
+        self._lib = chipmunk_lib()
+        if self._lib is None:  # pragma: no cover - every pymunk 7 exposes it
+            raise RuntimeError("this pymunk hides Chipmunk's C library: use Match instead")
+        self.cfg, self.n = cfg, n
+        self.matches = [Match(cfg) for _ in range(n)]
+        probe = Physics(cfg)
+        rows = _body_rows(probe)
+        self._bodies = len(rows["all"])
+        self._dyn_rows = np.array(rows["dynamic"])  # ball, then the robots
+        self._robot_rows = self._dyn_rows[1:]
+        self._control_rows = np.array(rows["controls"])
+        self._record = self._bodies * _STRIDE
+        # every match's pymunk buffer, one row each, and its view as (n, bodies, stride)
+        self._raw = np.zeros((n, self._record + _PAD))
+        self._bodies_view = self._raw[:, : self._record].reshape(n, self._bodies, _STRIDE)
+        # the 18 joint anchors of each match as cpVect structs, and their float view
+        self._anchor_store = pb.ffi.new("cpVect[]", n * 3 * N_ROBOTS)
+        self._anchors = np.frombuffer(pb.ffi.buffer(self._anchor_store), np.float64).reshape(
+            n, 3, N_ROBOTS, 2
+        )
+        self._slots: list[_Slot | None] = [None] * n
+        # the hot fields of every match (module docstring)
+        self.step_no = np.zeros(n, dtype=np.int64)
+        self.score = np.zeros((n, 2), dtype=np.int64)
+        self.half = np.ones(n, dtype=np.int64)
+        self.swapped = np.zeros(n, dtype=bool)
+        self._stuck = np.zeros(n, dtype=np.int64)
+        self._holder = np.full(n, _NO_ROBOT, dtype=np.int64)
+        self._toucher = np.full(n, _NO_ROBOT, dtype=np.int64)
+        self._armed = np.zeros(n, dtype=bool)
+        self._possession = np.zeros((n, 2), dtype=np.int64)
+        self._area = np.zeros(n, dtype=bool)  # the match's foul-zone counters are non-empty
+        self._poses = np.zeros((n, 7, 3))
+        self._started = np.zeros(n, dtype=bool)
+        self._over = np.zeros(n, dtype=bool)  # ended by an rsoccer goal
+        self._length = cfg.steps_per_match
+        self._free_ball_steps = round(cfg.free_ball_time_s / cfg.dt_s)
+        self._noisy = cfg.variation.noisy_wheels or cfg.variation.noisy_vision
+        self._views: list[tuple[WorldState, WorldState] | None] = [None] * n
+        self._seen: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # this step's noisy views' obs
+        self.last = BatchStep(
+            ball=np.zeros((n, 4)),
+            robots=np.zeros((n, N_ROBOTS, 6)),
+            obs=np.zeros((n, 2 * ROBOTS_PER_TEAM, 40), dtype=np.float32),
+            wheel_mps=np.zeros((n, N_ROBOTS, 2)),
+            goal=np.full(n, -1, dtype=np.int8),
+            terminated=np.zeros(n, dtype=bool),
+            truncated=np.zeros(n, dtype=bool),
+            restarted=np.zeros(n, dtype=bool),
+            events=[_EMPTY] * n,
+        )
+
+    # --- public API ---------------------------------------------------------------------
+    def reset(self, indices: Sequence[int], seeds: Sequence[int | None]) -> None:
+        """Start matches `indices` afresh, match indices[k] with seeds[k] (as `Match.reset`);
+        their rows of `last` then hold the first state and observations (and the kickoff
+        event, where there is one)."""
+        if len(indices) != len(seeds):
+            raise ValueError(f"{len(indices)} indices but {len(seeds)} seeds")
+        if not len(indices):
+            return
+        last = self.last
+        ball, robots, obs = last.ball.copy(), last.robots.copy(), last.obs.copy()
+        wheels, goal = last.wheel_mps.copy(), last.goal.copy()
+        term, trunc, restarted = (
+            last.terminated.copy(),
+            last.truncated.copy(),
+            last.restarted.copy(),
+        )
+        events = list(last.events)
+        for i, seed in zip(indices, seeds, strict=True):
+            match = self.matches[i]
+            result = match.reset(seed)
+            self._attach(i, match._physics)
+            self._pull(i)
+            self._poses[i] = match._poses
+            ball[i], robots[i] = result.state.ball, result.state.robots
+            obs[i, :ROBOTS_PER_TEAM], obs[i, ROBOTS_PER_TEAM:] = result.obs_blue, result.obs_yellow
+            self._views[i] = (
+                None if result.view_blue is None else (result.view_blue, result.view_yellow)
+            )
+            wheels[i], goal[i], term[i], trunc[i], restarted[i] = 0.0, -1, False, False, True
+            events[i] = result.events
+            self._started[i] = True
+            self._over[i] = False
+        self.last = _frozen(ball, robots, obs, wheels, goal, term, trunc, restarted, events)
+
+    def step(
+        self, blue: np.ndarray, yellow: np.ndarray, live: np.ndarray | None = None
+    ) -> BatchStep:
+        """Advance the `live` matches (default: all) 0.025 s with each team's (n, 3, 2)
+        actions in its own frame; the rows of the others are left as they were."""
+        n = self.n
+        live = np.ones(n, dtype=bool) if live is None else np.asarray(live, dtype=bool)
+        if live.shape != (n,):
+            raise ValueError(f"live must have shape ({n},), got {live.shape}")
+        blue, yellow = _checked(blue, "blue", n), _checked(yellow, "yellow", n)
+        rows = np.flatnonzero(live)
+        if not self._started[rows].all():
+            raise RuntimeError("reset a match before stepping it")
+        ended = rows[(self.step_no[rows] >= self._length) | self._over[rows]]
+        if len(ended):
+            raise RuntimeError(f"match {int(ended[0])} is over: reset it before stepping it")
+        last = self.last
+        events: list[tuple[Event, ...]] = [_EMPTY] * n
+        # the actions in world robot order, checked and decoded as Match.step does
+        sw = self.swapped[:, None, None]
+        world = np.concatenate(
+            (np.where(sw, blue[..., ::-1], blue), np.where(sw, yellow, yellow[..., ::-1])),
+            axis=1,
+            dtype=np.float64,
+        )
+        wheels, invalid = self._wheels(world)
+        pending = self._take_pending(rows)
+        if self._noisy:
+            for i in rows.tolist():
+                if self.matches[i]._wheel_rng is not None:
+                    wheels[i] = self.matches[i]._noisy_wheels(wheels[i])
+        if invalid[rows].any():
+            for i in rows[invalid[rows].any(axis=1)].tolist():
+                prev = self.state(i)
+                match = self._push(i, prev)
+                match._step += 1
+                pending.setdefault(i, []).extend(match._invalid_events(invalid[i], prev))
+        wheels[~live] = last.wheel_mps[~live]
+        self._drive(wheels)
+        touched = self._physics_steps(rows)
+        full = self._bodies_view[:, self._dyn_rows[:, None], _STATE_COLS]  # (n, 7, 6), new
+        self._stop_balls(full, rows)
+        # the snapshot (Match._snapshot on arrays); matches not stepped keep their rows
+        poses = full[:, :, :3].copy()
+        velocities = poses - self._poses
+        velocities *= 1.0 / self.cfg.dt_s
+        full[:, :, 3:] = velocities
+        _wrap(full[:, :, 2])
+        ball = full[:, 0].take(BALL_COLUMNS, axis=1)
+        robots = full[:, 1:]
+        stale = ~live
+        if stale.any():  # matches not stepped keep their rows
+            poses[stale] = self._poses[stale]
+            ball[stale], robots[stale] = last.ball[stale], last.robots[stale]
+        self._poses = poses
+        self.step_no[rows] += 1
+        goal = np.full(n, -1, dtype=np.int8)
+        term = np.zeros(n, dtype=bool)
+        restarted = np.zeros(n, dtype=bool)
+        judge = self._screen(ball, robots, live, touched)
+        for i in np.flatnonzero(judge).tolist():
+            judged = self._judge(i, ball, robots, touched.get(i, ()), pending.pop(i, None))
+            events[i], goal[i], term[i], restarted[i] = judged
+        for i, early in pending.items():  # faults and invalid actions of quiet matches
+            events[i] = tuple(early)
+        trunc = np.where(live, self.step_no >= self._length, last.truncated)
+        self._over |= term  # an rsoccer goal: the episode is over
+        term |= stale & last.terminated
+        obs = self._observations(ball, robots, live, last.obs)
+        for array in (ball, robots, full):
+            array.setflags(write=False)
+        self.last = BatchStep(ball, robots, obs, wheels, goal, term, trunc, restarted, events)
+        return self.last
+
+    def state(self, i: int) -> WorldState:
+        """Match i's current state (views of the batch's arrays, read-only)."""
+        last = self.last
+        return WorldState(
+            step=int(self.step_no[i]),
+            sim_time_s=int(self.step_no[i]) * self.cfg.dt_s,
+            ball=last.ball[i],
+            robots=last.robots[i],
+            score=(int(self.score[i, 0]), int(self.score[i, 1])),
+            half=int(self.half[i]),
+            swapped=bool(self.swapped[i]),
+        )
+
+    def result(self, i: int) -> StepResult:
+        """Match i's last step (or reset) as `Match.step` returns it."""
+        last = self.last
+        goal = int(last.goal[i])
+        views = self._views[i] or (None, None)
+        return StepResult(
+            self.state(i),
+            last.obs[i, :ROBOTS_PER_TEAM],
+            last.obs[i, ROBOTS_PER_TEAM:],
+            last.events[i],
+            last.wheel_mps[i],
+            None if goal < 0 else TEAMS[goal],
+            bool(last.terminated[i]),
+            bool(last.truncated[i]),
+            *views,
+        )
+
+    def possession_steps(self, i: int) -> tuple[int, int]:
+        """Steps in which blue / yellow was last to control the ball, in match i."""
+        return int(self._possession[i, 0]), int(self._possession[i, 1])
+
+    def report_fault(
+        self,
+        i: int,
+        kind: type[AgentError | Timeout | Forfeit],
+        team: Side,
+        message: str,
+        *,
+        robot: int | None = None,
+    ) -> None:
+        """As `Match.report_fault`, for match i: the fault is an event of its next step."""
+        ball = self.last.ball[i] if self._started[i] else np.zeros(4)
+        self.matches[i]._pending.append(
+            fault_event(kind, team, message, robot, int(self.step_no[i]) + 1, ball, self.cfg)
+        )
+
+    def pending_events(self, i: int) -> tuple[Event, ...]:
+        """Match i's reported faults not yet emitted by a step."""
+        return tuple(self.matches[i]._pending)
+
+    # --- the per-match C calls ------------------------------------------------------------
+    def _attach(self, i: int, physics: Physics) -> None:
+        rows = _body_rows(physics)
+        if (
+            len(rows["all"]) != self._bodies
+            or rows["dynamic"] != self._dyn_rows.tolist()
+            or rows["controls"] != self._control_rows.tolist()
+        ):  # pragma: no cover - every space is built the same way
+            raise RuntimeError("a match's bodies are not in the batch's order")
+        anchors = [self._anchor_store[(i * 3 + k // N_ROBOTS) * N_ROBOTS + k % N_ROBOTS]
+                   for k in range(3 * N_ROBOTS)]  # fmt: skip
+        self._slots[i] = _Slot(physics, self._raw[i], anchors, self._lib, self.cfg.substeps)
+        self._read(i)
+
+    def _read(self, i: int) -> None:
+        slot = self._slots[i]
+        slot.floats.num = 0
+        self._lib.cpSpaceEachBody(*slot.get)
+
+    def _physics_steps(self, rows: np.ndarray) -> dict[int, list[int]]:
+        """Write the drive, run the substeps and read the bodies of the matches `rows`; returns
+        the robot rows that started touching the ball, per match that had any."""
+        lib = self._lib
+        each_body, space_step, call = lib.cpSpaceEachBody, lib.cpSpaceStep, operator.call
+        dts = [self.cfg.dt_s / self.cfg.substeps] * self.cfg.substeps
+        slots = self._slots
+        touched: dict[int, list[int]] = {}
+        # C calls only (any() runs each map to its end: the setters return None)
+        for i in rows.tolist():
+            slot = slots[i]
+            floats = slot.floats
+            floats.num = 0
+            each_body(*slot.set)
+            any(map(call, slot.setters, slot.handles, slot.anchors))
+            touches = slot.touches
+            touches.clear()
+            any(map(space_step, slot.spaces, dts))
+            floats.num = 0
+            each_body(*slot.get)
+            if touches:
+                touched[i] = touches.copy()
+        return touched
+
+    # --- numpy for all matches --------------------------------------------------------------
+    def _wheels(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`observe.action_to_wheels` on (n, 6, 2): rim speeds and the (n, 6) invalid rows."""
+        if math.isfinite(world.sum()):
+            invalid = np.zeros(world.shape[:2], dtype=bool)
+        else:
+            finite = np.isfinite(world)
+            invalid = ~finite.all(axis=2)
+            world = np.where(finite, world, 0.0)
+        v = np.maximum(world, -1.0)
+        np.minimum(v, 1.0, out=v)
+        v *= self.cfg.max_speed_mps
+        v *= np.abs(v) >= self.cfg.wheel_deadzone_mps
+        return v, invalid
+
+    def _drive(self, wheels: np.ndarray) -> None:
+        """`Physics.step`'s drive for every robot at once, into the bodies' records and the
+        anchors; rows of matches not stepped are computed too and never written to a space."""
+        cfg = self.cfg
+        turn = cfg.spin_efficiency / cfg.track_m
+        dv_max = cfg.robot_accel_mps2 * cfg.dt_s
+        rob = self._bodies_view[:, self._robot_rows]  # (n, 6, stride) the bodies' own values
+        x, y, theta = rob[..., _POS], rob[..., _POS + 1], rob[..., _ANG]
+        vx, vy = rob[..., _VEL], rob[..., _VEL + 1]
+        left, right = wheels[..., 0], wheels[..., 1]
+        speed = 0.5 * (left + right)
+        omega = (right - left) * turn
+        # libm's cos and sin, as Physics.step's math.cos: numpy's may differ in the last bit
+        angles = theta.ravel().tolist()
+        cos_t = np.fromiter(map(math.cos, angles), np.float64, len(angles)).reshape(theta.shape)
+        sin_t = np.fromiter(map(math.sin, angles), np.float64, len(angles)).reshape(theta.shape)
+        forward = vx * cos_t + vy * sin_t
+        forward += 0.5 * np.maximum(-dv_max, np.minimum(dv_max, speed - forward))
+        arc = np.abs(omega) * MAX_ARC_RADIUS_M > np.maximum(np.abs(speed), np.abs(forward))
+        safe = np.where(arc, omega, 1.0)
+        robot_r = np.where(arc, forward / safe, 0.0)
+        grip_r = np.where(arc, speed / safe, 0.0)
+        fx, fy = robot_r * sin_t, -robot_r * cos_t
+        fx[~arc], fy[~arc] = 0.0, 0.0
+        control = self._bodies_view[:, self._control_rows]
+        control[..., _POS], control[..., _POS + 1] = x - fx, y - fy
+        control[..., _ANG] = 0.0
+        control[..., _VEL] = np.where(arc, 0.0, speed * cos_t)
+        control[..., _VEL + 1] = np.where(arc, 0.0, speed * sin_t)
+        control[..., _SPIN] = omega
+        straight = ~arc
+        self._bodies_view[:, self._control_rows] = control
+        anchors = self._anchors
+        anchors[:, 0, :, 0] = np.where(straight, 0.0, grip_r * sin_t)
+        anchors[:, 0, :, 1] = np.where(straight, 0.0, -grip_r * cos_t)
+        gx, gy = GROOVE_M * cos_t, GROOVE_M * sin_t
+        anchors[:, 1, :, 0], anchors[:, 1, :, 1] = fx - gx, fy - gy
+        anchors[:, 2, :, 0], anchors[:, 2, :, 1] = fx + gx, fy + gy
+        # the straight branch's position is (x, y) itself: x - 0.0 is x
+
+    def _stop_balls(self, full: np.ndarray, rows: np.ndarray) -> None:
+        """Physics' ball stop (rSim's, below `ball_stop_speed_mps`) where it applies."""
+        stop = self.cfg.ball_stop_speed_mps
+        vx, vy = full[rows, 0, 3], full[rows, 0, 4]
+        speed = np.hypot(vx, vy)
+        near = (speed > 0.0) & (speed < stop + _TOL)
+        for i in rows[near].tolist():
+            if 0.0 < math.hypot(full[i, 0, 3], full[i, 0, 4]) < stop:
+                self.matches[i]._physics.stop_ball()
+                self._read(i)  # the drive reads the stopped ball's record next step
+
+    def _screen(
+        self, ball: np.ndarray, robots: np.ndarray, live: np.ndarray, touched: dict
+    ) -> np.ndarray:
+        """(n,) which live matches must be judged this step; applies the quiet ones' step."""
+        cfg = self.cfg
+        n = self.n
+        bx, by, vx, vy = ball[:, 0], ball[:, 1], ball[:, 2], ball[:, 3]
+        judge = np.zeros(n, dtype=bool)
+        if touched:
+            judge[list(touched)] = True
+        # possession (EventDetector._update_possession): the holder keeps the ball, or no robot
+        # is near it; anything else may change who holds it
+        radius = cfg.possession_radius_m
+        dist = np.hypot(robots[..., 0] - bx[:, None], robots[..., 1] - by[:, None])
+        holder = self._holder
+        held = dist[np.arange(n), np.maximum(holder, 0)]
+        kept = (holder >= 0) & (held < radius - _TOL)
+        alone = (dist > radius + _TOL).all(axis=1)
+        judge |= ~(kept | alone)
+        speed = np.hypot(vx, vy)
+        # a shot (EventDetector._check_shot) is possible: judged where the screen cannot rule
+        # it out (the formulas are its own; only the speed's last bit may differ)
+        armed = self._armed & (self._toucher >= 0) & (speed >= cfg.free_ball_speed_mps - _TOL)
+        if armed.any():
+            team = self._toucher // ROBOTS_PER_TEAM  # 0 blue, 1 yellow
+            sign = np.where(self.swapped, -1.0, 1.0) * np.where(team == 0, 1.0, -1.0)
+            goal_x = sign * cfg.half_length_m
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_line = (goal_x - bx) / vx
+                target_y = by + vy * t_line
+                reach = speed * speed / (2.0 * cfg.ball_decel_mps2)
+                shot = (
+                    armed
+                    & (vx != 0.0)
+                    & (t_line > 0.0)
+                    & (np.abs(target_y) < cfg.goal_width_m / 2.0 + _TOL)
+                    & (speed * t_line <= reach + _TOL)
+                )
+            judge |= shot
+        judge |= np.abs(bx) > cfg.half_length_m  # a goal is possible
+        mode = cfg.mode
+        stuck = self._stuck
+        if mode is not Mode.RSOCCER:
+            fb = cfg.free_ball_speed_mps
+            judge |= np.abs(speed - fb) <= _TOL  # the counter's own test, decided exactly
+            counted = np.where(speed <= fb, stuck + 1, 0)
+            judge |= counted >= self._free_ball_steps
+            if mode is Mode.OFFICIAL:
+                judge |= (self.step_no == cfg.steps_per_half) & (self.half == 1)
+                outside = (np.abs(bx) < cfg.half_length_m - cfg.goal_area_depth_m) | (
+                    np.abs(by) > cfg.goal_area_width_m / 2
+                )
+                judge |= ~outside
+        if self._noisy:  # the vision noise is drawn per match: judged one by one
+            judge |= np.array([m._vision is not None for m in self.matches])
+        judge &= live
+        quiet = live & ~judge
+        # a quiet step's effects: the possession clock, the free-ball counter, the foul zone
+        team = holder // ROBOTS_PER_TEAM
+        for t in range(len(TEAMS)):
+            self._possession[:, t] += quiet & (holder >= 0) & (team == t)
+        if mode is not Mode.RSOCCER:
+            stuck[quiet] = counted[quiet]
+            if mode is Mode.OFFICIAL:
+                for i in np.flatnonzero(quiet & self._area).tolist():
+                    self.matches[i]._area_steps.clear()
+                self._area[quiet] = False
+        return judge
+
+    def _judge(
+        self,
+        i: int,
+        ball: np.ndarray,
+        robots: np.ndarray,
+        touches: Sequence[int],
+        early: list[Event] | None,
+    ) -> tuple[tuple[Event, ...], int, bool, bool]:
+        """Match i's step judged by its Match (`Match._judge`); returns (events, goal index,
+        terminated, restarted) and updates the batch's rows of the match."""
+        state = WorldState(
+            step=int(self.step_no[i]),
+            sim_time_s=int(self.step_no[i]) * self.cfg.dt_s,
+            ball=ball[i],
+            robots=robots[i],
+            score=(int(self.score[i, 0]), int(self.score[i, 1])),
+            half=int(self.half[i]),
+            swapped=bool(self.swapped[i]),
+        )
+        match = self._push(i, state)
+        events: list[Event] = early if early is not None else []
+        final, goal, terminated = match._judge(state, list(touches), events)
+        self._pull(i)
+        restarted = final.robots is not state.robots
+        if restarted:  # the bodies were re-placed: the state is the new placement at rest
+            ball[i], robots[i] = final.ball, final.robots
+            self._poses[i] = match._poses
+            self._read(i)
+        if match._vision is not None:  # what each team's camera saw: one draw per step
+            seen = match._result(final, (), np.zeros((N_ROBOTS, 2)))
+            self._views[i] = (seen.view_blue, seen.view_yellow)
+            self._seen[i] = (seen.obs_blue, seen.obs_yellow)
+        return tuple(events), -1 if goal is None else TEAMS.index(goal), terminated, restarted
+
+    def _push(self, i: int, state: WorldState) -> Match:
+        """Copy match i's hot fields from the arrays into its Match."""
+        match = self.matches[i]
+        match._step = int(self.step_no[i])
+        match._score = [int(self.score[i, 0]), int(self.score[i, 1])]
+        match._half, match._swapped = int(self.half[i]), bool(self.swapped[i])
+        match._stuck_steps = int(self._stuck[i])
+        match._state = state
+        detector = match.detector
+        holder, toucher = int(self._holder[i]), int(self._toucher[i])
+        detector.holder = None if holder < 0 else holder
+        detector.last_toucher = None if toucher < 0 else toucher
+        detector._shot_armed = bool(self._armed[i])
+        detector.possession_steps = [int(self._possession[i, 0]), int(self._possession[i, 1])]
+        return match
+
+    def _pull(self, i: int) -> None:
+        """Copy match i's hot fields from its Match into the arrays."""
+        match = self.matches[i]
+        self.step_no[i] = match._step
+        self.score[i] = match._score
+        self.half[i], self.swapped[i] = match._half, match._swapped
+        self._stuck[i] = match._stuck_steps
+        detector = match.detector
+        self._holder[i] = _NO_ROBOT if detector.holder is None else detector.holder
+        self._toucher[i] = _NO_ROBOT if detector.last_toucher is None else detector.last_toucher
+        self._armed[i] = detector._shot_armed
+        self._possession[i] = detector.possession_steps
+        self._area[i] = bool(getattr(match, "_area_steps", None))
+
+    def _take_pending(self, rows: np.ndarray) -> dict[int, list[Event]]:
+        """The reported faults of the matches `rows`, which lead their step's events."""
+        pending: dict[int, list[Event]] = {}
+        for i in rows.tolist():
+            match = self.matches[i]
+            if match._pending:
+                pending[i], match._pending = match._pending, []
+        return pending
+
+    def _observations(
+        self, ball: np.ndarray, robots: np.ndarray, live: np.ndarray, previous: np.ndarray
+    ) -> np.ndarray:
+        """Every match's (6, 40) observations; the noisy views' where a camera blurred them."""
+        obs = batch_observations(ball, robots, self.swapped)
+        if not live.all():
+            obs[~live] = previous[~live]
+        for i, (blue, yellow) in self._seen.items():
+            obs[i, :ROBOTS_PER_TEAM], obs[i, ROBOTS_PER_TEAM:] = blue, yellow
+        self._seen.clear()
+        return obs
+
+
+def _body_rows(physics: Physics) -> dict[str, list[int]]:
+    """Each body's record in pymunk's batch order (Chipmunk's own walk over the bodies)."""
+    ids = pb.Buffer()
+    pb.get_space_bodies(physics.space, pb.BodyFields.BODY_ID, ids)
+    order = {b: r for r, b in enumerate(memoryview(ids.int_buf()).cast("P").tolist())}
+    return {
+        "all": list(order.values()),
+        "dynamic": [order[b.id] for b in [physics.ball, *physics.robots]],
+        "controls": [order[b.id] for b in physics.controls],
+    }
+
+
+def _checked(actions: object, team: Side, n: int) -> np.ndarray:
+    arr = np.asarray(actions)
+    if arr.shape != (n, ROBOTS_PER_TEAM, 2) or arr.dtype.kind not in "biuf":
+        raise ValueError(
+            f"{team} actions must be real numbers of shape ({n}, {ROBOTS_PER_TEAM}, 2), "
+            f"got {arr.dtype} {arr.shape}"
+        )
+    return arr
+
+
+def _wrap(angle: np.ndarray) -> None:
+    """`match._wrap_in_place` on an array view."""
+    np.subtract(math.pi, angle, out=angle)
+    np.remainder(angle, 2.0 * math.pi, out=angle)
+    np.subtract(math.pi, angle, out=angle)
+
+
+def _frozen(ball, robots, obs, wheels, goal, term, trunc, restarted, events) -> BatchStep:
+    ball.setflags(write=False)
+    robots.setflags(write=False)
+    return BatchStep(ball, robots, obs, wheels, goal, term, trunc, restarted, events)
