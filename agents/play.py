@@ -24,9 +24,10 @@ from typing import Literal
 import numpy as np
 
 from agents.base import Team, TeamObservation, observe_team
+from arena.batch import MatchBatch
 from arena.config import ArenaConfig
 from arena.events import AgentError, Event, Forfeit, Timeout
-from arena.match import Match, StepResult
+from arena.match import StepResult
 from arena.observe import ACTION_SHAPE
 from arena.state import TEAMS, Side
 from arena.trajectory import Trajectory, TrajectoryRecorder
@@ -138,15 +139,17 @@ def play_matches(
         if not (0 <= f.blue < len(teams) and 0 <= f.yellow < len(teams)):
             raise ValueError(f"fixture {f} names a team outside the {len(teams)} given")
     cfg = cfg or ArenaConfig()
+    if not fixtures:
+        return []
     started = time.perf_counter()
-    matches = [Match(cfg) for _ in fixtures]
+    matches = MatchBatch(cfg, len(fixtures))  # the physics stepped for all matches at once
     recorders = [TrajectoryRecorder(cfg.steps_per_match) if record else None for _ in fixtures]
     events: list[list[Event]] = [[] for _ in fixtures]
     faults = [{"blue": 0, "yellow": 0} for _ in fixtures]
     forfeited: list[Side | None] = [None] * len(fixtures)
-    results = []
-    for i, (match, f) in enumerate(zip(matches, fixtures, strict=True)):
-        results.append(match.reset(seed=f.seed))
+    matches.reset(list(range(len(fixtures))), [f.seed for f in fixtures])
+    results = [matches.result(i) for i in range(len(fixtures))]
+    for i in range(len(fixtures)):
         events[i].extend(results[i].events)
         if recorders[i] is not None:
             recorders[i].record_state(results[i].state)
@@ -165,20 +168,24 @@ def play_matches(
         for team, team_seats in zip(teams, seats, strict=True):
             if team_seats:
                 _act(team, team_seats, results, actions, step_budget_s, live, matches, faults)
-        for i, match in enumerate(matches):
+        for i in range(len(fixtures)):
             if not live[i]:
                 continue
             for side in TEAMS:
                 if faults[i][side] >= max_faults and forfeited[i] is None:
                     forfeited[i] = side
             if forfeited[i] is not None:
-                match.report_fault(Forfeit, forfeited[i], f"{faults[i][forfeited[i]]} faults")
-                events[i].extend(match.pending_events())
+                matches.report_fault(i, Forfeit, forfeited[i], f"{faults[i][forfeited[i]]} faults")
+                events[i].extend(matches.pending_events(i))
                 live[i] = False
-                continue
-            if recorders[i] is not None:
+            elif recorders[i] is not None:
                 recorders[i].record_actions(actions[i, 0], actions[i, 1])
-            results[i] = match.step(actions[i, 0], actions[i, 1])
+        if not any(live):
+            break
+        stepping = np.array(live)
+        matches.step(actions[:, 0], actions[:, 1], stepping)
+        for i in np.flatnonzero(stepping).tolist():
+            results[i] = matches.result(i)
             events[i].extend(results[i].events)
             if recorders[i] is not None:
                 recorders[i].record_state(results[i].state)
@@ -196,7 +203,7 @@ def play_matches(
             forfeited=forfeited[i],
             events=tuple(events[i]),
             faults=faults[i],
-            possession_steps=matches[i].possession_steps,
+            possession_steps=matches.possession_steps(i),
             wall_s=wall_s,
             trajectory=recorders[i].finish() if recorders[i] is not None else None,
         )
@@ -208,7 +215,7 @@ def _guarded_reset(
     team: Team,
     seats: list[_Seat],
     fixtures: Sequence[Fixture],
-    matches: list[Match],
+    matches: MatchBatch,
     faults: list[dict[str, int]],
 ) -> None:
     # blue plays on the match seed, yellow on seed + 1, so two copies of a random team differ
@@ -218,7 +225,7 @@ def _guarded_reset(
     except Exception as err:  # a team's own code must not end the match
         for s in seats:
             faults[s.match][s.side] += 1
-            matches[s.match].report_fault(AgentError, s.side, f"reset raised {_describe(err)}")
+            matches.report_fault(s.match, AgentError, s.side, f"reset raised {_describe(err)}")
 
 
 def _act(
@@ -228,7 +235,7 @@ def _act(
     actions: np.ndarray,
     budget_s: float,
     live: list[bool],
-    matches: list[Match],
+    matches: MatchBatch,
     faults: list[dict[str, int]],
 ) -> None:
     """One guarded `act_batch` for all of a team's seats; writes `actions`, reports faults."""
@@ -247,7 +254,7 @@ def _act(
         else:
             actions[s.match, row] = 0.0
             faults[s.match][s.side] += 1
-            matches[s.match].report_fault(seat_fault[0], s.side, seat_fault[1])
+            matches.report_fault(s.match, seat_fault[0], s.side, seat_fault[1])
 
 
 def _guarded_act_batch(

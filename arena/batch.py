@@ -44,6 +44,7 @@ from arena.observe import batch_observations
 from arena.physics import BODY_FIELDS, GROOVE_M, MAX_ARC_RADIUS_M, N_ROBOTS, Physics, chipmunk_lib
 from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
 
+PER_MATCH_BELOW = 4  # measured: bench/vector_speed.py
 _TOL = 1e-9  # metres or m/s: far above a last-bit difference of hypot, far below any physics
 _PAD = 4  # spare floats after a match's record, so pymunk's buffer never reallocates it
 _NO_ROBOT = -1
@@ -128,9 +129,13 @@ class _Slot:
 class MatchBatch:
     """`n` matches of one ArenaConfig, stepped together (module docstring)."""
 
-    def __init__(self, cfg: ArenaConfig, n: int) -> None:
+    def __init__(self, cfg: ArenaConfig, n: int, *, per_match: bool | None = None) -> None:
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"n must be a positive integer, got {n!r}")
+        # below PER_MATCH_BELOW matches, numpy's cost per call outweighs what it saves: each
+        # match then steps through Match.step itself (the same floats either way)
+        self.per_match = n < PER_MATCH_BELOW if per_match is None else per_match
+        self._results: list[StepResult | None] = [None] * n  # the per-match path's last results
         self._lib = chipmunk_lib()
         if self._lib is None:  # pragma: no cover - every pymunk 7 exposes it
             raise RuntimeError("this pymunk hides Chipmunk's C library: use Match instead")
@@ -212,7 +217,8 @@ class MatchBatch:
             self._views[i] = (
                 None if result.view_blue is None else (result.view_blue, result.view_yellow)
             )
-            wheels[i], goal[i], term[i], trunc[i], restarted[i] = 0.0, -1, False, False, True
+            wheels[i], goal[i], term[i], trunc[i], restarted[i] = 0.0, -1, False, False, False
+            self._results[i] = result
             events[i] = result.events
             self._started[i] = True
             self._over[i] = False
@@ -234,6 +240,8 @@ class MatchBatch:
         ended = rows[(self.step_no[rows] >= self._length) | self._over[rows]]
         if len(ended):
             raise RuntimeError(f"match {int(ended[0])} is over: reset it before stepping it")
+        if self.per_match:
+            return self._step_each(blue, yellow, live)
         last = self.last
         events: list[tuple[Event, ...]] = [_EMPTY] * n
         # the actions in world robot order, checked and decoded as Match.step does
@@ -294,6 +302,8 @@ class MatchBatch:
 
     def state(self, i: int) -> WorldState:
         """Match i's current state (views of the batch's arrays, read-only)."""
+        if self.per_match:
+            return self.result(i).state
         last = self.last
         return WorldState(
             step=int(self.step_no[i]),
@@ -307,6 +317,11 @@ class MatchBatch:
 
     def result(self, i: int) -> StepResult:
         """Match i's last step (or reset) as `Match.step` returns it."""
+        if self.per_match:
+            result = self._results[i]
+            if result is None:
+                raise RuntimeError(f"reset match {i} before reading it")
+            return result
         last = self.last
         goal = int(last.goal[i])
         views = self._views[i] or (None, None)
@@ -320,10 +335,13 @@ class MatchBatch:
             bool(last.terminated[i]),
             bool(last.truncated[i]),
             *views,
+            bool(last.restarted[i]),
         )
 
     def possession_steps(self, i: int) -> tuple[int, int]:
         """Steps in which blue / yellow was last to control the ball, in match i."""
+        if self.per_match:
+            return self.matches[i].possession_steps
         return int(self._possession[i, 0]), int(self._possession[i, 1])
 
     def report_fault(
@@ -336,6 +354,9 @@ class MatchBatch:
         robot: int | None = None,
     ) -> None:
         """As `Match.report_fault`, for match i: the fault is an event of its next step."""
+        if self.per_match:
+            self.matches[i].report_fault(kind, team, message, robot=robot)
+            return
         ball = self.last.ball[i] if self._started[i] else np.zeros(4)
         self.matches[i]._pending.append(
             fault_event(kind, team, message, robot, int(self.step_no[i]) + 1, ball, self.cfg)
@@ -344,6 +365,41 @@ class MatchBatch:
     def pending_events(self, i: int) -> tuple[Event, ...]:
         """Match i's reported faults not yet emitted by a step."""
         return tuple(self.matches[i]._pending)
+
+    # --- the per-match path: Match.step, its results stacked --------------------------------
+    def _step_each(self, blue: np.ndarray, yellow: np.ndarray, live: np.ndarray) -> BatchStep:
+        n = self.n
+        results = self._results
+        events = [_EMPTY] * n
+        for i in np.flatnonzero(live).tolist():
+            result = self.matches[i].step(blue[i], yellow[i])
+            results[i] = result
+            events[i] = result.events
+            self.step_no[i] = result.state.step
+            self.score[i] = result.state.score
+            self.swapped[i] = result.state.swapped
+            if result.terminated:
+                self._over[i] = True
+        for i in np.flatnonzero(~live).tolist():  # not stepped: no events, no goal
+            results[i] = dataclasses.replace(results[i], events=(), goal=None, restarted=False)
+        done = [r for r in results if r is not None]
+        assert len(done) == n
+        self.last = BatchStep(
+            ball=_stack([r.state.ball for r in done]),
+            robots=_stack([r.state.robots for r in done]),
+            obs=_stack([o for r in done for o in (r.obs_blue, r.obs_yellow)]).reshape(
+                n, 2 * ROBOTS_PER_TEAM, -1
+            ),
+            wheel_mps=_stack([r.wheel_mps for r in done]),
+            goal=np.array([-1 if r.goal is None else TEAMS.index(r.goal) for r in done], np.int8),
+            terminated=np.array([r.terminated for r in done]),
+            truncated=np.array([r.truncated for r in done]),
+            restarted=np.array([r.restarted for r in done]),
+            events=events,
+        )
+        self.last.ball.setflags(write=False)
+        self.last.robots.setflags(write=False)
+        return self.last
 
     # --- the per-match C calls ------------------------------------------------------------
     def _attach(self, i: int, physics: Physics) -> None:
@@ -481,7 +537,7 @@ class MatchBatch:
             team = self._toucher // ROBOTS_PER_TEAM  # 0 blue, 1 yellow
             sign = np.where(self.swapped, -1.0, 1.0) * np.where(team == 0, 1.0, -1.0)
             goal_x = sign * cfg.half_length_m
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 t_line = (goal_x - bx) / vx
                 target_y = by + vy * t_line
                 reach = speed * speed / (2.0 * cfg.ball_decel_mps2)
@@ -544,9 +600,8 @@ class MatchBatch:
         )
         match = self._push(i, state)
         events: list[Event] = early if early is not None else []
-        final, goal, terminated = match._judge(state, list(touches), events)
+        final, goal, terminated, restarted = match._judge(state, list(touches), events)
         self._pull(i)
-        restarted = final.robots is not state.robots
         if restarted:  # the bodies were re-placed: the state is the new placement at rest
             ball[i], robots[i] = final.ball, final.robots
             self._poses[i] = match._poses
@@ -619,6 +674,11 @@ def _body_rows(physics: Physics) -> dict[str, list[int]]:
         "dynamic": [order[b.id] for b in [physics.ball, *physics.robots]],
         "controls": [order[b.id] for b in physics.controls],
     }
+
+
+def _stack(arrays: list[np.ndarray]) -> np.ndarray:
+    """`np.stack` of equal-shaped arrays, about three times cheaper for small ones."""
+    return np.concatenate(arrays).reshape(len(arrays), *arrays[0].shape)
 
 
 def _checked(actions: object, team: Side, n: int) -> np.ndarray:

@@ -48,7 +48,8 @@ class StepResult:
     `terminated` is rSoccer's episode end at a goal (rsoccer mode only); `truncated` is the end
     of the match clock; `done` is either. With vision noise (`Variation.noisy_vision`),
     `view_blue`/`view_yellow` are what each team's camera saw (its observations are built from
-    it); without, they are None and a team sees `state`.
+    it); without, they are None and a team sees `state`. `restarted`: a restart re-placed the
+    bodies during the step (reset results say False).
     """
 
     state: WorldState
@@ -61,6 +62,7 @@ class StepResult:
     truncated: bool = False
     view_blue: WorldState | None = None
     view_yellow: WorldState | None = None
+    restarted: bool = False  # a restart (kickoff, free ball, ...) re-placed the bodies
 
     @property
     def score(self) -> tuple[int, int]:
@@ -161,12 +163,14 @@ class Match:
         raw = physics.read()
         if 0.0 < math.hypot(raw[0, 3], raw[0, 4]) < self.cfg.ball_stop_speed_mps:
             physics.stop_ball()
-        state, goal, terminated = self._judge(self._snapshot(raw, moving=True), physics.touches,
-                                              events)  # fmt: skip
+        state, goal, terminated, restarted = self._judge(
+            self._snapshot(raw, moving=True), physics.touches, events
+        )
         truncated = self._step >= self._length
         if terminated:
             self._step = self._length  # the episode is over
-        return self._result(state, tuple(events), wheels, goal, terminated, truncated)
+        result = self._result(state, tuple(events), wheels, goal, terminated, truncated)
+        return dataclasses.replace(result, restarted=True) if restarted else result
 
     def report_fault(
         self,
@@ -189,22 +193,24 @@ class Match:
     # --- internals ----------------------------------------------------------------------
     def _judge(
         self, state: WorldState, touches: list[int], events: list[Event]
-    ) -> tuple[WorldState, Side | None, bool]:
+    ) -> tuple[WorldState, Side | None, bool, bool]:
         """The events and rules of the step that produced `state` (snapshot of the moved
         bodies; `touches` the robot rows that started touching the ball): appends the events
-        and returns (the step's final state, the team that scored, whether the episode ended).
+        and returns (the step's final state, the team that scored, whether the episode ended,
+        whether a restart re-placed the bodies).
 
         `arena.batch.MatchBatch` calls it for the matches of a batch in which something may
         happen this step, so both step paths judge with this one code.
         """
         events.extend(self.detector.update(state, touches))
         goal = self._apply_rules(state, events)
-        if self._state is None:  # a restart re-placed the bodies
+        restarted = self._state is None  # a restart re-placed the bodies
+        if restarted:
             state = self._snapshot(self._physics.read(), moving=False)
         elif goal is not None:  # rsoccer mode: the episode ends where the goal was scored
             state = dataclasses.replace(state, score=(self._score[0], self._score[1]))
         self._state = state
-        return state, goal, goal is not None and self.cfg.mode is Mode.RSOCCER
+        return state, goal, goal is not None and self.cfg.mode is Mode.RSOCCER, restarted
 
     def _start_variation(self, seed: int | None) -> None:
         """The match's variation generators, one stream each, from the match seed alone (the

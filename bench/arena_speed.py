@@ -1,12 +1,15 @@
-"""Arena speed on one core: env steps per second for the full match step, the PettingZoo env
-and two physics floors.
+"""Arena speed on one core: env steps per second for the full match step, the PettingZoo env,
+the vector env at several N, and two physics floors.
 
-    .venv/bin/python bench/arena_speed.py [--steps 20000] [--repeats 3]
+    .venv/bin/python bench/arena_speed.py [--steps 20000] [--repeats 3] [--envs 1 8 32 128]
     .venv/bin/python bench/arena_speed.py --profiles   # Match.step under each variation profile
     .venv/bin/python bench/arena_speed.py --vs-rsoccer [--rounds 3]   # against rSoccer's env
 
 - match:      `Match.step` with both teams' observations, events and rules (match mode).
 - pettingzoo: `VsssParallelEnv.step`, all six robots controlled, rewards included.
+- vector N=k: `VsssVectorEnv.step` on k matches at once (arena.batch.MatchBatch), six agents,
+              rewards included; its figure is per match-step (one match advanced 0.025 s), so
+              it compares with the single env's.
 - physics:    the arena's physics layer alone: `Physics.step` (drive commands in, five
               substeps) and `Physics.read` (state out) - no observations, events or rules.
 - raw floor:  the same pymunk space, bodies and constraints, five `Space.step` calls per env
@@ -21,7 +24,8 @@ Each figure is the best of `--repeats` runs, on CPU 0 where the OS allows pinnin
 builds): uniform random actions, a reset at each episode end, rsoccer mode. Ours is timed in
 two set-ups: `VsssParallelEnv` with all six robots as agents (default infos), and with the
 three blue robots as agents and yellow driven by the OU opponent (what VSSMA-v0 does, and what
-our trainers run); and `Match.step` alone under the same actions, the env's ceiling. The two
+our trainers run); `VsssVectorEnv` at N = 32 (match-steps per second, six agents each, the
+same actions); and `Match.step` alone under the same actions, the single env's ceiling. The two
 sides take turns, ours then theirs, for `--rounds` rounds, on one core (CPU 0 where the OS
 allows pinning; rSoccer's process under `taskset -c`): on a shared machine the ratio within a
 round is the figure that counts, and the median of the rounds' ratios is the summary.
@@ -74,6 +78,22 @@ def run_match(actions: np.ndarray, cfg: ArenaConfig):
             result = match.step(actions[k, 0], actions[k, 1])
             if result.done:
                 match.reset(seed=k)
+
+    return run
+
+
+def run_vector(actions: np.ndarray, cfg: ArenaConfig, n: int):
+    """`VsssVectorEnv` on n matches: `run(steps)` plays steps // n vector steps, each taking the
+    next n steps' actions (one a match), so every figure is the same number of match-steps."""
+    from arena.vector import VsssVectorEnv
+
+    env = VsssVectorEnv(num_envs=n, cfg=cfg)
+    batches = actions[: len(actions) // n * n].reshape(-1, n, 6, 2).astype(np.float32)
+
+    def run(steps: int) -> None:
+        env.reset(seed=1)
+        for k in range(steps // n):
+            env.step(batches[k])
 
     return run
 
@@ -205,6 +225,22 @@ def env_rate(steps: int, *, controlled: tuple[str, ...] | None) -> float:
     return steps / (time.perf_counter() - started)
 
 
+def vector_rate(steps: int, *, n: int = 32) -> float:
+    """Match-steps per second of `VsssVectorEnv(n)` in rsoccer mode under `env_rate`'s actions
+    (the same draws, n at a time), next-step autoreset at episode ends."""
+    from arena.vector import VsssVectorEnv
+
+    env = VsssVectorEnv(num_envs=n, cfg=ArenaConfig(mode=Mode.RSOCCER))
+    draws = np.random.default_rng(0).uniform(-1, 1, (1000 // n * n, 6, 2)).astype(np.float32)
+    batches = draws.reshape(-1, n, 6, 2)
+    env.reset(seed=0)
+    vector_steps = steps // n
+    started = time.perf_counter()
+    for k in range(vector_steps):
+        env.step(batches[k % len(batches)])
+    return vector_steps * n / (time.perf_counter() - started)
+
+
 def bare_match_rate(steps: int) -> float:
     """Steps per second of `Match.step` alone under `env_rate`'s actions and resets: the
     ceiling of the env in rsoccer mode (no env, no rewards)."""
@@ -242,6 +278,7 @@ def compare_rsoccer(args: argparse.Namespace, cpu: int | None) -> None:
     setups = {
         "six agents": functools.partial(env_rate, controlled=None),
         "blue + OU": functools.partial(env_rate, controlled=blue),
+        "vector N=32": vector_rate,
         "Match.step": bare_match_rate,
     }
     env_rate(1000, controlled=None)  # warm up: imports, caches
@@ -277,6 +314,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--envs", type=int, nargs="+", default=[1, 8, 32, 128])
     parser.add_argument(
         "--profiles", action="store_true",
         help="time Match.step under every arena.variation profile instead, alternating",
@@ -306,6 +344,10 @@ def main() -> None:
     rows = [
         ("match (Match.step: obs + events + rules)", run_match(actions, cfg)),
         ("pettingzoo (VsssParallelEnv.step, 6 agents)", run_pettingzoo(actions, cfg)),
+        *(
+            (f"vector N={n} (VsssVectorEnv.step, per match)", run_vector(actions, cfg, n))
+            for n in args.envs
+        ),
         ("physics (Physics.step + read)", run_physics(wheels, cfg)),
     ]
     print(

@@ -134,3 +134,27 @@ def test_bad_calls_are_refused() -> None:
     for n in (0, -1, 1.5, True):
         with pytest.raises(ValueError, match="positive integer"):
             MatchBatch(ArenaConfig(), n)
+
+
+@pytest.mark.parametrize("mode", ["rsoccer", "official"])
+def test_the_per_match_path_steps_the_same(mode: str) -> None:
+    """Small batches step each Match itself: the same results, arrays and bookkeeping."""
+    cfg = ArenaConfig(mode=mode, **SHORT)
+    fast, each = MatchBatch(cfg, N, per_match=False), MatchBatch(cfg, N, per_match=True)
+    assert MatchBatch(cfg, 2).per_match and not MatchBatch(cfg, 8).per_match
+    for batch in (fast, each):
+        batch.reset(list(range(N)), list(range(N)))
+    live = np.array([True, True, False, True])
+    for k, act in enumerate(actions(1, 400)):
+        outs = [b.step(act[:, 0], act[:, 1], live if k % 7 == 3 else None) for b in (fast, each)]
+        for field in ("ball", "robots", "obs", "wheel_mps", "goal", "terminated", "truncated"):
+            assert np.array_equal(getattr(outs[0], field), getattr(outs[1], field)), field
+        assert outs[0].events == outs[1].events
+        assert np.array_equal(fast.score, each.score) and np.array_equal(fast.swapped, each.swapped)
+        for i in range(N):
+            assert same(fast.result(i), each.result(i))
+        done = np.flatnonzero(outs[0].terminated | outs[0].truncated).tolist()
+        for batch in (fast, each):
+            batch.reset(done, [k + i for i in done])
+    for i in range(N):
+        assert fast.possession_steps(i) == each.possession_steps(i)
