@@ -31,32 +31,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import operator
 from collections.abc import Sequence
 
 import numpy as np
 import pymunk.batch as pb
 
+from arena.chipmunk import ANCHORS, ANG, PAD, POS, SPIN, STATE_COLS, STRIDE, VEL, chipmunk_lib
 from arena.config import ArenaConfig, Mode
 from arena.events import AgentError, Event, Forfeit, Timeout
 from arena.match import BALL_COLUMNS, Match, StepResult, fault_event
 from arena.observe import batch_observations
-from arena.physics import BODY_FIELDS, GROOVE_M, MAX_ARC_RADIUS_M, N_ROBOTS, Physics, chipmunk_lib
+from arena.physics import GROOVE_M, MAX_ARC_RADIUS_M, N_ROBOTS, Physics
 from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
 
 PER_MATCH_BELOW = 4  # measured: bench/vector_speed.py
 _TOL = 1e-9  # metres or m/s: far above a last-bit difference of hypot, far below any physics
-_PAD = 4  # spare floats after a match's record, so pymunk's buffer never reallocates it
 _NO_ROBOT = -1
 _EMPTY: tuple[Event, ...] = ()
-# the layout of one body's record in pymunk's batch buffers
-_LAYOUT = pb.get_body_layout(BODY_FIELDS)
-_STRIDE = _LAYOUT.float_stride
-_POS = _LAYOUT[pb.BodyFields.POSITION][0]
-_ANG = _LAYOUT[pb.BodyFields.ANGLE][0]
-_VEL = _LAYOUT[pb.BodyFields.VELOCITY][0]
-_SPIN = _LAYOUT[pb.BodyFields.ANGULAR_VELOCITY][0]
-_STATE_COLS = np.array([_POS, _POS + 1, _ANG, _VEL, _VEL + 1, _SPIN])
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -82,50 +73,6 @@ class BatchStep:
     events: list[tuple[Event, ...]]
 
 
-class _Slot:
-    """The C handles through which the batch drives and reads one match's space."""
-
-    __slots__ = ("floats", "get", "set", "setters", "handles", "anchors", "spaces", "touches",
-                 "keep")  # fmt: skip
-
-    def __init__(
-        self, physics: Physics, row: np.ndarray, anchors: list, lib, substeps: int
-    ) -> None:
-        ffi = pb.ffi
-        floats = ffi.new("pmFloatArray *")
-        floats.num, floats.max = 0, row.size  # the _PAD spares: pymunk grows at max - 2
-        floats.arr = ffi.cast("cpFloat *", row.ctypes.data)
-        ints = ffi.new("pmIntArray *")
-        int_store = ffi.new("uintptr_t[]", 8)
-        ints.num, ints.max, ints.arr = 0, 8, int_store
-        data = ffi.new("pmBatchedData *")
-        data.fields = BODY_FIELDS.value
-        data.floatArray = floats
-        data.intArray = ints
-        space = physics.space._space
-        self.floats = floats
-        # cpSpaceEachBody's arguments: read every body's record, or write them back
-        self.get = (space, ffi.addressof(pb.lib, "pmSpaceBodyGetIteratorFuncBatched"), data)
-        self.set = (space, ffi.addressof(pb.lib, "pmSpaceBodySetIteratorFuncBatched"), data)
-        self.spaces = [space] * substeps
-        self.touches = physics.touches  # the list the contact callback appends to
-        handles = [g._constraint for g in physics.grips] + [s._constraint for s in physics.slides]
-        setters = (
-            [lib.cpPivotJointSetAnchorA] * N_ROBOTS
-            + [lib.cpGrooveJointSetGrooveA] * N_ROBOTS
-            + [lib.cpGrooveJointSetGrooveB] * N_ROBOTS
-        )
-        # groove A before groove B, robot by robot, as Physics.step sets them: Chipmunk derives
-        # the groove's normal from both ends when the second is set
-        order = [k for r in range(N_ROBOTS) for k in (r, N_ROBOTS + r, 2 * N_ROBOTS + r)]
-        # the joint setters' calls, as three parallel lists (mapped over: no Python loop); a
-        # groove's two ends are set on the same slide joint
-        self.setters = [setters[k] for k in order]
-        self.handles = [handles[k] if k < 2 * N_ROBOTS else handles[k - N_ROBOTS] for k in order]
-        self.anchors = [anchors[k] for k in order]
-        self.keep = (ints, int_store, row, physics)  # alive as long as the pointers are
-
-
 class MatchBatch:
     """`n` matches of one ArenaConfig, stepped together (module docstring)."""
 
@@ -142,21 +89,22 @@ class MatchBatch:
         self.cfg, self.n = cfg, n
         self.matches = [Match(cfg) for _ in range(n)]
         probe = Physics(cfg)
-        rows = _body_rows(probe)
-        self._bodies = len(rows["all"])
-        self._dyn_rows = np.array(rows["dynamic"])  # ball, then the robots
+        assert probe.link is not None
+        self._bodies = probe.link.bodies
+        self._dyn_rows = probe.ball_rows  # ball, then the robots
         self._robot_rows = self._dyn_rows[1:]
-        self._control_rows = np.array(rows["controls"])
-        self._record = self._bodies * _STRIDE
-        # every match's pymunk buffer, one row each, and its view as (n, bodies, stride)
-        self._raw = np.zeros((n, self._record + _PAD))
-        self._bodies_view = self._raw[:, : self._record].reshape(n, self._bodies, _STRIDE)
-        # the 18 joint anchors of each match as cpVect structs, and their float view
-        self._anchor_store = pb.ffi.new("cpVect[]", n * 3 * N_ROBOTS)
+        self._control_rows = probe.control_rows
+        record = self._bodies * STRIDE
+        # every match's body records (arena.chipmunk.SpaceLink), one row each, and their view
+        # as (n, bodies, stride); every match's 18 joint anchors, cpVect structs, and their
+        # float view
+        self._raw = np.zeros((n, record + PAD))
+        self._bodies_view = self._raw[:, :record].reshape(n, self._bodies, STRIDE)
+        self._anchor_store = pb.ffi.new("cpVect[]", n * ANCHORS)
         self._anchors = np.frombuffer(pb.ffi.buffer(self._anchor_store), np.float64).reshape(
             n, 3, N_ROBOTS, 2
         )
-        self._slots: list[_Slot | None] = [None] * n
+        self._physics: list[Physics | None] = [None] * n
         # the hot fields of every match (module docstring)
         self.step_no = np.zeros(n, dtype=np.int64)
         self.score = np.zeros((n, 2), dtype=np.int64)
@@ -266,7 +214,7 @@ class MatchBatch:
         wheels[~live] = last.wheel_mps[~live]
         self._drive(wheels)
         touched = self._physics_steps(rows)
-        full = self._bodies_view[:, self._dyn_rows[:, None], _STATE_COLS]  # (n, 7, 6), new
+        full = self._bodies_view[:, self._dyn_rows[:, None], STATE_COLS]  # (n, 7, 6), new
         self._stop_balls(full, rows)
         # the snapshot (Match._snapshot on arrays); matches not stepped keep their rows
         poses = full[:, :, :3].copy()
@@ -403,43 +351,30 @@ class MatchBatch:
 
     # --- the per-match C calls ------------------------------------------------------------
     def _attach(self, i: int, physics: Physics) -> None:
-        rows = _body_rows(physics)
+        """Keep match i's (new) space's records and anchors in the batch's arrays."""
+        link = physics.link
         if (
-            len(rows["all"]) != self._bodies
-            or rows["dynamic"] != self._dyn_rows.tolist()
-            or rows["controls"] != self._control_rows.tolist()
+            link is None
+            or link.bodies != self._bodies
+            or not np.array_equal(physics.ball_rows, self._dyn_rows)
+            or not np.array_equal(physics.control_rows, self._control_rows)
         ):  # pragma: no cover - every space is built the same way
             raise RuntimeError("a match's bodies are not in the batch's order")
-        anchors = [self._anchor_store[(i * 3 + k // N_ROBOTS) * N_ROBOTS + k % N_ROBOTS]
-                   for k in range(3 * N_ROBOTS)]  # fmt: skip
-        self._slots[i] = _Slot(physics, self._raw[i], anchors, self._lib, self.cfg.substeps)
-        self._read(i)
-
-    def _read(self, i: int) -> None:
-        slot = self._slots[i]
-        slot.floats.num = 0
-        self._lib.cpSpaceEachBody(*slot.get)
+        link.rehome(self._raw[i], self._anchor_store, i * ANCHORS, self._anchors[i])
+        self._physics[i] = physics
 
     def _physics_steps(self, rows: np.ndarray) -> dict[int, list[int]]:
         """Write the drive, run the substeps and read the bodies of the matches `rows`; returns
         the robot rows that started touching the ball, per match that had any."""
-        lib = self._lib
-        each_body, space_step, call = lib.cpSpaceEachBody, lib.cpSpaceStep, operator.call
-        dts = [self.cfg.dt_s / self.cfg.substeps] * self.cfg.substeps
-        slots = self._slots
+        every = self._physics
         touched: dict[int, list[int]] = {}
-        # C calls only (any() runs each map to its end: the setters return None)
-        for i in rows.tolist():
-            slot = slots[i]
-            floats = slot.floats
-            floats.num = 0
-            each_body(*slot.set)
-            any(map(call, slot.setters, slot.handles, slot.anchors))
-            touches = slot.touches
+        for i in rows.tolist():  # C calls only
+            physics = every[i]
+            touches = physics.touches
             touches.clear()
-            any(map(space_step, slot.spaces, dts))
-            floats.num = 0
-            each_body(*slot.get)
+            link = physics.link
+            link.advance()
+            link.pull()
             if touches:
                 touched[i] = touches.copy()
         return touched
@@ -466,8 +401,8 @@ class MatchBatch:
         turn = cfg.spin_efficiency / cfg.track_m
         dv_max = cfg.robot_accel_mps2 * cfg.dt_s
         rob = self._bodies_view[:, self._robot_rows]  # (n, 6, stride) the bodies' own values
-        x, y, theta = rob[..., _POS], rob[..., _POS + 1], rob[..., _ANG]
-        vx, vy = rob[..., _VEL], rob[..., _VEL + 1]
+        x, y, theta = rob[..., POS], rob[..., POS + 1], rob[..., ANG]
+        vx, vy = rob[..., VEL], rob[..., VEL + 1]
         left, right = wheels[..., 0], wheels[..., 1]
         speed = 0.5 * (left + right)
         omega = (right - left) * turn
@@ -484,11 +419,11 @@ class MatchBatch:
         fx, fy = robot_r * sin_t, -robot_r * cos_t
         fx[~arc], fy[~arc] = 0.0, 0.0
         control = self._bodies_view[:, self._control_rows]
-        control[..., _POS], control[..., _POS + 1] = x - fx, y - fy
-        control[..., _ANG] = 0.0
-        control[..., _VEL] = np.where(arc, 0.0, speed * cos_t)
-        control[..., _VEL + 1] = np.where(arc, 0.0, speed * sin_t)
-        control[..., _SPIN] = omega
+        control[..., POS], control[..., POS + 1] = x - fx, y - fy
+        control[..., ANG] = 0.0
+        control[..., VEL] = np.where(arc, 0.0, speed * cos_t)
+        control[..., VEL + 1] = np.where(arc, 0.0, speed * sin_t)
+        control[..., SPIN] = omega
         straight = ~arc
         self._bodies_view[:, self._control_rows] = control
         anchors = self._anchors
@@ -507,8 +442,7 @@ class MatchBatch:
         near = (speed > 0.0) & (speed < stop + _TOL)
         for i in rows[near].tolist():
             if 0.0 < math.hypot(full[i, 0, 3], full[i, 0, 4]) < stop:
-                self.matches[i]._physics.stop_ball()
-                self._read(i)  # the drive reads the stopped ball's record next step
+                self.matches[i]._physics.stop_ball()  # its records too: the next drive
 
     def _screen(
         self, ball: np.ndarray, robots: np.ndarray, live: np.ndarray, touched: dict
@@ -604,8 +538,7 @@ class MatchBatch:
         self._pull(i)
         if restarted:  # the bodies were re-placed: the state is the new placement at rest
             ball[i], robots[i] = final.ball, final.robots
-            self._poses[i] = match._poses
-            self._read(i)
+            self._poses[i] = match._poses  # (the re-placement read the records afresh)
         if match._vision is not None:  # what each team's camera saw: one draw per step
             seen = match._result(final, (), np.zeros((N_ROBOTS, 2)))
             self._views[i] = (seen.view_blue, seen.view_yellow)
@@ -662,18 +595,6 @@ class MatchBatch:
             obs[i, :ROBOTS_PER_TEAM], obs[i, ROBOTS_PER_TEAM:] = blue, yellow
         self._seen.clear()
         return obs
-
-
-def _body_rows(physics: Physics) -> dict[str, list[int]]:
-    """Each body's record in pymunk's batch order (Chipmunk's own walk over the bodies)."""
-    ids = pb.Buffer()
-    pb.get_space_bodies(physics.space, pb.BodyFields.BODY_ID, ids)
-    order = {b: r for r, b in enumerate(memoryview(ids.int_buf()).cast("P").tolist())}
-    return {
-        "all": list(order.values()),
-        "dynamic": [order[b.id] for b in [physics.ball, *physics.robots]],
-        "controls": [order[b.id] for b in physics.controls],
-    }
 
 
 def _stack(arrays: list[np.ndarray]) -> np.ndarray:

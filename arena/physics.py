@@ -17,19 +17,21 @@ Chipmunk's C solver (pymunk's top-down friction pattern), which needs no Python 
   inside Chipmunk; Python only runs at the start of a wall or robot contact, where the face's
   friction takes most of the roll into it (`ArenaConfig.ball_face_roll_kept`).
 
-Body state is read through pymunk's batch API (one C call per env step) and the control bodies'
-velocities are set with Chipmunk's own setters, so the Python cost per step stays small.
+Body state is read and the control bodies are written through pymunk's batch API, and the
+joints' anchors set with Chipmunk's own setters (`arena.chipmunk.SpaceLink`), so the Python
+cost per step stays small.
 """
 
 from __future__ import annotations
 
-import functools
+import array
 import math
 
 import numpy as np
 import pymunk
 import pymunk.batch as pb
 
+from arena.chipmunk import BODY_FIELDS, STATE_COLS, STRIDE, SpaceLink, chipmunk_lib
 from arena.config import ArenaConfig
 
 WALL_TYPE, BALL_TYPE, ROBOT_TYPE = 1, 2, 3
@@ -38,13 +40,6 @@ WALL_TYPE, BALL_TYPE, ROBOT_TYPE = 1, 2, 3
 MAX_ARC_RADIUS_M = 100.0
 GROOVE_M = 0.5  # half length of the lateral-grip groove, longer than a step's travel
 N_ROBOTS = 6
-
-BODY_FIELDS = (
-    pb.BodyFields.POSITION
-    | pb.BodyFields.ANGLE
-    | pb.BodyFields.VELOCITY
-    | pb.BodyFields.ANGULAR_VELOCITY
-)
 
 
 def field_outline(cfg: ArenaConfig) -> list[tuple[float, float]]:
@@ -87,23 +82,26 @@ class Physics:
         space.on_collision(ROBOT_TYPE, BALL_TYPE, begin=self._on_touch)
         space.on_collision(BALL_TYPE, WALL_TYPE, begin=self._on_wall)
 
-        self._step_fn = _fast_stepper(space)
-        # the batch API walks the bodies in Chipmunk's own order (the static body included):
-        # find each body's row once, from the ids
-        id_buf = pb.Buffer()
-        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, id_buf)
-        order = {body_id: row for row, body_id in enumerate(memoryview(id_buf.int_buf()).cast("P"))}
-        dyn_rows = np.array([order[b.id] for b in [self.ball, *self.robots]])
-        layout = pb.get_body_layout(BODY_FIELDS)
-        self._stride = layout.float_stride
-        self._read_buf = pb.Buffer()
-        self._read_bodies = _body_reader(space, self._read_buf)
-        pos, ang = layout[pb.BodyFields.POSITION][0], layout[pb.BodyFields.ANGLE][0]
-        vel, angvel = layout[pb.BodyFields.VELOCITY][0], layout[pb.BodyFields.ANGULAR_VELOCITY][0]
-        self._state_index = (dyn_rows[:, None], np.array([pos, pos + 1, ang, vel, vel + 1, angvel]))
+        lib = chipmunk_lib()
+        rows = None
+        if lib is not None:
+            self.link: SpaceLink | None = SpaceLink(
+                lib, space, self.grips, self.slides, dt_s=cfg.dt_s, substeps=cfg.substeps
+            )
+            rows = self.link.rows
+        else:  # the public API: pymunk's batch read, properties, Space.step
+            self.link = None
+            self._read_buf = pb.Buffer()
+            pb.get_space_bodies(space, pb.BodyFields.BODY_ID, self._read_buf)
+            ids = memoryview(self._read_buf.int_buf()).cast("P").tolist()
+            rows = {body_id: row for row, body_id in enumerate(ids)}
+        self.ball_rows = np.array([rows[b.id] for b in [self.ball, *self.robots]])
+        self.control_rows = np.array([rows[b.id] for b in self.controls])
+        self._state_index = (self.ball_rows[:, None], STATE_COLS)
+        # the control bodies' x, y, angle, vx, vy, omega as flat indices into the records
+        self._control_flat = (self.control_rows[:, None] * STRIDE + STATE_COLS).ravel()
         # the drive starts from the robots' poses and body velocities of the last read
         self._robot_rows: list[list[float]] = []
-        self._drive = _DriveCalls(self.controls, self.grips, self.slides)
         self.read()
 
     # --- construction -------------------------------------------------------------------
@@ -218,11 +216,17 @@ class Physics:
 
         The velocities are the bodies' own; observations use finite differences instead.
         """
-        self._read_bodies()
-        raw = np.frombuffer(self._read_buf.float_buf(), dtype=np.float64)
-        full = raw.reshape(-1, self._stride)[self._state_index]  # a new array: the caller
-        # may keep or change it; the drive's inputs are taken now, as floats: x, y, theta,
-        # vx, vy of each robot
+        link = self.link
+        if link is not None:
+            link.pull()
+            records = link.records
+        else:
+            self._read_buf.clear()
+            pb.get_space_bodies(self.space, BODY_FIELDS, self._read_buf)
+            records = np.frombuffer(self._read_buf.float_buf(), dtype=np.float64)
+            records = records.reshape(-1, STRIDE)
+        full = records[self._state_index]  # a new array: the caller may keep or change it;
+        # the drive's inputs are taken now, as floats: x, y, theta, vx, vy of each robot
         self._robot_rows = full[1:, :5].tolist()
         return full
 
@@ -245,13 +249,14 @@ class Physics:
         cfg = self.cfg
         turn = cfg.spin_efficiency / cfg.track_m
         dv_max = cfg.robot_accel_mps2 * cfg.dt_s
-        d = self._drive
-        set_position, set_angle, set_velocity, set_spin = d.position, d.angle, d.velocity, d.spin
-        set_anchor, set_groove_a, set_groove_b = d.anchor, d.groove_a, d.groove_b
-        # six robots: plain floats and direct C calls beat numpy calls on tiny arrays
-        for (body, grip, slide), (left, right), robot in zip(
-            d.robots, wheel_mps.tolist(), self._robot_rows, strict=True
-        ):
+        # six robots: plain floats beat numpy calls on tiny arrays. Flat lists: robot by
+        # robot, the control body's x, y, angle, vx, vy, omega; the grips' anchors, the
+        # grooves' starts and ends (x, y each)
+        bodies: list[float] = []
+        grip: list[float] = []
+        start: list[float] = []
+        end: list[float] = []
+        for (left, right), robot in zip(wheel_mps.tolist(), self._robot_rows, strict=True):
             speed = 0.5 * (left + right)
             omega = (right - left) * turn
             x, y, theta, vx, vy = robot
@@ -260,143 +265,54 @@ class Physics:
             # the groove must move with the robot: at its mean speed over the step, which the
             # drive's force cap limits
             forward += 0.5 * max(-dv_max, min(dv_max, speed - forward))
+            # the control body's angle is 0, so that the local offsets below are world offsets
             if abs(omega) * MAX_ARC_RADIUS_M > max(abs(speed), abs(forward)):
                 # offsets from the centre of rotation are multiples of -n_left = (sin, -cos)
                 robot_r, grip_r = forward / omega, speed / omega
                 fx, fy = robot_r * sin_t, -robot_r * cos_t  # the robot, seen from the centre
-                set_position(body, (x - fx, y - fy))
-                set_anchor(grip, (grip_r * sin_t, -grip_r * cos_t))
-                set_velocity(body, (0.0, 0.0))
+                bodies += (x - fx, y - fy, 0.0, 0.0, 0.0, omega)
+                grip += (grip_r * sin_t, -grip_r * cos_t)
             else:
                 fx = fy = 0.0
-                set_position(body, (x, y))
-                set_anchor(grip, (0.0, 0.0))
-                set_velocity(body, (speed * cos_t, speed * sin_t))
-            set_angle(body, 0.0)  # so that the local offsets above are world offsets
-            set_spin(body, omega)
+                bodies += (x, y, 0.0, speed * cos_t, speed * sin_t, omega)
+                grip += (0.0, 0.0)
             gx, gy = GROOVE_M * cos_t, GROOVE_M * sin_t  # the groove runs along the heading
-            set_groove_a(slide, (fx - gx, fy - gy))
-            set_groove_b(slide, (fx + gx, fy + gy))
+            start += (fx - gx, fy - gy)
+            end += (fx + gx, fy + gy)
         self.touches.clear()
-        step_fn, dt = self._step_fn, self.substep_s
+        link = self.link
+        if link is not None:
+            link.records.put(self._control_flat, bodies)
+            link.anchor_floats[:] = array.array("d", grip + start + end)
+            link.advance()
+            return
+        self._drive_public(bodies, [grip, start, end])
         for _ in range(cfg.substeps):
-            step_fn(dt)
+            self.space.step(self.substep_s)
+
+    def _drive_public(self, bodies: list[float], anchors: list[list[float]]) -> None:
+        """`step`'s drive through pymunk's properties (a pymunk that hides its internals)."""
+        grips, starts, ends = anchors
+        for k, (control, grip, slide) in enumerate(
+            zip(self.controls, self.grips, self.slides, strict=True)
+        ):
+            x, y, angle, vx, vy, spin = bodies[6 * k : 6 * k + 6]
+            control.position, control.angle = (x, y), angle
+            control.velocity, control.angular_velocity = (vx, vy), spin
+            grip.anchor_a = (grips[2 * k], grips[2 * k + 1])
+            slide.groove_a = (starts[2 * k], starts[2 * k + 1])
+            slide.groove_b = (ends[2 * k], ends[2 * k + 1])
 
     def stop_ball(self) -> None:
         """Zero the ball's velocity and its roll (rSim does this below 0.01 m/s)."""
         self.ball.velocity = (0.0, 0.0)
         self.ball.angular_velocity = 0.0
         self.roll.velocity = (0.0, 0.0)
+        if self.link is not None:
+            self.link.pull()  # the next drive writes every record back: keep them current
 
 
 def _surface_friction(cfg: ArenaConfig) -> float:
     """Per-shape friction of robots and walls: Chipmunk multiplies the two shapes' values, so
     robot-robot and robot-wall contacts get cfg.robot_friction (rSim's default surface mu)."""
     return math.sqrt(cfg.robot_friction)
-
-
-def chipmunk_lib():
-    """Chipmunk's cffi library inside pymunk, or None if this pymunk hides it."""
-    lib = getattr(getattr(pymunk, "_chipmunk", None), "lib", None)
-    needed = (
-        "cpSpaceStep",
-        "cpBodySetPosition",
-        "cpBodySetAngle",
-        "cpBodySetVelocity",
-        "cpBodySetAngularVelocity",
-        "cpPivotJointSetAnchorA",
-        "cpGrooveJointSetGrooveA",
-        "cpGrooveJointSetGrooveB",
-    )
-    return lib if lib is not None and all(hasattr(lib, n) for n in needed) else None
-
-
-class _DriveCalls:
-    """Setters for the control bodies and joints, as plain `f(handle, value)` functions.
-
-    They run 42 times per env step, so they are Chipmunk's C setters called directly when
-    pymunk exposes them (pymunk's property setters cost about 1 µs each in Python), and the
-    public properties otherwise. `robots[k]` holds robot k's (body, grip, slide) handles.
-    """
-
-    def __init__(
-        self,
-        controls: list[pymunk.Body],
-        grips: list[pymunk.PivotJoint],
-        slides: list[pymunk.GrooveJoint],
-    ) -> None:
-        lib = chipmunk_lib()
-        bodies = [getattr(c, "_body", None) for c in controls]
-        joints = [getattr(j, "_constraint", None) for j in grips + slides]
-        if lib is not None and None not in bodies and None not in joints:
-            self.position = lib.cpBodySetPosition
-            self.angle = lib.cpBodySetAngle
-            self.velocity = lib.cpBodySetVelocity
-            self.spin = lib.cpBodySetAngularVelocity
-            self.anchor = lib.cpPivotJointSetAnchorA
-            self.groove_a = lib.cpGrooveJointSetGrooveA
-            self.groove_b = lib.cpGrooveJointSetGrooveB
-            n = len(grips)
-            self.robots = list(zip(bodies, joints[:n], joints[n:], strict=True))
-            return
-        self.position = functools.partial(_set, "position")
-        self.angle = functools.partial(_set, "angle")
-        self.velocity = functools.partial(_set, "velocity")
-        self.spin = functools.partial(_set, "angular_velocity")
-        self.anchor = functools.partial(_set, "anchor_a")
-        self.groove_a = functools.partial(_set, "groove_a")
-        self.groove_b = functools.partial(_set, "groove_b")
-        self.robots = list(zip(controls, grips, slides, strict=True))
-
-
-def _set(name: str, obj: object, value: object) -> None:
-    setattr(obj, name, value)
-
-
-def _body_reader(space: pymunk.Space, buffer: pb.Buffer):
-    """A function that fills `buffer` with every body's `BODY_FIELDS`, as `buffer.clear()` then
-    `pymunk.batch.get_space_bodies` do.
-
-    pymunk's function builds its C arguments on every call (about 1.5 µs, more than Chipmunk's
-    walk over the bodies); they never change here, so they are built once when pymunk exposes
-    its internals.
-    """
-    handle = getattr(space, "_space", None)
-    floats, ints = getattr(buffer, "_float_arr", None), getattr(buffer, "_int_arr", None)
-    if handle is None or floats is None or ints is None or not hasattr(pb.lib, "cpSpaceEachBody"):
-
-        def read() -> None:
-            buffer.clear()
-            pb.get_space_bodies(space, BODY_FIELDS, buffer)
-
-        return read
-    data = pb.ffi.new("pmBatchedData *")
-    data.fields = BODY_FIELDS.value
-    data.floatArray = floats
-    data.intArray = ints
-    visit = pb.ffi.addressof(pb.lib, "pmSpaceBodyGetIteratorFuncBatched")
-    each_body = pb.lib.cpSpaceEachBody
-
-    def read() -> None:
-        buffer.clear()
-        each_body(handle, visit, data)
-
-    return read
-
-
-def _fast_stepper(space: pymunk.Space):
-    """A function stepping `space` by dt.
-
-    pymunk's `Space.step` wraps the C call with bookkeeping for bodies added or removed from
-    callbacks (about 2.5 µs a call, as much as the C step itself here); the arena never adds or
-    removes anything while stepping, so it calls Chipmunk directly when pymunk exposes it.
-    """
-    lib = chipmunk_lib()
-    handle = getattr(space, "_space", None)
-    if lib is None or handle is None:
-        return space.step
-
-    def step(dt: float) -> None:
-        lib.cpSpaceStep(handle, dt)
-
-    return step

@@ -147,20 +147,26 @@ def run_physics(wheels: np.ndarray, cfg: ArenaConfig):
 
 
 class _TimedSubsteps:
-    """Stands in for `Physics._step_fn`: pymunk's public `Space.step`, timed call by call."""
+    """Stands in for the substeps of `Physics.step`: its drive as ever, then pymunk's public
+    `Space.step` instead of the C step, timed call by call."""
 
     def __init__(self) -> None:
         self.spent_s = 0.0
-        self.space = None
 
     def attach(self, physics: Physics) -> None:
-        self.space = physics.space
-        physics._step_fn = self
+        link, space = physics.link, physics.space
+        assert link is not None, "this pymunk hides its C library"
+        dt, substeps = physics.substep_s, physics.cfg.substeps
 
-    def __call__(self, dt: float) -> None:
-        started = time.perf_counter()
-        self.space.step(dt)
-        self.spent_s += time.perf_counter() - started
+        def advance() -> None:
+            link.push()
+            link.set_joints()
+            for _ in range(substeps):
+                started = time.perf_counter()
+                space.step(dt)
+                self.spent_s += time.perf_counter() - started
+
+        link.advance = advance  # this link's own: the match plays on as before
 
 
 def raw_floor_rate(actions: np.ndarray, cfg: ArenaConfig, repeats: int) -> float:

@@ -549,6 +549,5 @@ def test_public_pymunk_fallback_matches_the_direct_c_calls(monkeypatch) -> None:
     direct = trajectory()
     monkeypatch.setattr(physics_module, "chipmunk_lib", lambda: None)
     fallback = physics_module.Physics(CFG)
-    assert fallback._step_fn == fallback.space.step  # pymunk's own Space.step
-    assert fallback._drive.robots[0][0] is fallback.controls[0]  # pymunk objects, not C handles
+    assert fallback.link is None  # pymunk's properties and Space.step, not C calls
     np.testing.assert_allclose(trajectory(), direct, rtol=0, atol=1e-12)
