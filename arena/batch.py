@@ -40,11 +40,11 @@ from arena.chipmunk import ANCHORS, ANG, PAD, POS, SPIN, STATE_COLS, STRIDE, VEL
 from arena.config import ArenaConfig, Mode
 from arena.events import AgentError, Event, Forfeit, Timeout
 from arena.match import BALL_COLUMNS, Match, StepResult, fault_event
-from arena.observe import batch_observations
+from arena.observe import action_to_wheels, batch_observations
 from arena.physics import GROOVE_M, MAX_ARC_RADIUS_M, N_ROBOTS, Physics
 from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
 
-PER_MATCH_BELOW = 4  # measured: bench/vector_speed.py
+PER_MATCH_BELOW = 3  # measured: at 2 matches per-match stepping is 12 % faster, at 3 9 % slower
 _TOL = 1e-9  # metres or m/s: far above a last-bit difference of hypot, far below any physics
 _NO_ROBOT = -1
 _EMPTY: tuple[Event, ...] = ()
@@ -199,7 +199,7 @@ class MatchBatch:
             axis=1,
             dtype=np.float64,
         )
-        wheels, invalid = self._wheels(world)
+        wheels, invalid = action_to_wheels(world, mirrored=False, cfg=self.cfg)
         pending = self._take_pending(rows)
         if self._noisy:
             for i in rows.tolist():
@@ -380,20 +380,6 @@ class MatchBatch:
         return touched
 
     # --- numpy for all matches --------------------------------------------------------------
-    def _wheels(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """`observe.action_to_wheels` on (n, 6, 2): rim speeds and the (n, 6) invalid rows."""
-        if math.isfinite(world.sum()):
-            invalid = np.zeros(world.shape[:2], dtype=bool)
-        else:
-            finite = np.isfinite(world)
-            invalid = ~finite.all(axis=2)
-            world = np.where(finite, world, 0.0)
-        v = np.maximum(world, -1.0)
-        np.minimum(v, 1.0, out=v)
-        v *= self.cfg.max_speed_mps
-        v *= np.abs(v) >= self.cfg.wheel_deadzone_mps
-        return v, invalid
-
     def _drive(self, wheels: np.ndarray) -> None:
         """`Physics.step`'s drive for every robot at once, into the bodies' records and the
         anchors; rows of matches not stepped are computed too and never written to a space."""

@@ -222,26 +222,27 @@ def action_to_wheels(
     """Turn validated team-frame actions into world-order wheel rim speeds (rSoccer §4).
 
     Args:
-        actions: (3, 2) float array of [left, right] fractions of top speed, team frame.
+        actions: (..., 2) float array of [left, right] fractions of top speed, team frame:
+            a team's (3, 2), both teams' (6, 2), or a batch of matches' (n, 6, 2).
         mirrored: Whether the team's frame is the reflected world; reflection flips handedness,
             so the team's left wheel is the world robot's right wheel.
         cfg: Arena configuration (top speed and deadzone).
 
     Returns:
-        (wheel_mps, invalid): (3, 2) rim speeds in m/s in the world robot's [left, right]
-        order after clipping and deadzone, and a (3,) bool mask of robots whose command held
-        a NaN or infinity (those values are replaced by 0).
+        (wheel_mps, invalid): rim speeds in m/s of the same shape, in the world robot's
+        [left, right] order after clipping and deadzone, and a bool mask (the shape less its
+        last axis) of robots whose command held a NaN or infinity (those values become 0).
     """
     a = np.asarray(actions, dtype=np.float64)
     if mirrored:
-        a = a[:, ::-1]
+        a = a[..., ::-1]
     # the common case first: a finite sum means every value is finite (a huge-but-finite sum
     # that overflows only sends the call down the exact path below)
     if math.isfinite(a.sum()):
-        invalid = np.zeros(len(a), dtype=bool)
+        invalid = np.zeros(a.shape[:-1], dtype=bool)
     else:
         finite = np.isfinite(a)
-        invalid = ~finite.all(axis=1)
+        invalid = ~finite.all(axis=-1)
         a = np.where(finite, a, 0.0)
     # maximum/minimum with out= is about twice as fast as np.clip on arrays this small
     v = np.maximum(a, -1.0)

@@ -1,4 +1,4 @@
-"""`vsss train maddpg|matd3`: train a learning team and write it as a bundle."""
+"""`vsss train maddpg|matd3|phrl`: train a learning team and write it as a bundle."""
 
 from __future__ import annotations
 
@@ -42,6 +42,7 @@ def _train(
     demo_steps: int = 0,
     demo_batch: int = 256,
     demo_noise: float = 0.1,
+    envs: int | None = None,
 ) -> None:
     from agents.marl.algo import AlgoConfig
     from agents.marl.train import TrainConfig, Trainer
@@ -54,7 +55,7 @@ def _train(
     try:
         if resume:
             trainer = trainer_cls.resume(
-                out, steps=steps, opponent=None if opponent is None else opponent.value
+                out, steps=steps, opponent=None if opponent is None else opponent.value, envs=envs
             )
         else:
             if out.exists() and any(out.iterdir()):
@@ -77,6 +78,7 @@ def _train(
                 demo_steps=demo_steps,
                 demo_batch=demo_batch,
                 demo_noise=demo_noise,
+                envs=1 if envs is None else envs,
             )
             trainer = trainer_cls(cfg, out, name=name or out.name)
     except ValueError as err:
@@ -193,12 +195,20 @@ def _command(algo: str):
         demo_noise: Annotated[
             float, typer.Option(help="noise std on the demonstrated wheel commands")
         ] = 0.1,
+        envs: Annotated[
+            int | None,
+            typer.Option(
+                help="matches collected at once, in one vector env (default 1: the single "
+                "env; on --resume, the run's)"
+            ),
+        ] = None,
     ) -> None:
         _train(algo, steps=steps, seed=seed, out=out, opponent=opponent, resume=resume,
                update_every=update_every, warmup=warmup, eval_every=eval_every,
                eval_matches=eval_matches, threads=threads, name=name, rerun=rerun,
                actor_hidden=actor_hidden, bc_weight=bc_weight, q_filter=q_filter,
-               demo_steps=demo_steps, demo_batch=demo_batch, demo_noise=demo_noise)  # fmt: skip
+               demo_steps=demo_steps, demo_batch=demo_batch, demo_noise=demo_noise,
+               envs=envs)  # fmt: skip
 
     command.__doc__ = f"Train a {algo.upper()} team (three blue robots, rsoccer mode)."
     if algo == "phrl":

@@ -193,6 +193,25 @@ class Learner:
             out = out + rng.normal(0.0, noise, size=out.shape).astype(np.float32)
         return np.clip(out, -1.0, 1.0).astype(np.float32)
 
+    @torch.no_grad()
+    def act_batch(
+        self,
+        obs: np.ndarray,
+        *,
+        noise: float,
+        rng: np.random.Generator,
+        cond: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """`act` for n matches at once: (n, 3, 2) actions for (n, 3, 40) observations (and
+        (n, 3, cond_dim) conditions), one forward pass for the n * 3 robots, plus N(0, noise)
+        drawn per robot and wheel, clipped."""
+        robots_first = None if cond is None else cond.transpose(1, 0, 2)
+        x = torch.from_numpy(self._inputs(obs.transpose(1, 0, 2), robots_first))
+        out = self.actor(x).numpy().transpose(1, 0, 2)
+        if noise > 0:
+            out = out + rng.normal(0.0, noise, size=out.shape).astype(np.float32)
+        return np.clip(out, -1.0, 1.0).astype(np.float32)
+
     def _inputs(self, obs: np.ndarray, cond: np.ndarray | None) -> np.ndarray:
         if self.cfg.cond_dim == 0:
             return np.ascontiguousarray(obs, dtype=np.float32)

@@ -1,9 +1,16 @@
-"""Training MADDPG / MATD3 teams on the arena's PettingZoo env.
+"""Training MADDPG / MATD3 teams on the arena's PettingZoo env, or on N matches at once.
 
 The three blue robots learn in `rsoccer` mode (the paper's setting: an episode ends at a goal
 or after 1200 steps) against a built-in opponent driving yellow (scripted by default; random
 is the easier start). Each env step: actors plus Gaussian noise act, the transition goes to
-the replay buffer, and every `update_every` steps the learner does one batched update.
+the replay buffer, and every `update_every` transitions the learner does one batched update.
+
+`envs` (`--envs N`) is how many matches collect: 1 (the default) is the single env
+(`VsssParallelEnv`, the opponent inside it), exactly as before the option existed; N > 1 is
+`arena.vector.VsssVectorEnv` (`agents.marl.collect.vector_transitions`): N blue teams act in
+one forward pass and N transitions come per vector step. Either way the loop below takes the
+transitions one by one, so `steps`, `update_every`, `log_every`, `eval_every` and
+`checkpoint_every` count transitions, whatever N.
 
 `--out PATH` is always a valid `mlp` bundle (written at every checkpoint and at the end), with
 the run's records beside the weights in PATH/training/: metrics.csv (training), eval.csv
@@ -19,7 +26,7 @@ import dataclasses
 import json
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -30,16 +37,19 @@ from safetensors.torch import load_file, save_file
 from agents.base import Team, TeamOpponent
 from agents.export import export_mlp_bundle
 from agents.kinds import MlpTeam
-from agents.marl.algo import AlgoConfig, Learner, noise_std
+from agents.marl.algo import AlgoConfig, Learner
 from agents.marl.buffer import ReplayBuffer
+from agents.marl.collect import Transition, exploration_noise, goal_of, vector_transitions
+from agents.marl.opponents import OPPONENTS, make_opponent
+from agents.marl.opponents import MixedOpponent as MixedOpponent  # re-exported: its old home
 from agents.play import Fixture, play_matches
-from agents.registry import make_builtin, make_team
+from agents.registry import make_builtin
 from arena.config import ArenaConfig, Mode
 from arena.env import VsssParallelEnv
 from arena.rewards import RewardTerm
+from arena.state import WorldState
 
 BLUE = ("blue_0", "blue_1", "blue_2")
-OPPONENTS = ("scripted", "random", "still", "mixed")
 METRICS = ("step", "episodes", "return", "goals_for", "goals_against", "noise", "critic_loss",
            "actor_loss", "bc_loss", "updates", "steps_per_s")  # fmt: skip
 EVAL_FIELDS = ("step", "opponent", "matches", "wins", "draws", "losses", "goals_for",
@@ -69,6 +79,7 @@ class TrainConfig:
     demo_steps: int = 0
     demo_batch: int = 256
     demo_noise: float = 0.1  # Gaussian noise on the demonstrated wheel commands
+    envs: int = 1  # matches collected at once: 1 the single env, more the vector env
 
     def __post_init__(self) -> None:
         if self.opponent not in OPPONENTS and not Path(self.opponent).exists():
@@ -76,7 +87,7 @@ class TrainConfig:
                 f"unknown opponent {self.opponent!r}: expected one of {', '.join(OPPONENTS)} "
                 "or a bundle path"
             )
-        for name in ("steps", "update_every", "buffer_size", "log_every", "threads"):
+        for name in ("steps", "update_every", "buffer_size", "log_every", "threads", "envs"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1")
         if self.demo_noise < 0:
@@ -99,41 +110,11 @@ class TrainConfig:
 # TrainConfig / AlgoConfig fields that are `vsss train` options, by option name
 _RUN_FLAGS = {"update_every": "update-every", "warmup_steps": "warmup", "threads": "threads",
               "demo_steps": "demo-steps", "demo_batch": "demo-batch",
-              "demo_noise": "demo-noise"}  # fmt: skip
+              "demo_noise": "demo-noise", "envs": "envs"}  # fmt: skip
 _ALGO_FLAGS = {"actor_hidden": "actor-hidden", "bc_weight": "bc-weight",
                "q_filter": "q-filter"}  # fmt: skip
 
 ProgressCallback = Callable[[dict[str, float]], None]
-
-
-class MixedOpponent:
-    """Each episode, the scripted team or the random team (even odds, from the reset seed):
-    the random episodes give a learning team early successes, the scripted ones a real test."""
-
-    def __init__(self) -> None:
-        self.choices = [
-            TeamOpponent(make_builtin("scripted")),
-            TeamOpponent(make_builtin("random")),
-        ]
-        self.current = self.choices[0]
-
-    def reset(self, seed: int | None = None) -> None:
-        rng = np.random.default_rng(seed)
-        self.current = self.choices[int(rng.integers(len(self.choices)))]
-        self.current.reset(int(rng.integers(2**31)))
-
-    def __call__(self, side: str, obs: np.ndarray, state: Any) -> np.ndarray:
-        return self.current(side, obs, state)
-
-
-def make_opponent(name: str) -> TeamOpponent | MixedOpponent:
-    """The training opponent by name: a built-in team, "mixed" (scripted or random), or a
-    bundle path (fine-tuning against a learned team)."""
-    if name == "mixed":
-        return MixedOpponent()
-    if name in OPPONENTS:
-        return TeamOpponent(make_builtin(name))
-    return TeamOpponent(make_team(name))
 
 
 def evaluate(team: Team, *, matches: int, opponent: str = "scripted") -> dict[str, int]:
@@ -171,7 +152,7 @@ class Trainer:
         self.buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps), extra=self.buffer_extras())
         self.demos: ReplayBuffer | None = None
         self.env = VsssParallelEnv(
-            cfg=ArenaConfig(mode=Mode.RSOCCER),
+            cfg=self.train_arena,
             controlled=BLUE,
             opponent=make_opponent(cfg.opponent),
             reward_terms=self.reward_terms(),
@@ -188,10 +169,13 @@ class Trainer:
 
     def _stage(self, start: int) -> dict[str, Any]:
         return {"from_step": start, "to_step": self.cfg.steps, "opponent": self.cfg.opponent,
-                "command": self.command(resume=start > 0)}  # fmt: skip
+                "envs": self.cfg.envs, "command": self.command(resume=start > 0)}  # fmt: skip
 
     # --- what a trainer built on this one changes (P-HRL's coach) ---------------------------
     metric_fields: tuple[str, ...] = METRICS
+    # the arena the run trains in, single env and vector env alike (the paper's rsoccer mode;
+    # tests shorten its episodes)
+    train_arena: ArenaConfig = ArenaConfig(mode=Mode.RSOCCER)
 
     @property
     def method(self) -> str:
@@ -206,15 +190,38 @@ class Trainer:
         """The env's reward terms (None: rSoccer's)."""
         return None
 
-    def begin_episode(self, obs: np.ndarray) -> None:
-        """Called with the first observation of each episode (demonstrations included)."""
+    def vector_reward_terms(self) -> tuple[RewardTerm, ...] | None:
+        """The vector env's reward terms (default: `reward_terms`'s). A term the vector env
+        cannot evaluate for each match apart (one holding per-match state) goes into
+        `vector_rewards` instead."""
+        return self.reward_terms()
+
+    def begin_episode(self, obs: np.ndarray, *, match: int = 0) -> None:
+        """Called with the first observation of each episode of match `match` (0 in the
+        single env and for demonstrations)."""
 
     def policy(self, obs: np.ndarray, noise: float) -> np.ndarray:
-        """The learner's (3, 2) exploring actions for `obs`."""
+        """The learner's (3, 2) exploring actions for `obs` (the single env)."""
         return self.learner.act(obs, noise=noise, rng=self.rng)
 
-    def extras(self, next_obs: np.ndarray, done: bool, *, demo: bool) -> dict[str, np.ndarray]:
-        """The extras of the transition that just ended in `next_obs` (see buffer_extras)."""
+    def policy_batch(self, obs: np.ndarray, noise: float) -> np.ndarray:
+        """The learner's (n, 3, 2) exploring actions for n matches' (n, 3, 40) `obs`, in one
+        forward pass (the vector env)."""
+        return self.learner.act_batch(obs, noise=noise, rng=self.rng)
+
+    def vector_rewards(
+        self, rewards: np.ndarray, states: list[WorldState], shaped: np.ndarray
+    ) -> np.ndarray:
+        """The (n, 3) rewards of a vector step: the env's `rewards`, plus what a trainer adds
+        per match, where `shaped` (n,) says the reward is a sum of terms (the match was
+        stepped and nobody scored); `states` are the matches' states after the step."""
+        return rewards
+
+    def extras(
+        self, next_obs: np.ndarray, done: bool, *, demo: bool, match: int = 0
+    ) -> dict[str, np.ndarray]:
+        """The extras of match `match`'s transition that just ended in `next_obs` (see
+        buffer_extras)."""
         return {}
 
     def update(self, demo: dict[str, Any] | None) -> dict[str, float]:
@@ -283,6 +290,7 @@ class Trainer:
             "demo_steps": self.cfg.demo_steps,
             "demo_batch": self.cfg.demo_batch,
             "demo_noise": self.cfg.demo_noise,
+            "envs": self.cfg.envs,
             "seed": self.cfg.seed,
         }
         self.export(training)
@@ -336,10 +344,12 @@ class Trainer:
         *,
         steps: int | None = None,
         opponent: str | None = None,
+        envs: int | None = None,
         progress: ProgressCallback | None = None,
     ) -> Trainer:
-        """Continue the run saved in `out`: to `steps` env steps in all and against
-        `opponent` from now on, where given (a new stage of the run)."""
+        """Continue the run saved in `out`: to `steps` env steps in all, against `opponent`
+        and collecting from `envs` matches from now on, where given (a new stage of the run
+        where it changes one of them)."""
         records = Path(out) / "training"
         try:
             meta = json.loads((records / "state.json").read_text())
@@ -351,6 +361,8 @@ class Trainer:
             cfg = dataclasses.replace(cfg, steps=steps)
         if opponent is not None:
             cfg = dataclasses.replace(cfg, opponent=opponent)
+        if envs is not None:
+            cfg = dataclasses.replace(cfg, envs=envs)
         trainer = cls(cfg, Path(out), name=meta["name"], progress=progress)
         trainer.learner.load_state(tensors, meta)
         trainer.load_extra_state(tensors, meta.get("extra", {}))
@@ -362,7 +374,8 @@ class Trainer:
              "opponent": meta["config"]["opponent"], "command": trainer.command()}
         ]  # fmt: skip
         last = stages[-1]
-        if (last["to_step"], last["opponent"]) != (cfg.steps, cfg.opponent):
+        planned = (last["to_step"], last["opponent"], last.get("envs", 1))
+        if planned != (cfg.steps, cfg.opponent, cfg.envs):
             stages = [*stages, trainer._stage(trainer.step)]
         trainer.stages = stages
         trainer.wall_s = float(meta["wall_s"])
@@ -379,29 +392,19 @@ class Trainer:
         refill_until = self.step + cfg.algo.batch_size if self.step else cfg.warmup_steps
         if cfg.demo_steps and self.demos is None:
             self.demos = self._collect_demos()
-        obs = self._reset()
-        ep_return, started, last_log = 0.0, time.perf_counter(), self.step
+        transitions = self._transitions() if cfg.envs == 1 else vector_transitions(self)
+        ep_returns = [0.0] * cfg.envs  # each match's episode so far
+        started, last_log = time.perf_counter(), self.step
         log_clock = started
-        while self.step < cfg.steps:
-            noise = noise_std(self.step, start=cfg.algo.noise_start, decay=cfg.algo.noise_decay,
-                              minimum=cfg.algo.noise_min)  # fmt: skip
-            if self.step < cfg.warmup_steps:
-                actions = self.rng.uniform(-1.0, 1.0, size=(3, 2)).astype(np.float32)
-            else:
-                actions = self.policy(obs, noise)
-            next_obs, rewards, done, terminal, goal = self._env_step(actions)
-            extras = self.extras(next_obs, done, demo=False)
-            self.buffer.add(obs, actions, rewards, next_obs, terminal, **extras)
-            ep_return += float(rewards.mean())
+        for t in transitions:
+            self.buffer.add(t.obs, t.actions, t.rewards, t.next_obs, t.terminal, **t.extras)
+            ep_returns[t.match] += float(t.rewards.mean())
             self.step += 1
-            if done:
+            if t.done:
                 self.episodes += 1
-                self._returns.append(ep_return)
-                self._goals.append((int(goal == "blue"), int(goal == "yellow")))
-                ep_return = 0.0
-                obs = self._reset()
-            else:
-                obs = next_obs
+                self._returns.append(ep_returns[t.match])
+                self._goals.append((int(t.goal == "blue"), int(t.goal == "yellow")))
+                ep_returns[t.match] = 0.0
             learning = self.step >= refill_until and len(self.buffer) >= cfg.algo.batch_size
             if learning and self.step % cfg.update_every == 0:
                 demo = None if self.demos is None else self.demos.sample(cfg.demo_batch, self.rng)
@@ -411,7 +414,7 @@ class Trainer:
                 self.wall_s += now - log_clock
                 rate = (self.step - last_log) / max(now - log_clock, 1e-9)
                 log_clock, last_log = now, self.step
-                self._log(noise, rate)
+                self._log(t.noise, rate)
             if cfg.eval_every and self.step % cfg.eval_every == 0:
                 self._evaluate()
             if cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0:
@@ -419,6 +422,25 @@ class Trainer:
         if cfg.eval_every and self.step % cfg.eval_every != 0:
             self._evaluate()
         return self.checkpoint()
+
+    def _transitions(self) -> Iterator[Transition]:
+        """The single env's transitions, until the run reaches `cfg.steps`. An episode's end
+        starts the next one before its last transition is handed on (so the trainer's RNG
+        draws in the order it always has: actions, the next episode's seed, the update)."""
+        cfg = self.cfg
+        obs = self._reset()
+        while self.step < cfg.steps:
+            noise = exploration_noise(self)
+            if self.step < cfg.warmup_steps:
+                actions = self.rng.uniform(-1.0, 1.0, size=(3, 2)).astype(np.float32)
+            else:
+                actions = self.policy(obs, noise)
+            next_obs, rewards, done, terminal, goal = self._env_step(actions)
+            extras = self.extras(next_obs, done, demo=False)
+            transition = Transition(0, obs, actions, rewards, next_obs, terminal, done, goal,
+                                    noise, extras)  # fmt: skip
+            obs = self._reset() if done else next_obs
+            yield transition
 
     def _collect_demos(self) -> ReplayBuffer:
         """`demo_steps` transitions of the scripted team driving blue (its wheel commands plus
@@ -460,7 +482,7 @@ class Trainer:
         reward = np.array([rewards[a] for a in BLUE], dtype=np.float32)
         terminal = bool(terminations[BLUE[0]])
         done = terminal or bool(truncations[BLUE[0]])
-        goal = _goal_of(infos[BLUE[0]])
+        goal = goal_of(infos[BLUE[0]].get("events", ()))
         return next_obs, reward, done, terminal, goal
 
     def _log(self, noise: float, rate: float) -> None:
@@ -510,10 +532,3 @@ def upgrade_record_header(path: Path, fields: tuple[str, ...]) -> None:
         writer.writeheader()
         for row in rows:
             writer.writerow({k: row.get(k, defaults.get(k, "")) for k in fields})
-
-
-def _goal_of(info: dict[str, Any]) -> str | None:
-    for event in info.get("events", ()):
-        if event.kind == "goal":
-            return event.team
-    return None

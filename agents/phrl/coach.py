@@ -219,7 +219,12 @@ class SubtaskReward:
     ) -> np.ndarray:
         if team != self.team or self.targets is None:
             return np.zeros(ROBOTS_PER_TEAM)
-        robots = state.team_robots(team)
-        sign = state.attack_sign(team)  # team frame -> world: x negated for a mirrored team
-        goal = self.targets * np.array([sign, 1.0])
+        return self.value(state, self.targets)
+
+    def value(self, state: WorldState, targets: np.ndarray) -> np.ndarray:
+        """The weighted (3,) r^g of `self.team` in `state` for these targets (team frame): the
+        term's value, for a caller that keeps the targets of several matches itself."""
+        robots = state.team_robots(self.team)
+        sign = state.attack_sign(self.team)  # team frame -> world: x negated if mirrored
+        goal = targets * np.array([sign, 1.0])
         return self.weight * subtask_reward(robots[:, 0:2], robots[:, 3:5], goal)

@@ -13,6 +13,10 @@ its hooks, so the loop, records, evaluation, checkpoints and resume are the same
   one cross-entropy step on a D2 minibatch. Every tenth pair is held out; the metrics record
   the SPPN's loss and top-1 / top-2 accuracy on them.
 
+With `--envs N` (the vector env) each match has its own coach, decisions and D2 chain, and
+r^g is added by the trainer (`vector_rewards`, the same formula as the term's) rather than by
+the env, since the targets differ from match to match.
+
 What is not in a checkpoint, as for the controllers' replay buffer: D2 (refilled after a
 resume). The SPPN's weights and its Adam state are.
 """
@@ -37,6 +41,7 @@ from agents.phrl.sppn import predictor_state as sppn_state
 from agents.phrl.team import PhrlTeam
 from arena.config import ArenaConfig
 from arena.rewards import DEFAULT_TERMS, RewardTerm
+from arena.state import WorldState
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -80,11 +85,13 @@ class PhrlTrainer(Trainer):
         self.sppn_opt = torch.optim.Adam(self.sppn.parameters(), lr=self.phrl.sppn_lr)
         self.d2 = PredictionBuffer(self.phrl.d2_capacity)
         self.arena = ArenaConfig()
-        self.coach = self._coach()
-        self.decision: CoachState | None = None
+        # one coach per match (match 0 alone in the single env), and each match's state
+        self.coaches = [self._coach() for _ in range(cfg.envs)]
+        self.decisions: list[CoachState | None] = [None] * cfg.envs
         self._sppn_loss = float("nan")
-        self._episode_t = 0
-        self._pending: np.ndarray | None = None  # the last D2 observation awaiting its label
+        self._episode_t = [0] * cfg.envs
+        # each match's last D2 observation awaiting its label
+        self._pending: list[np.ndarray | None] = [None] * cfg.envs
         super().__init__(cfg, out, name=name, progress=progress)
 
     def _coach(self) -> Coach:
@@ -107,30 +114,55 @@ class PhrlTrainer(Trainer):
     def reward_terms(self) -> tuple[RewardTerm, ...]:
         return (*DEFAULT_TERMS, self.subtask_term)
 
-    def begin_episode(self, obs: np.ndarray) -> None:
-        self.coach.reset()
-        self._decide(obs)
-        self._episode_t = 0
-        self._pending = np.array(obs[0], dtype=np.float32)
+    def vector_reward_terms(self) -> tuple[RewardTerm, ...]:
+        return DEFAULT_TERMS  # r^g: `vector_rewards`
 
-    def _decide(self, obs: np.ndarray) -> CoachState:
-        self.decision = self.coach.step(obs)
-        self.subtask_term.targets = self.decision.targets  # r^g of the coming step
-        return self.decision
+    def begin_episode(self, obs: np.ndarray, *, match: int = 0) -> None:
+        self.coaches[match].reset()
+        self._decide(obs, match)
+        self._episode_t[match] = 0
+        self._pending[match] = np.array(obs[0], dtype=np.float32)
+
+    def _decide(self, obs: np.ndarray, match: int) -> CoachState:
+        decision = self.decisions[match] = self.coaches[match].step(obs)
+        if match == 0:  # the single env's r^g of the coming step (and the demonstrations')
+            self.subtask_term.targets = decision.targets
+        return decision
+
+    def _decision(self, match: int) -> CoachState:
+        decision = self.decisions[match]
+        assert decision is not None, "begin_episode first"
+        return decision
 
     def policy(self, obs: np.ndarray, noise: float) -> np.ndarray:
-        assert self.decision is not None
-        return self.learner.act(obs, noise=noise, rng=self.rng, cond=self.decision.cond)
+        cond = self._decision(0).cond
+        return self.learner.act(obs, noise=noise, rng=self.rng, cond=cond)
 
-    def extras(self, next_obs: np.ndarray, done: bool, *, demo: bool) -> dict[str, np.ndarray]:
-        assert self.decision is not None
-        cond = self.decision.cond
-        nxt = self._decide(next_obs)
-        self._episode_t += 1
-        if not demo and self._episode_t % self.phrl.t_p == 0:
-            if self._pending is not None:  # label: the ball's zone T_p steps after it
-                self.d2.add(self._pending, int(zone_label(next_obs[0], self.arena)))
-            self._pending = np.array(next_obs[0], dtype=np.float32)
+    def policy_batch(self, obs: np.ndarray, noise: float) -> np.ndarray:
+        cond = np.stack([self._decision(i).cond for i in range(len(obs))])
+        return self.learner.act_batch(obs, noise=noise, rng=self.rng, cond=cond)
+
+    def vector_rewards(
+        self, rewards: np.ndarray, states: list[WorldState], shaped: np.ndarray
+    ) -> np.ndarray:
+        # Eq. 4's r + r^g, with each match's targets of the step just taken (the term adds
+        # r^g after the default terms in the single env: the same sum, in the same order)
+        out = np.array(rewards, dtype=np.float64)
+        for i in np.flatnonzero(shaped).tolist():
+            out[i] += self.subtask_term.value(states[i], self._decision(i).targets)
+        return out
+
+    def extras(
+        self, next_obs: np.ndarray, done: bool, *, demo: bool, match: int = 0
+    ) -> dict[str, np.ndarray]:
+        cond = self._decision(match).cond
+        nxt = self._decide(next_obs, match)
+        self._episode_t[match] += 1
+        if not demo and self._episode_t[match] % self.phrl.t_p == 0:
+            pending = self._pending[match]
+            if pending is not None:  # label: the ball's zone T_p steps after it
+                self.d2.add(pending, int(zone_label(next_obs[0], self.arena)))
+            self._pending[match] = np.array(next_obs[0], dtype=np.float32)
         return {"cond": cond, "next_cond": nxt.cond}
 
     def update(self, demo: dict[str, Any] | None) -> dict[str, float]:
@@ -187,4 +219,4 @@ class PhrlTrainer(Trainer):
         )
         self.sppn_opt = torch.optim.Adam(self.sppn.parameters(), lr=self.phrl.sppn_lr)
         load_adam(self.sppn_opt, "sppn_opt", tensors, meta["sppn_opt"])
-        self.coach = self._coach()
+        self.coaches = [self._coach() for _ in range(self.cfg.envs)]

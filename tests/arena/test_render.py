@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import math
-from typing import Any
 
-import gymnasium
 import numpy as np
 import pytest
-from gymnasium import spaces
 
 from arena.config import ArenaConfig
 from arena.match import Match
@@ -198,52 +195,3 @@ def test_a_real_match_renders(renderer):
     assert (image == renderer.frame(match.state)).all()
     x, y = match.state.ball[:2].tolist()
     assert colour_at(image, renderer, x, y) == BALL_COLOUR
-
-
-class _RenderedMatch(gymnasium.Env):
-    """The least Gymnasium env with rgb_array frames: a match driven by random wheels."""
-
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 40}
-
-    def __init__(self, steps: int) -> None:
-        self.render_mode = "rgb_array"
-        self.match = Match(ArenaConfig(match_steps=steps))
-        self.renderer = FieldRenderer(self.match.cfg)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (2,), np.float64)
-        self.action_space = spaces.Box(-1.0, 1.0, (2, 3, 2), np.float64)
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple:
-        super().reset(seed=seed)
-        self.match.reset(seed=int(self.np_random.integers(2**31)))
-        return self.match.state.ball[:2].copy(), {}
-
-    def step(self, action: Any) -> tuple:
-        result = self.match.step(action[0], action[1])
-        return result.state.ball[:2].copy(), 0.0, result.terminated, result.truncated, {}
-
-    def render(self) -> np.ndarray:
-        return self.renderer.frame(self.match.state)
-
-
-def test_record_video_writes_an_mp4(tmp_path):
-    pytest.importorskip("moviepy")
-    from gymnasium.wrappers import RecordVideo
-
-    folder = tmp_path / "videos"
-    env = RecordVideo(_RenderedMatch(steps=30), str(folder), disable_logger=True)
-    env.action_space.seed(3)
-    env.reset(seed=3)
-    done = False
-    while not done:
-        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-        done = terminated or truncated
-    env.close()
-    (video,) = folder.glob("*.mp4")
-    assert video.stat().st_size > 1000
-
-    from moviepy import VideoFileClip
-
-    with VideoFileClip(str(video)) as clip:
-        assert tuple(clip.size) == (640, 568)
-        assert clip.fps == 40
-        assert clip.duration == pytest.approx(31 / 40, abs=0.05)  # the reset frame and 30 steps

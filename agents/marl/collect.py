@@ -1,0 +1,147 @@
+"""Collecting a trainer's transitions: from the single env, or from N matches at once.
+
+A trainer takes its transitions one at a time (`Transition`), whoever collected them, and
+does all its bookkeeping per transition: the step count, episode ends, the update schedule,
+logs, evaluations and checkpoints. So `--steps` counts transitions, and `--update-every 4`
+means one update every four transitions, with any number of matches.
+
+`vector_transitions` collects from `arena.vector.VsssVectorEnv`: each vector step the
+learner's actor acts for the N blue teams in one forward pass (`Trainer.policy_batch`) and
+`agents.marl.opponents.VectorOpponent` drives the N yellow teams. Match i plays the episodes
+the single env plays after `reset(seed=seed + i)`, its opponent seeded as the single env
+seeds it (`EpisodeSeeds`). The env's next-step autoreset is handled per match: the step
+that ends a match's episode gives its last transition (terminal where a goal ended it, not
+where the clock did); the next step resets that match, gives no transition, and starts its
+next episode there (the opponent's restart and `Trainer.begin_episode`). A privileged
+opponent reads each match's true state (`VsssVectorEnv.state`), which is what it sees in
+the single env too: the trainers' arena has no vision noise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from agents.marl.algo import noise_std
+from agents.marl.opponents import EpisodeSeeds, VectorOpponent
+from arena.events import Event
+from arena.state import ROBOTS_PER_TEAM, Side
+from arena.vector import VsssVectorEnv
+
+if TYPE_CHECKING:
+    from agents.marl.train import Trainer
+
+BLUE_ROWS = slice(0, ROBOTS_PER_TEAM)  # the learning team's rows of the vector env's agents
+YELLOW_ROWS = slice(ROBOTS_PER_TEAM, 2 * ROBOTS_PER_TEAM)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Transition:
+    """One transition of the three learning robots, from match `match` (0 in the single env).
+
+    `terminal`: the episode ended in a terminal state (a goal: no bootstrapping); `done`: it
+    ended (a goal or the clock); `goal`: the team that scored; `noise`: the exploration noise
+    the actions were drawn with; `extras`: the trainer's per-transition extras.
+    """
+
+    match: int
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_obs: np.ndarray
+    terminal: bool
+    done: bool
+    goal: Side | None
+    noise: float
+    extras: dict[str, np.ndarray]
+
+
+def exploration_noise(trainer: Trainer) -> float:
+    """The exploration noise std at the trainer's current step."""
+    a = trainer.cfg.algo
+    return noise_std(trainer.step, start=a.noise_start, decay=a.noise_decay, minimum=a.noise_min)
+
+
+def goal_of(events: Sequence[Event]) -> Side | None:
+    """The team that scored in these events, if one did."""
+    for event in events:
+        if event.kind == "goal":
+            return event.team
+    return None
+
+
+def vector_transitions(trainer: Trainer) -> Iterator[Transition]:
+    """The trainer's transitions from `trainer.cfg.envs` matches (module docstring), until
+    the trainer reaches `cfg.steps`: the last vector step gives only the transitions still
+    wanted, in match order.
+
+    The trainer's RNG seeds the vector env (once) and draws the warm-up actions and the
+    exploration noise; the vector step in which the warm-up ends is random for every match.
+    """
+    collector = VectorCollector(trainer)
+    while trainer.step < trainer.cfg.steps:
+        out = collector.step()
+        yield from out[: trainer.cfg.steps - trainer.step]
+
+
+class VectorCollector:
+    """The N matches a trainer collects from: the vector env, the opponent driving yellow in
+    every match, and each match's episode seeds. Built at the start of a run: it seeds the
+    env from the trainer's RNG and starts every match's first episode."""
+
+    def __init__(self, trainer: Trainer) -> None:
+        self.trainer = trainer
+        self.n = n = trainer.cfg.envs
+        self.env = VsssVectorEnv(num_envs=n, cfg=trainer.train_arena,
+                                 reward_terms=trainer.vector_reward_terms())  # fmt: skip
+        self.opponent = VectorOpponent(trainer.cfg.opponent, n)
+        seed = int(trainer.rng.integers(2**31))
+        self.seeds = EpisodeSeeds(seed, n)
+        self.obs, _ = self.env.reset(seed=seed)
+        self.opponent.start([self.seeds.next(i) for i in range(n)])
+        for i in range(n):
+            trainer.begin_episode(self.obs[i, BLUE_ROWS], match=i)
+        self.states = [self.env.state(i) for i in range(n)]
+        self.resetting = np.zeros(n, dtype=bool)  # the env resets these at the next step
+
+    def step(self) -> list[Transition]:
+        """One vector step: the transitions of the matches it stepped, in match order."""
+        trainer, n, resetting = self.trainer, self.n, self.resetting
+        noise = exploration_noise(trainer)
+        blue = self.obs[:, BLUE_ROWS]
+        actions = self._actions(blue, noise)
+        yellow = self.opponent.act(self.obs[:, YELLOW_ROWS], self.states)
+        obs, rewards, terminated, truncated, infos = self.env.step(
+            np.concatenate((actions, yellow), axis=1)
+        )
+        self.states = [self.env.state(i) for i in range(n)]
+        goals = [None if resetting[i] else goal_of(infos["events"][i]) for i in range(n)]
+        # the matches whose reward is a sum of terms: stepped, and nobody scored
+        shaped = np.array([not resetting[i] and goals[i] is None for i in range(n)])
+        reward = trainer.vector_rewards(rewards[:, BLUE_ROWS], self.states, shaped)
+        reward = reward.astype(np.float32)
+        next_blue = obs[:, BLUE_ROWS]
+        out = []
+        for i in range(n):
+            if resetting[i]:  # next-step autoreset: match i's next episode starts here
+                self.opponent.restart(i, self.seeds.next(i))
+                trainer.begin_episode(next_blue[i], match=i)
+                continue
+            done = bool(terminated[i] or truncated[i])
+            extras = trainer.extras(next_blue[i], done, demo=False, match=i)
+            out.append(Transition(i, blue[i], actions[i], reward[i], next_blue[i],
+                                  bool(terminated[i]), done, goals[i], noise, extras))  # fmt: skip
+        self.resetting = terminated | truncated
+        self.obs = obs
+        return out
+
+    def _actions(self, blue: np.ndarray, noise: float) -> np.ndarray:
+        """The learning teams' (n, 3, 2) actions: uniform in the warm-up, else the policy's."""
+        trainer = self.trainer
+        if trainer.step < trainer.cfg.warmup_steps:
+            shape = (self.n, ROBOTS_PER_TEAM, 2)
+            return trainer.rng.uniform(-1.0, 1.0, size=shape).astype(np.float32)
+        return trainer.policy_batch(blue, noise)
