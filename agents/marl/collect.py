@@ -21,18 +21,34 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterator, Sequence
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from agents.marl.algo import noise_std
 from agents.marl.opponents import EpisodeSeeds, VectorOpponent
+from arena.config import ArenaConfig
 from arena.events import Event
 from arena.state import ROBOTS_PER_TEAM, Side
 from arena.vector import VsssVectorEnv
 
-if TYPE_CHECKING:
-    from agents.marl.train import Trainer
+
+class Trainer(Protocol):
+    """What collection needs of `agents.marl.train.Trainer` (which imports this module)."""
+
+    cfg: Any  # the run's TrainConfig
+    step: int
+    rng: np.random.Generator
+    train_arena: ArenaConfig
+
+    def vector_reward_terms(self) -> Any: ...
+    def vector_rewards(self, rewards: np.ndarray, states: Any, shaped: Any) -> np.ndarray: ...
+    def begin_episode(self, obs: np.ndarray, *, match: int = 0) -> None: ...
+    def extras(
+        self, next_obs: np.ndarray, done: bool, *, demo: bool, match: int = 0
+    ) -> dict[str, np.ndarray]: ...
+    def policy_batch(self, obs: np.ndarray, noise: float) -> np.ndarray: ...
+
 
 BLUE_ROWS = slice(0, ROBOTS_PER_TEAM)  # the learning team's rows of the vector env's agents
 YELLOW_ROWS = slice(ROBOTS_PER_TEAM, 2 * ROBOTS_PER_TEAM)
