@@ -8,13 +8,15 @@ bundle never does, so that every submitted team plays on the observations rSocce
 For matches played in lockstep, `reset_batch(seeds)` starts n matches and `act_batch` then
 takes their n observations at once, so the league can run one forward pass for all of them.
 `BaseTeam` implements both for any stateful Python team by keeping one copy of the team per
-match; network teams, which are stateless, replace them with a single batched pass.
+match; network teams, which are stateless, replace them with a single batched pass, and
+`RandomTeam` steps all its matches' noise processes at once.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
@@ -23,7 +25,17 @@ import numpy as np
 from arena.match import StepResult
 from arena.observe import ACTION_SHAPE
 from arena.opponent import OrnsteinUhlenbeck
-from arena.state import Side, WorldState
+from arena.state import R_THETA, ROBOTS_PER_TEAM, Side, WorldState, wrap_angle
+
+# WorldState.in_frame's work as two table look-ups: each team's rows own robots first, and the
+# mirror's negations (x, vx and omega of the robots, x and vx of the ball) as factors of -1
+_OWN_FIRST = {
+    "blue": np.arange(2 * ROBOTS_PER_TEAM),
+    "yellow": np.roll(np.arange(2 * ROBOTS_PER_TEAM), ROBOTS_PER_TEAM),
+}
+_ROBOT_MIRROR = np.array([-1.0, 1.0, 1.0, -1.0, 1.0, -1.0])
+_BALL_MIRROR = np.array([-1.0, 1.0, -1.0, 1.0])
+NOISE_BLOCK_STEPS = 128  # RandomTeam.act_batch draws each match's normals this many steps ahead
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -43,8 +55,33 @@ class TeamObservation:
 
 def observe_team(result: StepResult, side: Side, *, privileged: bool) -> TeamObservation:
     """The observation of `side` after a step (or a reset)."""
-    state = result.view(side).in_frame(side) if privileged else None
+    state = state_in_frame(result.view(side), side) if privileged else None
     return TeamObservation(side=side, step=result.state.step, obs=result.obs(side), state=state)
+
+
+def state_in_frame(state: WorldState, side: Side) -> WorldState:
+    """`state.in_frame(side)`: the same record, its arrays fresh, read-only and equal bit for
+    bit, at a third of the cost for a mirrored team (one row look-up, one product by the
+    mirror's signs and one angle wrap, where `in_frame` negates columns one by one)."""
+    robots = state.robots.take(_OWN_FIRST[side], axis=0)
+    if state.attack_sign(side) < 0:
+        robots *= _ROBOT_MIRROR  # x * -1.0 is -x exactly, and x * 1.0 is x
+        robots[:, R_THETA] = wrap_angle(math.pi - robots[:, R_THETA])
+        ball = state.ball * _BALL_MIRROR
+    else:
+        ball = state.ball.copy()
+    ball.setflags(write=False)
+    robots.setflags(write=False)
+    # every field of WorldState (tests/agents/test_random_batch.py checks the list)
+    return WorldState(
+        step=state.step,
+        sim_time_s=state.sim_time_s,
+        ball=ball,
+        robots=robots,
+        score=state.score if side == "blue" else (state.score[1], state.score[0]),
+        half=state.half,
+        swapped=False,
+    )
 
 
 @runtime_checkable
@@ -113,18 +150,81 @@ class StillTeam(BaseTeam):
 
 
 class RandomTeam(BaseTeam):
-    """rSoccer's random opponent: independent Ornstein–Uhlenbeck wheel noise per robot."""
+    """rSoccer's random opponent: independent Ornstein–Uhlenbeck wheel noise per robot.
+
+    In lockstep (`reset_batch`, `act_batch`) match i has the generator of `reset(seeds[i])`,
+    and so exactly the actions `act` would give it; the processes of all the matches are
+    stepped at once (`OrnsteinUhlenbeckBatch`).
+    """
 
     name = "random"
 
     def __init__(self) -> None:
         self._noise = OrnsteinUhlenbeck(np.random.default_rng())
+        self._batch: OrnsteinUhlenbeckBatch | None = None
 
     def reset(self, seed: int | None = None) -> None:
         self._noise = OrnsteinUhlenbeck(np.random.default_rng(seed))
 
     def act(self, observation: TeamObservation) -> np.ndarray:
         return np.clip(self._noise.sample(), -1.0, 1.0).astype(np.float32)
+
+    def reset_batch(self, seeds: Sequence[int | None]) -> None:
+        noise = [OrnsteinUhlenbeck(np.random.default_rng(seed)) for seed in seeds]
+        self._batch = OrnsteinUhlenbeckBatch(noise)
+
+    def act_batch(self, observations: Sequence[TeamObservation]) -> np.ndarray:
+        if self._batch is None or len(self._batch) != len(observations):
+            raise RuntimeError(
+                f"act_batch got {len(observations)} observations: call reset_batch with one "
+                "seed per match first"
+            )
+        # np.clip's numbers (NaN stays NaN either way) at half the cost of its Python wrapper
+        return np.minimum(np.maximum(self._batch.sample(), -1.0), 1.0).astype(np.float32)
+
+
+class OrnsteinUhlenbeckBatch:
+    """n `OrnsteinUhlenbeck` processes stepped at once, each sample bit for bit that of its own
+    process: every row draws its normals from its own generator (`NOISE_BLOCK_STEPS` steps at
+    a time, which a numpy Generator fills with the same numbers as one step at a time), and
+    the update is `OrnsteinUhlenbeck.sample`'s floating-point operations in the same order,
+    element by element, for all rows in one numpy call each."""
+
+    def __init__(self, processes: Sequence[OrnsteinUhlenbeck], *, block: int = NOISE_BLOCK_STEPS):
+        like = processes[0] if processes else OrnsteinUhlenbeck(np.random.default_rng(0))
+        if any(_params(p) != _params(like) for p in processes):
+            raise ValueError("the processes of a batch must share their parameters")
+        self.theta, self.mu, self.dt_s = like.theta, like.mu, like.dt_s
+        self._scale = like.sigma * np.sqrt(like.dt_s)  # sample's sigma sqrt(dt), as it rounds
+        self._rngs = [p.rng for p in processes]
+        self.x = np.array([p.x for p in processes]).reshape(len(processes), *like.shape)
+        # the scaled normals of the next `block` steps, row by row; `_next` is the next step's
+        self._noise = np.empty((len(processes), block, *like.shape))
+        self._next = block
+
+    def __len__(self) -> int:
+        return len(self._rngs)
+
+    def sample(self) -> np.ndarray:
+        """The next (n, *shape) samples (a view of the state: copy it to keep it)."""
+        if self._next == self._noise.shape[1]:
+            for rng, out in zip(self._rngs, self._noise, strict=True):
+                rng.standard_normal(out=out)
+            self._noise *= self._scale
+            self._next = 0
+        # x + theta (mu - x) dt + sigma sqrt(dt) noise, evaluated left to right
+        drift = self.mu - self.x
+        drift *= self.theta
+        drift *= self.dt_s
+        self.x += drift
+        self.x += self._noise[:, self._next]
+        self._next += 1
+        return self.x
+
+
+def _params(noise: OrnsteinUhlenbeck) -> tuple:
+    """What a process's update depends on besides its state and generator."""
+    return noise.theta, noise.mu, noise.sigma, noise.dt_s, noise.shape
 
 
 class TeamOpponent:

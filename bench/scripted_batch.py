@@ -2,19 +2,33 @@
 
     .venv/bin/python bench/scripted_batch.py             # both parts, 2000-step matches
     .venv/bin/python bench/scripted_batch.py --steps 600 --sizes 1 10 32
+    .venv/bin/python bench/scripted_batch.py --parts 1 --sizes 22 24 26 28 30 --repeats 7
 
 Figures printed (CPU seconds, `time.process_time`, best of `--repeats`):
 
 1. the scripted team's cost per match and step for a batch of B matches, B = 1, 10, 32, 128:
    the per-match loop (`BaseTeam.act_batch`: one copy of the team per match, each calling
-   `act`, as every batch was played before), `act_batch` in numpy (`ScriptedBatch`) and
-   `act_batch` as it chooses (the plain-float rows below `BATCH_MIN_ROWS` matches, numpy
-   from there on). The observations are those of real scripted-vs-random matches under the
-   `standard` variation, replayed, so only the team is timed;
+   `act`, as every batch was played before), `act_batch` on plain-float rows and in numpy
+   (`ScriptedBatch`), and `act_batch` as it chooses (the rows below `BATCH_MIN_ROWS`
+   matches, numpy from there on: where the two cross, 26). The observations are those of
+   real scripted-vs-random matches under the `standard` variation, replayed, so only the
+   team is timed; the variants take turns, repeat after repeat;
 2. the CPU seconds of a 2000-step scripted-vs-random match within a lockstep batch of 10
    (`agents.play.play_matches`, recording trajectories as the league does; scripted blue in
-   half of them) with each of those three, and still-vs-random as the floor that the arena,
-   the recording and the random team cost without any scripted team (target: under 0.25 s).
+   half of them) with each of those, and still-vs-random as the floor that the arena, the
+   recording and the random team cost without any scripted team (target: under 0.25 s).
+
+Measured (issue 19; `taskset -c 1` on a shared 2-core machine, runs within a few per cent of
+each other, `--repeats 3`):
+
+        B   per-match loop   act_batch rows   act_batch numpy   act_batch default
+        1             51.2             42.9             652.0                42.3
+       10             43.3             39.1              85.2                39.8
+       32             42.7             39.8              33.9                33.7
+      128             41.9             39.1              16.4                16.5
+
+   part 2, default: 0.325 s a match, of which the scripted team 0.127 s over a floor of
+   0.20 s (the arena as it stood mid-issue: the target is not met yet).
 """
 
 from __future__ import annotations
@@ -41,15 +55,21 @@ class LoopTeam(ScriptedTeam):
     act_batch = BaseTeam.act_batch
 
 
-def numpy_team() -> ScriptedTeam:
-    team = ScriptedTeam()
-    team.batch_min_rows = 1
-    return team
+def team_from(min_rows: int) -> Callable[[], ScriptedTeam]:
+    """A scripted team whose act_batch plays in numpy from `min_rows` matches on."""
+
+    def make() -> ScriptedTeam:
+        team = ScriptedTeam()
+        team.batch_min_rows = min_rows
+        return team
+
+    return make
 
 
 VARIANTS: dict[str, Callable[[], Team]] = {
     "per-match loop": LoopTeam,
-    "act_batch numpy": numpy_team,
+    "act_batch rows": team_from(2**62),
+    "act_batch numpy": team_from(1),
     "act_batch default": ScriptedTeam,
 }
 
@@ -107,24 +127,31 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 32, 128])
     parser.add_argument("--steps", type=int, default=2000, help="match length for part 2")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--parts", type=int, nargs="+", default=[1, 2], choices=[1, 2])
     args = parser.parse_args()
 
     def best(fn: Callable[..., float], *fn_args: object, **kwargs: object) -> float:
         return min(fn(*fn_args, **kwargs) for _ in range(args.repeats))
 
-    matches = recorded_matches(8, 300)
-    print(f"1. scripted team, CPU us per match and step (act_batch numpy from {BATCH_MIN_ROWS})")
-    print(f"{'B':>5}" + "".join(f"{name:>20}" for name in VARIANTS))
-    for size in args.sizes:
-        cells = [best(per_step_us, make, matches, size) for make in VARIANTS.values()]
-        print(f"{size:>5}" + "".join(f"{us:>20.1f}" for us in cells))
+    if 1 in args.parts:
+        matches = recorded_matches(8, 300)
+        print(f"1. scripted team, CPU us per match and step (default: numpy from {BATCH_MIN_ROWS})")
+        print(f"{'B':>5}" + "".join(f"{name:>20}" for name in VARIANTS))
+        for size in args.sizes:
+            # the variants take turns, so that a slow spell of a shared machine hits them all
+            runs = [
+                [per_step_us(make, matches, size) for make in VARIANTS.values()]
+                for _ in range(args.repeats)
+            ]
+            print(f"{size:>5}" + "".join(f"{min(us):>20.1f}" for us in zip(*runs, strict=True)))
 
-    print(f"2. CPU s per {args.steps}-step match vs random, lockstep batch of 10")
-    floor = best(cpu_per_match, None, size=10, steps=args.steps)
-    for name, make in VARIANTS.items():
-        cpu = best(lambda make=make: cpu_per_match(make(), size=10, steps=args.steps))
-        print(f"   scripted, {name:<18} {cpu:.3f} s (the team: {cpu - floor:.3f} s)")
-    print(f"   still (the floor)           {floor:.3f} s")
+    if 2 in args.parts:
+        print(f"2. CPU s per {args.steps}-step match vs random, lockstep batch of 10")
+        floor = best(cpu_per_match, None, size=10, steps=args.steps)
+        for name, make in VARIANTS.items():
+            cpu = best(lambda make=make: cpu_per_match(make(), size=10, steps=args.steps))
+            print(f"   scripted, {name:<18} {cpu:.3f} s (the team: {cpu - floor:.3f} s)")
+        print(f"   still (the floor)           {floor:.3f} s")
 
 
 if __name__ == "__main__":

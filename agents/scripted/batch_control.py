@@ -62,11 +62,19 @@ def clamp(value: Array, low: Array | float, high: Array | float) -> Array:
     return np.minimum(np.maximum(value, low), high)
 
 
+def _floats(a: Array) -> list[float]:
+    return a.ravel().tolist()
+
+
+def _from(values, like: Array) -> Array:
+    """An array shaped like `like` from an iterator of its floats."""
+    return np.fromiter(values, np.float64, like.size).reshape(like.shape)
+
+
 def _map2(fn: Callable[[float, float], float], a: Array, b: Array) -> Array:
     if a.shape != b.shape:
         a, b = np.broadcast_arrays(a, b)
-    values = map(fn, a.ravel().tolist(), b.ravel().tolist())
-    return np.fromiter(values, dtype=np.float64, count=a.size).reshape(a.shape)
+    return _from(map(fn, _floats(a), _floats(b)), a)
 
 
 def hypot(dx: Array, dy: Array) -> Array:
@@ -79,12 +87,19 @@ def atan2(y: Array, x: Array) -> Array:
     return _map2(math.atan2, y, x)
 
 
+def hypot_atan2(dx: Array, dy: Array) -> Pair:
+    """`math.hypot(dx, dy)` and `math.atan2(dy, dx)`, element by element, from one conversion
+    of the arrays to floats (same shapes)."""
+    xs, ys = _floats(dx), _floats(dy)
+    return _from(map(math.hypot, xs, ys), dx), _from(map(math.atan2, ys, xs), dx)
+
+
 def cos(a: Array) -> Array:
-    return np.fromiter(map(math.cos, a.ravel().tolist()), np.float64, a.size).reshape(a.shape)
+    return _from(map(math.cos, _floats(a)), a)
 
 
 def sin(a: Array) -> Array:
-    return np.fromiter(map(math.sin, a.ravel().tolist()), np.float64, a.size).reshape(a.shape)
+    return _from(map(math.sin, _floats(a)), a)
 
 
 def wrap(angle: Array) -> Array:
@@ -96,13 +111,9 @@ def unit(dx: Array, dy: Array) -> Pair:
     """`geometry.unit`."""
     norm = hypot(dx, dy)
     small = norm < 1e-9
+    if not any_of(small):
+        return dx / norm, dy / norm
     return np.where(small, 1.0, dx / norm), np.where(small, 0.0, dy / norm)
-
-
-def to_local(px, py, ox, oy, ux, uy) -> Pair:
-    """`geometry.to_local`."""
-    dx, dy = px - ox, py - oy
-    return dx * ux + dy * uy, dy * ux - dx * uy
 
 
 def from_local(s, p, ox, oy, ux, uy) -> Pair:
@@ -125,10 +136,13 @@ def clamp_to_field(x: Array, y: Array, margin: float = 0.06) -> Pair:
 def segment_distance(px, py, ax, ay, bx, by) -> Array:
     """`roles._segment_distance`: from point p to the segment a-b."""
     dx, dy = bx - ax, by - ay
+    ex, ey = px - ax, py - ay
     length2 = dx * dx + dy * dy
-    t = clamp(((px - ax) * dx + (py - ay) * dy) / length2, 0.0, 1.0)
-    t = np.where(length2 < 1e-12, 0.0, t)
-    return hypot(px - ax - t * dx, py - ay - t * dy)
+    t = clamp((ex * dx + ey * dy) / length2, 0.0, 1.0)
+    point = length2 < 1e-12
+    if any_of(point):
+        t = np.where(point, 0.0, t)
+    return hypot(ex - t * dx, ey - t * dy)
 
 
 def in_goal_area(x: Array, y: Array, margin: float = 0.03) -> Array:
@@ -138,46 +152,110 @@ def in_goal_area(x: Array, y: Array, margin: float = 0.03) -> Array:
     )
 
 
-def place(x: Array, y: Array, keeper: Array) -> Pair:
-    """`roles.keeper_waypoint` where `keeper`, else `roles.field_waypoint`."""
-    cx, cy = clamp_to_field(x, y)
-    fx = np.where(in_goal_area(cx, cy, margin=0.06), -HALF_LENGTH_M + GOAL_AREA_DEPTH_M + 0.06, cx)
-    in_goal = (x < -HALF_LENGTH_M + 0.06) & (abs(y) < GOAL_HALF_WIDTH_M - 0.045)
-    kx = np.where(in_goal, pmax(x, -HALF_LENGTH_M - 0.04), cx)
-    ky = np.where(in_goal, y, cy)
-    return np.where(keeper, kx, fx), np.where(keeper, ky, cy)
+def field_bounds(margin: float, ndim: int) -> tuple[Array, Array, float]:
+    """`geometry.clamp_to_field`'s limits for (2, ...) points of `ndim` axes: the low and
+    high (x, y) corners, and the corner walls' |x| + |y| limit."""
+    shape = (2,) + (1,) * (ndim - 1)
+    low = np.array([-HALF_LENGTH_M + margin, -HALF_WIDTH_M + margin]).reshape(shape)
+    high = np.array([HALF_LENGTH_M - margin, HALF_WIDTH_M - margin]).reshape(shape)
+    return low, high, CORNER_SUM_M - margin * math.sqrt(2.0)
 
 
-def intercept_point(ball: Array, speed: Array, x: Array, y: Array) -> Pair:
-    """`geometry.intercept_point` (with `predict_ball`): ball columns (n, 1) [x, y, vx, vy],
-    `speed` its hypot(vx, vy), (x, y) the robots, (n, 3)."""
-    bx, by, vx, vy = ball[:, 0:1], ball[:, 1:2], ball[:, 2:3], ball[:, 3:4]
-    bx, by = np.broadcast_to(bx, x.shape), np.broadcast_to(by, x.shape)
-    rolling = ~(speed < 1e-6)
-    if not any_of(rolling):
-        return bx, by
-    ex, ey, stop_s = vx / speed, vy / speed, speed / BALL_DECEL_MPS2
-    px, py = bx, by
-    for _ in range(3):
-        t = pmin(1.0, hypot(px - x, py - y) / 0.9)
+BALL_BOUNDS = field_bounds(BALL_RADIUS_M, 3)
+WAYPOINT_BOUNDS = {ndim: field_bounds(0.06, ndim) for ndim in (3, 4)}
+NOT_KEEPER = np.arange(3) != 0
+# a perpendicular: (uy, -ux) is (ux, uy)[::-1] * FLIP
+FLIP = np.array([1.0, -1.0])
+
+
+def clamp_points(points: Array, bounds: tuple[Array, Array, float]) -> Array:
+    """`geometry.clamp_to_field` of (2, ...) points [x, y] (`field_bounds`): a new array."""
+    low, high, corner = bounds
+    points = clamp(points, low, high)
+    size = abs(points)
+    excess = size[0] + size[1] - corner
+    over = excess > 0.0
+    if not any_of(over):  # in a corner
+        return points
+    half = excess / 2.0
+    return np.where(over, points - np.copysign(half, points), points)
+
+
+def unit_points(v: Array) -> Array:
+    """`geometry.unit` of (2, ...) vectors."""
+    norm = hypot(v[0], v[1])
+    small = norm < 1e-9
+    if not any_of(small):
+        return v / norm
+    return np.where(small, np.array([1.0, 0.0]).reshape((2,) + (1,) * norm.ndim), v / norm)
+
+
+def from_local_points(s, p, origin: Array, u: Array) -> Array:
+    """`geometry.from_local` of (2, ...) points: origin + s u - p (uy, -ux), which is
+    (ox + s ux - p uy, oy + s uy + p ux) bit for bit (a - b (-c) is a + b c)."""
+    v = u[::-1] * FLIP.reshape((2,) + (1,) * (u.ndim - 1))
+    return origin + s * u - p * v
+
+
+def place_points(points: Array, *, keeper: bool) -> Array:
+    """`roles.field_waypoint` of (2, ..., 3) points [x, y] of the three robots, or, where
+    `keeper`, `roles.keeper_waypoint` for robot 0 (the last axis)."""
+    placed = clamp_points(points, WAYPOINT_BOUNDS[points.ndim])
+    cx, cy = placed
+    area = (cx < -HALF_LENGTH_M + GOAL_AREA_DEPTH_M + 0.06) & (
+        abs(cy) < GOAL_AREA_HALF_WIDTH_M + 0.06
+    )
+    if not keeper:
+        np.copyto(cx, -HALF_LENGTH_M + GOAL_AREA_DEPTH_M + 0.06, where=area)
+        return placed
+    np.copyto(cx, -HALF_LENGTH_M + GOAL_AREA_DEPTH_M + 0.06, where=area & NOT_KEEPER)
+    kx, ky = points[0, ..., 0], points[1, ..., 0]
+    in_goal = (kx < -HALF_LENGTH_M + 0.06) & (abs(ky) < GOAL_HALF_WIDTH_M - 0.045)
+    if any_of(in_goal):
+        cx[..., 0] = np.where(in_goal, pmax(kx, -HALF_LENGTH_M - 0.04), cx[..., 0])
+        cy[..., 0] = np.where(in_goal, ky, cy[..., 0])
+    return placed
+
+
+def intercept_point(ball: Array, speed: Array, robots: Array, reach: Array) -> Array:
+    """`geometry.intercept_point` (with `predict_ball`) as (2, n, 3) points [x, y]: `ball` the
+    (4+, n, 3) ball [x, y, vx, vy] against each robot, `speed` its (n, 3) hypot(vx, vy),
+    `robots` the (2, n, 3) robots, `reach` their distances to the ball (the first
+    iteration's: hypot(bx - x, by - y) is hypot(x - bx, y - by))."""
+    at = ball[:2]
+    still = speed < 1e-6
+    if still.all():
+        return at
+    heading = ball[2:4] / speed  # vx / speed, vy / speed
+    stop_s = speed / BALL_DECEL_MPS2
+    point, dist = at, reach
+    for k in range(3):
+        if k:
+            gap = point - robots
+            dist = hypot(gap[0], gap[1])
+        t = pmin(1.0, dist / 0.9)
         # ball_travel: t = min(t, speed / decel), then speed t - a t^2 / 2
         tt = pmin(t, stop_s)
         d = speed * tt - 0.5 * BALL_DECEL_MPS2 * tt * tt
-        qx, qy = clamp_to_field(bx + ex * d, by + ey * d, BALL_RADIUS_M)
-        moves = rolling & ~(t <= 0.0)
-        px, py = np.where(moves, qx, bx), np.where(moves, qy, by)
-    return px, py
+        point = clamp_points(at + heading * d, BALL_BOUNDS)
+        stays = still | (t <= 0.0)
+        if any_of(stays):
+            point = np.where(stays, at, point)
+    return point
 
 
 def crossing_y(ball: Array, speed: Array, line_x: float) -> tuple[Array, Array]:
-    """`geometry.crossing_y` for (n, 4) balls: (y, valid) where the scalar returns a number."""
-    bx, by, vx, vy = ball[:, 0], ball[:, 1], ball[:, 2], ball[:, 3]
+    """`geometry.crossing_y` for (4+, n) balls (rows x, y, vx, vy): (y, valid) where the scalar
+    returns a number."""
+    bx, by, vx, vy = ball[:4]
     valid = ~((speed < 1e-6) | ((line_x - bx) * vx <= 0.0))
     path = (line_x - bx) / vx * speed
     valid &= ~(path > speed * speed / (2.0 * BALL_DECEL_MPS2))
     y = by + vy / vx * (line_x - bx)
     wall = HALF_WIDTH_M - BALL_RADIUS_M
-    y = np.where(abs(y) > wall, np.copysign(wall - 0.5 * (abs(y) - wall), y), y)
+    bounces = abs(y) > wall
+    if any_of(bounces):
+        y = np.where(bounces, np.copysign(wall - 0.5 * (abs(y) - wall), y), y)
     return y, valid
 
 
@@ -189,58 +267,52 @@ def wheels(v: Array | float, w: Array) -> Pair:
     return v - w, v + w
 
 
-def turn_to(theta: Array, omega: Array, heading: Array) -> Pair:
-    """`control.turn_to` (symmetric)."""
-    err = wrap(heading - theta)
-    err = np.where(abs(err) > HALF_PI, wrap(err + math.pi), err)
-    return wheels(0.0, control.TURN_GAIN * err - control.TURN_DAMPING * omega)
+def resolve_pose(robot: Array, kind: Array, tx: Array, ty: Array, heading: Array):
+    """`control.go_to_pose` as a go-to-point or a turn: (kind, tx, ty) with POSE replaced by
+    TURN (arrived) or POINT (toward the carrot; its slow radius is the default 0.12 m)."""
+    rx, ry = robot[0], robot[1]
+    pose = kind == POSE
+    dist = hypot(tx - rx, ty - ry)
+    hx, hy = cos(heading), sin(heading)
+    back = pmin(0.5 * dist, 0.2)
+    cx, cy = tx - hx * back, ty - hy * back
+    # the carrot only while the robot is behind it
+    carrot = pose & ~((rx - cx) * hx + (ry - cy) * hy > 0.0)
+    kind = np.where(pose, np.where(dist < control.ARRIVED_M, TURN, POINT), kind)
+    return kind, np.where(carrot, cx, tx), np.where(carrot, cy, ty)
 
 
-def go_to_point(robot: Array, tx: Array, ty: Array, slow_radius_m: Array) -> Pair:
-    """`control.go_to_point` at full speed, reversing allowed; `robot` (..., 6)."""
-    rx, ry, theta, omega = robot[..., 0], robot[..., 1], robot[..., 2], robot[..., 5]
-    dx, dy = tx - rx, ty - ry
-    dist = hypot(dx, dy)
-    err = wrap(atan2(dy, dx) - theta)
+def drive(robot: Array, kind: Array, tx, ty, slow_radius_m, heading, spin_dir) -> Pair:
+    """The wheels of each robot's request: POINT (`go_to_point` to (tx, ty) at full speed,
+    reversing allowed), POSE (`go_to_pose` to (tx, ty) along `heading`), TURN
+    (`turn_to(heading)`, symmetric) or SPIN (`control.spin(spin_dir)`); `robot` the (6, ...)
+    columns x, y, theta, vx, vy, omega.
+
+    A turn is go_to_point's steering toward `heading` instead of the target's bearing, with
+    no forward speed (`turn_to` is `wheels(0.0, turn_command(err))` on the same error)."""
+    if any_of(kind == POSE):
+        was_pose = kind == POSE
+        kind, tx, ty = resolve_pose(robot, kind, tx, ty, heading)
+        slow_radius_m = np.where(was_pose, 0.12, slow_radius_m)
+    rx, ry, theta, omega = robot[0], robot[1], robot[2], robot[5]
+    dist, bearing = hypot_atan2(tx - rx, ty - ry)
+    turn = kind == TURN
+    turning = any_of(turn)
+    if turning:
+        bearing = np.where(turn, heading, bearing)
+    err = wrap(bearing - theta)
     back = abs(err) > HALF_PI
     direction = np.where(back, -1.0, 1.0)
     err = np.where(back, wrap(err + math.pi), err)
     align = pmax(0.0, cos(err))
     braking = np.sqrt(2.0 * control.BRAKE_MPS2 * dist) / MAX_SPEED_MPS
     v = direction * pmin(pmin(1.0, braking), dist / slow_radius_m) * align * align
-    left, right = wheels(v, control.TURN_GAIN * err - control.TURN_DAMPING * omega)
     arrived = dist < control.ARRIVED_M
-    return np.where(arrived, 0.0, left), np.where(arrived, 0.0, right)
-
-
-def resolve_pose(robot: Array, kind: Array, tx: Array, ty: Array, heading: Array):
-    """`control.go_to_pose` as a go-to-point or a turn: (kind, tx, ty) with POSE replaced by
-    TURN (arrived) or POINT (toward the carrot; its slow radius is the default 0.12 m)."""
-    rx, ry = robot[..., 0], robot[..., 1]
-    pose = kind == POSE
-    dist = hypot(tx - rx, ty - ry)
-    hx, hy = cos(heading), sin(heading)
-    back = pmin(0.5 * dist, 0.2)
-    cx, cy = tx - hx * back, ty - hy * back
-    past = (rx - cx) * hx + (ry - cy) * hy > 0.0
-    cx, cy = np.where(past, tx, cx), np.where(past, ty, cy)
-    kind = np.where(pose, np.where(dist < control.ARRIVED_M, TURN, POINT), kind)
-    return kind, np.where(pose, cx, tx), np.where(pose, cy, ty)
-
-
-def drive(robot: Array, kind: Array, tx, ty, slow_radius_m, heading, spin_dir) -> Pair:
-    """The wheels of each robot's request: POINT (`go_to_point` to (tx, ty)), POSE
-    (`go_to_pose` to (tx, ty) along `heading`), TURN (`turn_to(heading)`) or SPIN
-    (`control.spin(spin_dir)`)."""
-    if any_of(kind == POSE):
-        was_pose = kind == POSE
-        kind, tx, ty = resolve_pose(robot, kind, tx, ty, heading)
-        slow_radius_m = np.where(was_pose, 0.12, slow_radius_m)
-    left, right = go_to_point(robot, tx, ty, slow_radius_m)
-    turn = kind == TURN
-    if any_of(turn):
-        tl, tr = turn_to(robot[..., 2], robot[..., 5], heading)
-        left, right = np.where(turn, tl, left), np.where(turn, tr, right)
+    if turning:
+        v = np.where(turn, 0.0, v)
+        arrived &= ~turn
+    left, right = wheels(v, control.TURN_GAIN * err - control.TURN_DAMPING * omega)
+    left, right = np.where(arrived, 0.0, left), np.where(arrived, 0.0, right)
     spin = kind == SPIN
     if any_of(spin):
         d = np.where(spin_dir > 0, 1.0, -1.0)

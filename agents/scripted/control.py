@@ -8,7 +8,9 @@ makes the wheels (v - w, v + w): the robot spins at about 29.7 w rad/s.
 
 from __future__ import annotations
 
+import functools
 import math
+import operator
 from collections import deque
 from collections.abc import Iterable
 
@@ -110,10 +112,7 @@ def push_toward(robot: list[float], tx: float, ty: float, speed: float = 1.0) ->
 def left_sum(values: Iterable[float]) -> float:
     """The sum added up left to right, as CPython 3.11's `sum` does (3.12's compensates the
     rounding): the same on every version, and the same as `batch`'s running of the guards."""
-    total = 0.0
-    for value in values:
-        total += value
-    return total
+    return functools.reduce(operator.add, values, 0.0)  # ((0.0 + v0) + v1) + ...
 
 
 def spin(direction: float) -> Wheels:

@@ -125,11 +125,24 @@ def push_ball(
 def choose_aim(ball: list[float], opponents: list[list[float]], previous: float) -> float:
     """The y across the opponent goal mouth whose shooting lane is clearest of opponents
     (the previous choice gets a small bonus so the aim does not dither)."""
+    bx, by = ball[0], ball[1]
+    # each opponent's `_segment_distance` to each lane from the ball, written out: the
+    # opponent's offset from the ball and the lane's terms are worked out once
+    offsets = [(o[0] - bx, o[1] - by) for o in opponents]
     best_y, best_score = previous, -1.0
     for y in AIM_YS_M:
-        gap = min(
-            _segment_distance(o[0], o[1], ball[0], ball[1], HALF_LENGTH_M, y) for o in opponents
-        )
+        dx, dy = HALF_LENGTH_M - bx, y - by
+        length2 = dx * dx + dy * dy
+        gap = None
+        for ex, ey in offsets:
+            if length2 < 1e-12:
+                t = 0.0
+            else:  # clamp(..., 0.0, 1.0)
+                t = (ex * dx + ey * dy) / length2
+                t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+            d = math.hypot(ex - t * dx, ey - t * dy)
+            if gap is None or d < gap:  # min(): the first, unless a later one is smaller
+                gap = d
         score = min(gap, 0.15) + (0.02 if y == previous else 0.0) - 0.05 * abs(y)
         if score > best_score:
             best_y, best_score = y, score

@@ -10,7 +10,7 @@ For lockstep matches (`reset_batch`, `act_batch`: how `agents.play.play_matches`
 league, calls every team) a batch of at least `BATCH_MIN_ROWS` matches is played at once in
 numpy by `batch.ScriptedBatch`, which keeps each match's memory as arrays; a smaller batch is
 played by one plain-float copy per match, which numpy's cost per call makes faster there (a
-numpy batch of one costs 18 times `act`; bench/scripted_batch.py). `act` stays the plain-float
+numpy batch of one costs 15 times `act`; bench/scripted_batch.py). `act` stays the plain-float
 code. tests/agents/test_scripted_batch.py checks that every path gives the same actions, bit
 for bit.
 """
@@ -33,7 +33,7 @@ from arena.observe import ACTION_SHAPE
 
 __all__ = ["BATCH_MIN_ROWS", "SWITCH_MARGIN_M", "ScriptedTeam"]
 
-BATCH_MIN_ROWS = 32  # where numpy overtakes the plain-float rows (bench/scripted_batch.py)
+BATCH_MIN_ROWS = 26  # where numpy overtakes the plain-float rows (bench/scripted_batch.py)
 
 
 class ScriptedTeam(BaseTeam):

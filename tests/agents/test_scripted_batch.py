@@ -19,7 +19,7 @@ from agents.scripted.batch import ScriptedBatch
 from agents.scripted.team import BATCH_MIN_ROWS
 from arena.config import ArenaConfig, Mode
 from arena.match import Match
-from arena.state import Side, other_team
+from arena.state import Side, WorldState, other_team
 from arena.variation import PROFILES
 
 STEPS = 400
@@ -146,6 +146,74 @@ def test_lockstep_matches_in_a_numpy_batch_play_as_alone() -> None:
         assert report.events == alone.events
         assert report.trajectory.to_bytes() == alone.trajectory.to_bytes()
         assert report.faults == {"blue": 0, "yellow": 0}
+
+
+def random_states(rng: np.random.Generator, steps: int) -> list[TeamObservation]:
+    """One row's observations: states drawn at random (each a step after the last), many of
+    them set up for the branches that matches reach rarely: a ball at rest (on the centre
+    spot with a striker behind it, or anywhere), in the own goal area with the keeper in its
+    goal, rolling at the own goal off a side wall, against a side wall or a corner, a robot
+    right on the ball, and runs of states that barely move (the stuck guards)."""
+    out: list[TeamObservation] = []
+    robots, ball = np.zeros((6, 6)), np.zeros(4)
+    for step in range(steps):
+        if out and rng.random() < 0.35:  # almost where it was: pushing without moving
+            robots, ball = robots.copy(), ball.copy()
+            robots[:, :2] += rng.normal(0.0, 5e-4, (6, 2))
+        else:
+            robots = np.column_stack(
+                [
+                    rng.uniform(-0.8, 0.8, 6),
+                    rng.uniform(-0.7, 0.7, 6),
+                    rng.uniform(-np.pi, np.pi, 6),
+                    rng.normal(0.0, 0.5, (6, 2)),
+                    rng.normal(0.0, 5.0, 6),
+                ]
+            )
+            ball = np.array(
+                [rng.uniform(-0.8, 0.8), rng.uniform(-0.7, 0.7), *rng.normal(0, 0.6, 2)]
+            )
+            scene = rng.integers(8)
+            if scene == 0:  # the other team's kickoff placement
+                ball = np.array([*rng.normal(0.0, 0.01, 2), 0.0, 0.0])
+                robots[3, :2] = ball[:2] + [0.10, 0.0]
+            elif scene == 1:  # at rest anywhere
+                ball[2:] = 0.0
+            elif scene == 2:  # the keeper's business: the ball in its area, it in its goal
+                ball = np.array(
+                    [rng.uniform(-0.76, -0.55), rng.uniform(-0.3, 0.3), *ball[2:] * 0.2]
+                )
+                robots[0, :2] = [rng.uniform(-0.8, -0.7), rng.uniform(-0.2, 0.2)]
+            elif scene == 3:  # rolling at the own goal line, to bounce off a side wall first
+                ball = np.array([rng.uniform(-0.3, 0.3), rng.choice([-0.6, 0.6]), -1.5, 0.0])
+                ball[3] = -np.sign(ball[1]) * rng.uniform(1.0, 3.0) * 1.5
+            elif scene == 4:  # against a side wall in the own third, or in a corner
+                ball[:2] = [
+                    rng.uniform(-0.74, -0.35),
+                    rng.choice([-1, 1]) * rng.uniform(0.55, 0.64),
+                ]
+            elif scene == 5:  # a robot right on the ball
+                robots[rng.integers(3), :2] = ball[:2]
+        robots.setflags(write=False)
+        ball.setflags(write=False)
+        state = WorldState(step=step, sim_time_s=step * 0.025, ball=ball, robots=robots)
+        out.append(TeamObservation(side="blue", step=step, obs=np.zeros((3, 40)), state=state))
+    return out
+
+
+def test_act_batch_gives_acts_actions_on_random_states() -> None:
+    """States no match would reach (one after another at random) take the batch down the
+    branches that recorded matches seldom do; every row must still be `act`'s."""
+    rng = np.random.default_rng(19)
+    rows = [random_states(rng, 150) for _ in range(12)]
+    team = ScriptedTeam()
+    team.batch_min_rows = NUMPY
+    team.reset_batch(list(range(len(rows))))
+    alone = [ScriptedTeam() for _ in rows]
+    for k in range(len(rows[0])):
+        out = team.act_batch([row[k] for row in rows])
+        for i, (single, row) in enumerate(zip(alone, rows, strict=True)):
+            assert np.array_equal(out[i], single.act(row[k])), f"row {i}, step {k}"
 
 
 def test_batches_from_batch_min_rows_on_are_played_in_numpy() -> None:
