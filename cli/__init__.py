@@ -8,6 +8,7 @@
 - `replay`: `vsss replay`
 - `experiment`: `vsss experiment paper`
 - `serve`: `vsss serve` (the web service) and `vsss worker` (the tournament daemon)
+- `ladder`: `vsss ladder run` (a worker that plays the standing ladder)
 
 It may import every other package; nothing imports it.
 """
@@ -18,7 +19,7 @@ import inspect
 
 import typer
 
-from cli import experiment, names, play, replay, serve, tournaments, train, users
+from cli import experiment, ladder, names, play, replay, serve, tournaments, train, users
 from cli.common import reflow
 
 app = typer.Typer(
@@ -46,6 +47,7 @@ app.command("replay")(replay.replay_command)
 app.add_typer(users.users_app, name="users")
 app.command("worker")(serve.worker_command)
 app.command("serve")(serve.serve_command)
+app.add_typer(ladder.ladder_app, name="ladder")
 
 
 def _reflow_help(group: typer.Typer) -> None:

@@ -1,4 +1,5 @@
-"""`vsss demo`, `vsss match` and `vsss agents ...`: playing teams, and their bundles."""
+"""`vsss demo`, `vsss match` and `vsss agents ...`: playing teams, and their bundles
+(validate, pack, register, list)."""
 
 from __future__ import annotations
 
@@ -12,9 +13,11 @@ from rich.markup import escape
 from rich.table import Table
 
 from arena.config import ArenaConfig, Mode
-from cli.common import check_workers, console, print_whole
+from cli.common import check_workers, console, fail, open_league, print_whole
 
-agents_app = typer.Typer(help="Agent bundles: validate, pack, list.", no_args_is_help=True)
+agents_app = typer.Typer(
+    help="Agent bundles: validate, pack, register, list.", no_args_is_help=True
+)
 
 
 DEMO_NAME = "demo league"
@@ -269,6 +272,48 @@ def agents_pack(
         raise typer.Exit(1) from None
     console.print(f"packed {bundle.manifest.name} {bundle.manifest.version} -> {out}")
     console.print(f"sha256 {bundle.sha256}")
+
+
+@agents_app.command("register")
+def agents_register(
+    ctx: typer.Context,
+    path: Annotated[Path, typer.Argument(help="bundle directory or .zip")],
+    ladder: Annotated[
+        bool,
+        typer.Option(
+            "--ladder/--no-ladder",
+            help="join the standing ladder, rated automatically (--no-ladder: stay off it)",
+        ),
+    ] = True,
+) -> None:
+    """Validate a bundle completely and register it in the league as the operator's agent,
+    on the standing ladder unless --no-ladder is given. A bundle registered before is the
+    same agent, and keeps its own ladder setting."""
+    from sqlalchemy import func, select
+
+    from league.models import Agent
+    from league.registration import AgentRefError, register_bundle
+
+    db = open_league()
+    try:
+        with db.session() as session:
+            newest = session.scalar(select(func.max(Agent.id))) or 0
+            try:
+                agent = register_bundle(session, path, ladder=ladder)
+            except AgentRefError as err:
+                raise fail(str(err)) from None
+            created = agent.id > newest
+            label, agent_id, joined = agent.label, agent.id, bool(agent.ladder)
+    finally:
+        db.dispose()
+    verb = "registered" if created else "already registered:"
+    place = "on the ladder" if joined else "off the ladder"
+    source = ctx.get_parameter_source("ladder")  # by name: typer vendors its own click
+    if not created and joined != ladder and source is not None and source.name != "DEFAULT":
+        # the flag was given and not applied: say so rather than let it pass for done
+        flag = "--ladder" if ladder else "--no-ladder"
+        place += f" (its setting kept: {flag} applies to a new agent only)"
+    console.print(f"{verb} {label} (agent {agent_id}), {place}", markup=False)
 
 
 @agents_app.command("list")

@@ -3,7 +3,9 @@
 `vsss serve` runs the FastAPI app with uvicorn in this process (the Rerun web viewer's
 files served by the app itself, under /viewer/), or with `--web-processes N` in N uvicorn
 worker processes that share its listening socket, and the tournament worker as a child process
-(`python -m cli worker`), restarted if it dies; it stops the worker when it exits.
+(`python -m cli worker`), restarted if it dies; it stops the worker when it exits. The worker
+plays the standing ladder (`league.ladder`) in the gaps between tournaments unless
+`--no-ladder` is given.
 """
 
 from __future__ import annotations
@@ -20,11 +22,14 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cli.common import ExecutorKind, check_workers, console, fail, one_line, open_league
+
+if TYPE_CHECKING:
+    from league.db import Database
 
 RAY_ADDRESS_ENV = "VSSS_RAY_ADDRESS"
 
@@ -84,10 +89,39 @@ def worker_command(
         bool, typer.Option("--once", help="run what is runnable now, then exit")
     ] = False,
     batch_size: Annotated[int, typer.Option(help="matches per lockstep batch")] = 10,
+    ladder: Annotated[
+        bool,
+        typer.Option(
+            "--ladder/--no-ladder", help="play the standing ladder in the gaps between tournaments"
+        ),
+    ] = True,
     exit_with_parent: Annotated[bool, typer.Option(hidden=True)] = False,
 ) -> None:
     """Play stored tournaments (pending, or left running by a runner that died) as they
-    come. SIGTERM or Ctrl-C stops it after the batches in flight; a second one at once."""
+    come, and the standing ladder in the gaps (unless --no-ladder). SIGTERM or Ctrl-C stops
+    it after the batches in flight; a second one at once."""
+    run_worker(
+        ctx, workers=workers, executor=executor, address=address, poll=poll, once=once,
+        batch_size=batch_size, ladder=ladder, exit_with_parent=exit_with_parent,
+    )  # fmt: skip
+
+
+def run_worker(
+    ctx: typer.Context,
+    *,
+    workers: int | None,
+    executor: ExecutorKind,
+    address: str | None,
+    poll: float,
+    once: bool,
+    batch_size: int,
+    ladder: bool,
+    exit_with_parent: bool = False,
+    on_start: Callable[[Database], None] | None = None,
+) -> None:
+    """`vsss worker` (and `vsss ladder run`): check the options, then run a
+    `TournamentDaemon` until a signal stops it (or, with `once`, what is runnable now);
+    `on_start(db)` is called once the league is open and the executor started."""
     from league.daemon import TournamentDaemon
     from league.settings import get_settings
 
@@ -109,10 +143,18 @@ def worker_command(
             poll_s=poll,
             batch_size=batch_size,
             exit_with_parent=exit_with_parent,
+            ladder=ladder,
         )
     except Exception as err:  # Ray missing, its cluster unreachable, ...
         db.dispose()
         raise fail(f"cannot start the {executor.value} executor: {one_line(err)}") from None
+    if on_start is not None:
+        try:
+            on_start(db)
+        except BaseException:
+            worker.close()
+            db.dispose()
+            raise
     signals = 0
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -185,10 +227,12 @@ def _answers(host: str, port: int) -> bool:
 class _WorkerChild:
     """The tournament worker as a child process: started, restarted if it dies, stopped."""
 
-    def __init__(self, workers: int | None) -> None:
+    def __init__(self, workers: int | None, *, ladder: bool = True) -> None:
         self.command = [sys.executable, "-m", "cli", "worker", "--exit-with-parent"]
         if workers is not None:
             self.command += ["--workers", str(workers)]
+        if not ladder:
+            self.command.append("--no-ladder")
         self._lock = threading.Lock()
         self._stopping = threading.Event()
         self.process = self._spawn()
@@ -252,9 +296,18 @@ def serve_command(
             help="web server processes sharing the port (pages rendered on several cores)"
         ),
     ] = 1,
+    ladder: Annotated[
+        bool,
+        typer.Option(
+            "--ladder/--no-ladder",
+            help="the worker plays the standing ladder in the gaps between tournaments",
+        ),
+    ] = True,
 ) -> None:
     """The web service: pages, the JSON API (/docs), replays in the Rerun web viewer, and
-    the tournament worker that plays what is scheduled. Ctrl-C stops everything."""
+    the tournament worker that plays what is scheduled and, in the gaps, the standing
+    ladder whose board is the home page (--no-ladder: tournaments only). Ctrl-C stops
+    everything."""
     check_workers(workers)
     if web_processes < 1:
         raise typer.BadParameter("web processes must be at least 1", param_hint="--web-processes")
@@ -265,6 +318,7 @@ def serve_command(
         worker=worker,
         viewer=viewer,
         web_processes=web_processes,
+        ladder=ladder,
     )
 
 
@@ -276,11 +330,13 @@ def serve(
     worker: bool = True,
     viewer: bool = True,
     web_processes: int = 1,
+    ladder: bool = True,
     on_listening: Callable[[str], None] | None = None,
 ) -> None:
     """Run the web service until Ctrl-C or SIGTERM (`vsss serve`): the app (with the Rerun
     web viewer under /viewer/, unless `viewer` is False), in this process or in
-    `web_processes` uvicorn worker processes sharing one socket, and the one worker child;
+    `web_processes` uvicorn worker processes sharing one socket, and the one worker child
+    (playing the ladder too unless `ladder` is False);
     `on_listening(url)` is called in a thread of its own once the server answers (`vsss demo
     --serve` schedules its league there)."""
     if web_processes < 1:
@@ -288,7 +344,7 @@ def serve(
     open_league().dispose()  # migrate once, here, before the worker and the app open it
     sock = _listen(host, port)
     viewer_url = _start_viewer() if viewer else None
-    child = _WorkerChild(workers) if worker else None
+    child = _WorkerChild(workers, ladder=ladder) if worker else None
     url = _url(host, sock.getsockname()[1])
     console.print(f"serving on {url}", markup=False)
     # uvicorn re-raises the signal that stopped it once it has shut down: SIGTERM's default

@@ -18,6 +18,10 @@ stored board:
   is also fitted every `BOOTSTRAP_EVERY_S`, so a long tournament's board says when its
   bootstrap last ran and it is never long ago.
 - A scope whose matches are gone (its tournament deleted) loses its board.
+- A ladder (`league.ladder`) keeps its history: each bootstrap board of a ladder that has
+  recorded matches since its last one is also stored as a `RatingSnapshot` set (method
+  davidson: Elo, its interval and games per agent), which `league.ladder.rating_history`
+  reads. A ladder never ends, so its board is refitted as a running tournament's is.
 
 Several keepers (workers on one PostgreSQL database) may write the same board; the last
 write wins, and a write that loses a race for a new row is dropped (the other keeper's board
@@ -43,9 +47,17 @@ from analytics.ratings import head_to_head
 from analytics.repeats import distinct_by_pairing
 from league.db import Database
 from league.leaderboard import board_frame
-from league.models import Agent, Match, StoredBoard, Tournament, utcnow
+from league.models import (
+    FINAL_STATUSES,
+    Agent,
+    Match,
+    RatingSnapshot,
+    StoredBoard,
+    Tournament,
+    utcnow,
+)
 from league.queries import games_frame, team_kpi_frame
-from league.tournaments import FINAL_STATUSES
+from league.schedule import LADDER
 
 log = logging.getLogger(__name__)
 
@@ -213,6 +225,8 @@ def refit(
         board.fit_s = time.perf_counter() - start
         if intervals == "bootstrap":
             board.bootstrap_at = now
+            if tournament_id is not None:
+                _ladder_history(session, tournament_id, content.rows)
         try:
             session.flush()
         except IntegrityError:  # another keeper stored this scope's first board just now
@@ -221,6 +235,37 @@ def refit(
             return None
         session.expunge(board)
         return board
+
+
+def _ladder_history(session: Session, tournament_id: int, rows: list[dict[str, Any]]) -> int:
+    """Store a ladder's bootstrap board as a davidson `RatingSnapshot` set, unless it is not
+    a ladder's or the ladder's last set saw as many matches; returns the rows written."""
+    if session.scalar(select(Tournament.format).where(Tournament.id == tournament_id)) != LADDER:
+        return 0
+    seen = sum(int(r["games"] or 0) for r in rows) // 2  # each game counts for two agents
+    last = session.scalar(
+        select(func.max(RatingSnapshot.matches_seen)).where(
+            RatingSnapshot.tournament_id == tournament_id, RatingSnapshot.method == "davidson"
+        )
+    )
+    if last == seen:
+        return 0
+    snapshots = [
+        RatingSnapshot(
+            tournament_id=tournament_id,
+            method="davidson",
+            agent_id=r["agent_id"],
+            rating=r["elo"],
+            low=r["elo_low"],
+            high=r["elo_high"],
+            games=int(r["games"]),
+            matches_seen=seen,
+        )
+        for r in rows
+        if r.get("agent_id") is not None and r.get("elo") is not None
+    ]
+    session.add_all(snapshots)
+    return len(snapshots)
 
 
 def read_board(session: Session, tournament_id: int | None = None) -> StoredBoard | None:

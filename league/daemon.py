@@ -23,6 +23,13 @@ claims within the executor's start-up limit).
 - **Boards**: a `league.boards.BoardKeeper` thread refits the stored leaderboards while
   matches are recorded (every few seconds at most; the web service only reads them), and a
   run with `once` leaves them all final (bootstrap intervals).
+- **The ladder** (`league.ladder`): with `ladder` (the default) the worker makes the default
+  ladder (match / standard) when it starts, if there is none, and plays every ladder in the
+  gaps between the tournaments' batches (`league.runner`): tournaments first, then the
+  ladder, which never ends. A ladder with fewer than two players is not taken on, so a
+  waiting ladder costs one look per poll; it is taken on again once two agents can play
+  (a new upload, say). With `once`, a ladder plans its next pairs once and then stops.
+  `ladder=False` leaves every ladder out.
 - **Errors** in one tournament never end the worker: one that cannot be run at all (a stored
   config that no longer reads) is marked `failed`; any other error is logged, the tournament
   goes back to `pending`, and this worker retries it after `retry_s` (an error that concerns
@@ -40,13 +47,14 @@ from collections.abc import Collection
 from pathlib import Path
 from typing import Self
 
-from sqlalchemy import exists, select, update
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from league import store
 from league.boards import BoardKeeper
 from league.db import Database
 from league.executors import Executor, make_executor
+from league.ladder import ensure_ladder, playable
 from league.models import Match, Tournament
 from league.runner import (
     DEFAULT_LEASE_S,
@@ -56,6 +64,7 @@ from league.runner import (
     TournamentError,
     TournamentRunner,
 )
+from league.schedule import LADDER
 
 log = logging.getLogger(__name__)
 
@@ -82,21 +91,27 @@ def runnable_tournaments(
     lease_s: float = DEFAULT_LEASE_S,
     orphan_after_s: float = ORPHAN_AFTER_S,
     exclude: Collection[int] = (),
+    ladders: bool = True,
 ) -> list[int]:
     """Ids of the tournaments a worker should run now, oldest first: every pending one, and
     every running one whose runner is gone (see the module docstring), but those in
-    `exclude` (the ones it plays already)."""
+    `exclude` (the ones it plays already). A ladder only with `ladders`, and only when it
+    has something to play (`league.ladder.playable`)."""
     rows = session.scalars(
         select(Tournament)
         .where(Tournament.status.in_(("pending", "running")))
         .order_by(Tournament.created_at, Tournament.id)
     )
-    return [
-        t.id
-        for t in rows
-        if t.id not in exclude
-        and (t.status == "pending" or _orphaned(session, t, lease_s, orphan_after_s))
-    ]
+    out = []
+    for t in rows:
+        if t.id in exclude or (t.format == LADDER and not ladders):
+            continue
+        if t.status != "pending" and not _orphaned(session, t, lease_s, orphan_after_s):
+            continue
+        if t.format == LADDER and not playable(session, t):
+            continue  # waiting for players: not a loop of takes that play nothing
+        out.append(t.id)
+    return out
 
 
 def _orphaned(session: Session, tournament: Tournament, lease_s: float, idle_s: float) -> bool:
@@ -141,6 +156,7 @@ class TournamentDaemon:
         exit_with_parent: bool = False,
         progress: ProgressCallback | None = None,
         boards: bool = True,
+        ladder: bool = True,
     ) -> None:
         if poll_s <= 0:
             raise ValueError(f"poll_s must be positive, got {poll_s}")
@@ -154,6 +170,7 @@ class TournamentDaemon:
         self.orphan_after_s = orphan_after_s
         self.retry_s = retry_s
         self.progress = progress
+        self.ladder = ladder  # make the default ladder and play the ladders in the gaps
         # the stored leaderboards, kept in step with the matches this worker records
         self.keeper = BoardKeeper(db) if boards else None
         self._stop = False  # a plain flag: an Event's lock is not safe in a signal handler
@@ -198,6 +215,8 @@ class TournamentDaemon:
             type(self.executor).__name__,
             self.executor.workers,
         )
+        if self.ladder:
+            self._ensure_ladder()
         if self.keeper is not None:
             self.keeper.start()
         try:
@@ -222,6 +241,16 @@ class TournamentDaemon:
                 break
             self._idle()
 
+    def _ensure_ladder(self) -> None:
+        """Make the default ladder if there is none (an error is logged: the worker plays
+        the tournaments all the same)."""
+        try:
+            with self.db.session() as session:
+                ladder = ensure_ladder(session)
+                log.info("ladder %d (%s): %s", ladder.id, ladder.ladder_key, ladder.status)
+        except Exception:
+            log.exception("tournament worker: the default ladder could not be made")
+
     def _idle(self) -> None:
         """Sleep `poll_s`, in short slices so that a stop is seen at once."""
         until = time.monotonic() + self.poll_s
@@ -234,7 +263,7 @@ class TournamentDaemon:
         with self.db.session() as session:
             ids = runnable_tournaments(
                 session, lease_s=self.lease_s, orphan_after_s=self.orphan_after_s,
-                exclude=playing,
+                exclude=playing, ladders=self.ladder,
             )  # fmt: skip
         return [t for t in ids if t not in skip and self._retry_at.get(t, 0.0) <= now]
 
@@ -251,6 +280,7 @@ class TournamentDaemon:
             progress=self.progress,
             should_stop=lambda: self.stopping,
             fair=self._fair,
+            ladder_rounds=None if tried is None else 1,  # `once`: one planning of the ladder
         )
         started: dict[int, float] = {}
 
@@ -311,6 +341,11 @@ class TournamentDaemon:
             log.info("tournament %d: stopped after %d matches, back to pending",
                      tid, ended.finished)  # fmt: skip
             return ended
+        if result.format == LADDER and result.status == "pending":
+            log.info("ladder %d: paused after %d matches (a run with `once` played its one "
+                     "planning, fewer than two players are left, or the worker is stopping)",
+                     tid, result.finished)  # fmt: skip
+            return RunResult(tid, result.status, result.finished, result.planned)
         log.info(
             "tournament %d: %s, %d/%d matches (%d failed) in %.1f s",
             tid,
@@ -326,13 +361,7 @@ class TournamentDaemon:
         """Release this runner's claims and, unless another runner holds some, put a running
         tournament back to pending (a cancelled one stays cancelled)."""
         with self.db.session() as session:
-            store.release_claims(session, runner_id, tournament_id=tournament_id)
-            held = exists().where(Match.tournament_id == tournament_id, Match.status == "running")
-            session.execute(
-                update(Tournament)
-                .where(Tournament.id == tournament_id, Tournament.status == "running", ~held)
-                .values(status="pending", updated_at=store.utcnow())
-            )
+            store.requeue(session, tournament_id, runner_id)
             return self._result(session, tournament_id, status)
 
     def _mark_failed(self, tournament_id: int) -> RunResult:

@@ -25,6 +25,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    true,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
@@ -39,6 +40,7 @@ NAMING = {
 MATCH_STATUSES = ("pending", "running", "finished", "failed")
 # a tournament is "failed" when it cannot be run at all (a stored config that no longer reads)
 TOURNAMENT_STATUSES = ("pending", "running", "finished", "cancelled", "failed")
+FINAL_STATUSES = ("finished", "cancelled", "failed")
 
 
 def utcnow() -> dt.datetime:
@@ -83,7 +85,8 @@ class Agent(Base):
     (`source` is its path, `sha256` its content hash, unique: one agent per bundle).
     `owner_id` is the user who uploaded it over HTTP (None for built-ins and bundles
     registered from the command line); who may register more versions of its name is
-    `AgentName`'s."""
+    `AgentName`'s. `ladder` False: its owner keeps it off the standing ladder
+    (`league.ladder`), which every other agent that is not retired joins."""
 
     __tablename__ = "agents"
     __table_args__ = (UniqueConstraint("name", "version"),)
@@ -99,6 +102,7 @@ class Agent(Base):
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     retired_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
     owner_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), index=True)
+    ladder: Mapped[bool] = mapped_column(Boolean, default=True, server_default=true())
 
     @property
     def label(self) -> str:
@@ -139,11 +143,15 @@ class Upload(Base):
 
 
 class Tournament(Base):
+    """A tournament; a ladder (format "ladder", `league.ladder`) is one too, the only one of
+    its mode and variation profile: `ladder_key` ("match/standard") is unique, None for
+    every other tournament."""
+
     __tablename__ = "tournaments"
 
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(String(200))
-    format: Mapped[str] = mapped_column(String(16))  # round-robin | gauntlet | sprt
+    format: Mapped[str] = mapped_column(String(16))  # round-robin | gauntlet | sprt | ladder
     config: Mapped[dict[str, Any]] = mapped_column()  # the TournamentConfig, as created
     seed: Mapped[int] = mapped_column(Integer)
     status: Mapped[str] = mapped_column(String(16), default="pending", index=True)
@@ -157,6 +165,7 @@ class Tournament(Base):
     started_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
     updated_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
     finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
+    ladder_key: Mapped[str | None] = mapped_column(String(64), index=True, unique=True)
 
     entries: Mapped[list[TournamentEntry]] = relationship(
         order_by="TournamentEntry.seat", cascade="all, delete-orphan"

@@ -5,7 +5,8 @@
 - `quota_match_steps`: the length of each match, in steps;
 - `quota_uploads_per_day`: agents registered from their uploads in the last 24 hours.
 
-Admins are exempt, and so is the command line (`user` None: the operator). A refusal is a
+Admins are exempt, and so is the command line (`user` None: the operator). The standing
+ladder's matches (`league.ladder`) count against nobody: the ladder is the league's. A refusal is a
 `QuotaExceeded` whose message names the quota and its value: `RequestOverQuota` for a
 request that asks more than a user may (asking again will not help: HTTP 422), `UsageOverQuota`
 for what the user has already used (it passes with time: HTTP 429).
@@ -20,7 +21,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from league.models import Tournament, Upload, User, utcnow
-from league.schedule import TournamentConfig
+from league.schedule import LADDER, TournamentConfig
 from league.settings import Settings
 from league.tournaments import InvalidRequest, LeagueError
 
@@ -92,7 +93,11 @@ def check_schedule_quota(
     pending = session.scalar(
         select(func.count())
         .select_from(Tournament)
-        .where(Tournament.created_by == user.name, Tournament.status.in_(OPEN_STATUSES))
+        .where(
+            Tournament.created_by == user.name,
+            Tournament.status.in_(OPEN_STATUSES),
+            Tournament.format != LADDER,
+        )
     )
     if pending >= settings.quota_pending_tournaments:
         limit = settings.quota_pending_tournaments

@@ -11,6 +11,10 @@ owner registers more versions under it (the operator owns the names registered f
 command line). The built-in teams are registered whenever the league opens, and their names,
 the names kept for built-ins to come (`FUTURE_BUILTIN_NAMES`, `RESERVED_PREFIXES`) and the
 version `builtin` are no bundle's; the shipped bundles' names are the operator's.
+
+Every agent joins the standing ladder (`league.ladder`) unless registered with
+`ladder=False` (its owner's choice, at upload or on the command line); the built-in and
+shipped teams join it. A bundle registered before is the same agent and keeps its setting.
 """
 
 from __future__ import annotations
@@ -89,6 +93,7 @@ def register_builtin(session: Session, name: str) -> Agent:
             source=name,
             sha256=None,
             manifest={"description": BUILTINS[name][1]},
+            ladder=True,  # the built-in teams are the ladder's first players
         )
         session.add(agent)
         session.flush()
@@ -191,8 +196,11 @@ def transfer_name(session: Session, name: str, to: User | None) -> AgentName:
     return row
 
 
-def register_bundle(session: Session, path: str | Path, *, owner: str | None = None) -> Agent:
-    """Validate the bundle at `path` and return its agent (existing or new)."""
+def register_bundle(
+    session: Session, path: str | Path, *, owner: str | None = None, ladder: bool = True
+) -> Agent:
+    """Validate the bundle at `path` and return its agent (existing or new; a new one on the
+    standing ladder unless `ladder` is False)."""
     from agents.bundle import validate_bundle
 
     try:
@@ -201,7 +209,7 @@ def register_bundle(session: Session, path: str | Path, *, owner: str | None = N
         raise AgentRefError(f"cannot read bundle {path}: {err.strerror or err}") from None
     except ValueError as err:  # every BundleError
         raise AgentRefError(f"bundle {path} was rejected: {err}") from None
-    return register_validated(session, bundle, owner=owner)
+    return register_validated(session, bundle, owner=owner, ladder=ladder)
 
 
 def find_by_sha256(session: Session, sha256: str) -> Agent | None:
@@ -209,10 +217,16 @@ def find_by_sha256(session: Session, sha256: str) -> Agent | None:
 
 
 def register_validated(
-    session: Session, bundle: Bundle, *, owner: str | None = None, owner_id: int | None = None
+    session: Session,
+    bundle: Bundle,
+    *,
+    owner: str | None = None,
+    owner_id: int | None = None,
+    ladder: bool = True,
 ) -> Agent:
     """The agent of an already validated bundle: the existing one with the same content
-    hash, else a new one, owned by user `owner_id` (None: the operator). Raises
+    hash (its ladder setting kept), else a new one, owned by user `owner_id` (None: the
+    operator), on the standing ladder unless `ladder` is False. Raises
     `NameNotAllowed` for a name the owner may not use (`check_name`), `AgentRefError` if
     its name@version is taken by other contents."""
     existing = find_by_sha256(session, bundle.sha256)
@@ -237,6 +251,7 @@ def register_validated(
         source=str(bundle.source),
         sha256=bundle.sha256,
         manifest=manifest.model_dump(mode="json"),
+        ladder=ladder,
     )
     session.add(agent)
     session.flush()

@@ -17,6 +17,13 @@ tournaments take turns batch by batch, however many matches each planned (`FairS
 A cancelled tournament's batches in flight are stopped within `CANCEL_CHECK_S` or so (the
 executor terminates their worker or cancels their task) and nothing of them is recorded:
 their matches stay pending in the cancelled tournament.
+
+A ladder (`league.ladder`) is played in the gaps: a batch is claimed from it only when no
+other tournament in play has one to claim, and it takes no owner's turn. When nothing of it
+is left to claim, the runner plans its next pairs (`LADDER_BATCHES_PER_WORKER` batches for
+each worker, the pairs in flight counted as planned), up to `ladder_rounds` times a run; it
+never finishes: a ladder with fewer than two players to plan for (or out of rounds, or
+stopped) goes back to pending once nothing of it is in flight, for the next worker.
 """
 
 from __future__ import annotations
@@ -39,8 +46,9 @@ from league import store
 from league.db import Database
 from league.executors import Executor
 from league.jobs import MatchJob, MatchOutcome
+from league.ladder import extend as extend_ladder
 from league.models import Tournament
-from league.schedule import TournamentConfig, plan_sprt_pairs
+from league.schedule import LADDER, TournamentConfig, plan_sprt_pairs
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +56,7 @@ OPEN_STATUSES = ("pending", "running")
 DEFAULT_LEASE_S = 3600.0  # a claim older than this is taken to be dead, wherever its runner
 DB_ATTEMPTS = 3  # tries of each database step; each waits out the busy timeout (SQLite: 30 s)
 DB_BACKOFF_S = 1.0  # pause before the second try, doubled before each further one
+LADDER_BATCHES_PER_WORKER = 2  # a ladder plans this many batches (of one pair) per worker
 T = TypeVar("T")
 
 
@@ -114,10 +123,15 @@ class _Open:
     tournament_id: int
     config: TournamentConfig
     owner: str | None
+    rounds_left: int | None = None  # a ladder's plannings left in this run (None: no end)
     in_flight: int = 0  # batches claimed and not yet answered
     drained: bool = False  # nothing was pending at its last claim
     recorded: int = 0
     started_s: float = dataclasses.field(default_factory=time.perf_counter)
+
+    @property
+    def ladder(self) -> bool:
+        return self.config.format == LADDER
 
 
 class TournamentRunner:
@@ -132,9 +146,12 @@ class TournamentRunner:
         progress: ProgressCallback | None = None,
         should_stop: Callable[[], bool] | None = None,
         fair: FairShare | None = None,
+        ladder_rounds: int | None = None,
     ) -> None:
         if batch_size < 1:
             raise ValueError("batch_size must be at least 1")
+        if ladder_rounds is not None and ladder_rounds < 0:
+            raise ValueError("ladder_rounds must be at least 0 (or None)")
         self.db = db
         self.executor = executor
         self.data_dir = Path(data_dir)
@@ -145,6 +162,8 @@ class TournamentRunner:
         # the tournament is left resumable (its unclaimed matches pending)
         self.should_stop = should_stop or (lambda: False)
         self.fair = fair or FairShare()  # a daemon passes its own, kept between shares
+        # how many times a run plans a ladder's next pairs (None: until it is stopped)
+        self.ladder_rounds = ladder_rounds
         self.runner_id = store.new_runner_id()
         self._play: _Play | None = None
 
@@ -238,7 +257,8 @@ class TournamentRunner:
             session.refresh(tournament)
             if tournament.status in ("finished", "cancelled"):
                 return tournament
-            return _Open(tournament_id, config, tournament.created_by)
+            rounds = self.ladder_rounds if config.format == LADDER else None
+            return _Open(tournament_id, config, tournament.created_by, rounds_left=rounds)
 
     def _claim(self, tournament_id: int) -> list[MatchJob]:
         with self.db.session() as session:
@@ -313,6 +333,21 @@ class TournamentRunner:
             )
         return True
 
+    # --- ladder ------------------------------------------------------------------------------
+    def _extend_ladder(self, tournament_id: int) -> int:
+        """Plan a ladder's next pairs: a couple of batches for each worker. Returns how many
+        pairs (0: fewer than two players, or the ladder ended)."""
+        pairs = max(LADDER_BATCHES_PER_WORKER * self.executor.workers, 2)
+        with self.db.session() as session:
+            return extend_ladder(session, tournament_id, pairs=pairs)
+
+    def _park(self, tournament_id: int) -> Tournament:
+        """A ladder this runner stops playing: back to pending (unless another runner holds
+        some of its matches), for the next worker; its row."""
+        with self.db.session() as session:
+            store.requeue(session, tournament_id, self.runner_id)
+            return session.get(Tournament, tournament_id)
+
     def _finish(self, tournament_id: int, config: TournamentConfig) -> Tournament:
         with self.db.session() as session:
             counts = store.count_matches(session, tournament_id)
@@ -379,7 +414,8 @@ class _Play:
             for run in list(self.open.values()):
                 run.in_flight = 0
                 if runner.should_stop() or idle:
-                    self.end(run, runner._row(run.tournament_id))
+                    tid = run.tournament_id
+                    self.end(run, runner._park(tid) if run.ladder else runner._row(tid))
                 elif run.drained:
                     self.settle(run)
             if not self.open:
@@ -394,22 +430,28 @@ class _Play:
         while not runner.should_stop():
             self.take_on()
             self.look(every_s=0.0)
-            order = runner.fair.order(
-                (run.tournament_id, run.owner)
+            claimable = [
+                run
                 for run in self.open.values()
                 if not run.drained and run.tournament_id not in self.cancelled_ids
-            )
+            ]
+            # the tournaments first, in fair order; a ladder only when none has a batch
+            order = runner.fair.order((r.tournament_id, r.owner) for r in claimable if not r.ladder)
+            order += sorted(r.tournament_id for r in claimable if r.ladder)
             if not order:
                 break
             for tid in order:
                 run = self.open[tid]
                 jobs = runner._retrying(runner._claim, tid)
                 if jobs:
-                    runner.fair.served(tid, run.owner)
+                    if not run.ladder:  # the league's ladder takes no owner's turn
+                        runner.fair.served(tid, run.owner)
                     self.claims += 1
                     run.in_flight += 1
                     self.batch_of.update((job.match_id, tid) for job in jobs)
                     return jobs
+                if run.ladder and self.plan_ladder(run):
+                    break  # its next pairs are planned (or it broke off): look again
                 run.drained = True
                 if run.in_flight == 0:
                     self.settle(run)  # it ends, or an sprt plans more: look again
@@ -512,11 +554,45 @@ class _Play:
         if run.in_flight == 0 and (run.drained or runner._cancelled(run.tournament_id)):
             self.settle(run)
 
+    def plan_ladder(self, run: _Open) -> bool:
+        """Plan a ladder's next pairs, if it has rounds left in this run; True if it did, or
+        if planning broke the ladder off with nothing of it in flight (then it has ended):
+        either way, look again."""
+        if run.rounds_left == 0:
+            return False
+        runner = self.runner
+        try:
+            planned = runner._retrying(runner._extend_ladder, run.tournament_id)
+        except (OperationalError, store.RecordingError):
+            raise  # every tournament's problem: the run stops
+        except Exception as err:
+            if not self.isolate:
+                raise
+            log.exception("ladder %d: its next pairs could not be planned", run.tournament_id)
+            if run.in_flight:  # its batches in flight are recorded first; then one more try
+                return False
+            self.end(run, err)
+            return True
+        if not planned:
+            return False
+        if run.rounds_left is not None:
+            run.rounds_left -= 1
+        log.debug("ladder %d: %d pairs planned", run.tournament_id, planned)
+        return True
+
     def settle(self, run: _Open) -> None:
         """A tournament with nothing in flight and nothing pending (or cancelled): plan an
-        sprt's next round, or end it."""
+        sprt's next round or a ladder's next pairs, or end it (a ladder goes back to
+        pending: it never finishes)."""
         runner, tid = self.runner, run.tournament_id
         try:
+            if run.ladder:
+                if runner._cancelled(tid):
+                    return self.end(run, runner._finish(tid, run.config))
+                if not runner.should_stop() and self.plan_ladder(run):
+                    run.drained = False  # (or it broke off, and has ended)
+                    return None
+                return self.end(run, runner._park(tid))
             if run.config.format == "sprt" and not runner._cancelled(tid):
                 if runner.should_stop():
                     return self.end(run, runner._row(tid))

@@ -8,6 +8,9 @@ opening with both colours). Scores of such pairs are what the pentanomial statis
 - `round-robin`: every two participants meet `matches_per_pair` times.
 - `gauntlet`: the first participant meets each of the others `matches_per_pair` times.
 - `sprt`: two participants play pairs until the sequential test decides, or `max_pairs`.
+- `ladder`: the league's standing ladder (`league.ladder`), never scheduled by a user: its
+  roster is whoever is on it now (its `agents` are empty), and it plans colour-swapped pairs
+  as it plays (`plan_ladder_pairs`), chosen by `analytics.ladder.next_pairs`.
 
 Seeds derive from the tournament seed alone through numpy's SeedSequence, keyed by the
 pairing and the pair number, so the same tournament config always plans the same matches.
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -25,8 +28,10 @@ import numpy as np
 from arena.config import ArenaConfig, Mode
 from arena.variation import PROFILES
 
-Format = Literal["round-robin", "gauntlet", "sprt"]
-FORMATS: tuple[str, ...] = ("round-robin", "gauntlet", "sprt")
+Format = Literal["round-robin", "gauntlet", "sprt", "ladder"]  # every stored tournament's
+FORMATS: tuple[str, ...] = ("round-robin", "gauntlet", "sprt")  # those a user may schedule
+LADDER = "ladder"
+ALL_FORMATS: tuple[str, ...] = (*FORMATS, LADDER)
 MAX_SEED = 2**31 - 1  # fits a 32-bit INTEGER column in every database
 MAX_MATCHES = 1_000_000
 
@@ -40,8 +45,10 @@ class TournamentConfig:
     """Everything that defines a tournament; stored with it as JSON."""
 
     format: Format
-    agents: tuple[int, ...]  # agent ids in seat order (gauntlet: the first is the challenger)
-    matches_per_pair: int = 10
+    # agent ids in seat order (gauntlet: the first is the challenger); a ladder's are empty
+    # (its roster changes as it plays: `league.ladder.roster`)
+    agents: tuple[int, ...]
+    matches_per_pair: int = 10  # a ladder's is unused (it plays pairs)
     seed: int = 1
     mode: Mode = Mode.MATCH
     match_steps: int | None = None  # None: the mode's length
@@ -58,7 +65,7 @@ class TournamentConfig:
     variation: str | None = None
 
     def __post_init__(self) -> None:
-        if self.format not in FORMATS:
+        if self.format not in ALL_FORMATS:
             raise ScheduleError(f"unknown format {self.format!r}: expected one of {FORMATS}")
         object.__setattr__(self, "agents", tuple(int(a) for a in self.agents))
         object.__setattr__(self, "mode", Mode(self.mode))
@@ -72,11 +79,12 @@ class TournamentConfig:
             )
         if len(set(self.agents)) != len(self.agents):
             raise ScheduleError("an agent appears twice in the participant list")
-        if len(self.agents) < 2:
+        ladder = self.format == LADDER
+        if len(self.agents) < 2 and not ladder:
             raise ScheduleError(f"a {self.format} tournament needs at least 2 agents")
         if self.format == "sprt" and len(self.agents) != 2:
             raise ScheduleError("an sprt match-up is between exactly two agents")
-        if not 1 <= self.matches_per_pair <= 10_000:
+        if not 1 <= self.matches_per_pair <= 10_000 and not ladder:
             raise ScheduleError("matches_per_pair must be between 1 and 10000")
         if not 0 <= self.seed <= MAX_SEED:
             raise ScheduleError(f"seed must be between 0 and {MAX_SEED}")
@@ -102,16 +110,21 @@ class TournamentConfig:
             raise ScheduleError(f"bad arena settings: {err}") from None
 
     def pairings(self) -> list[tuple[int, int]]:
-        """The (seat, seat) pairings that meet."""
+        """The (seat, seat) pairings that meet (a ladder's: none fixed)."""
         n = len(self.agents)
+        if self.format == LADDER:
+            return []
         if self.format == "gauntlet":
             return [(0, j) for j in range(1, n)]
         return list(itertools.combinations(range(n), 2))
 
     def planned_total(self) -> int:
-        """Matches the tournament will play (for sprt: at most)."""
+        """Matches the tournament will play (for sprt: at most; a ladder plans as it plays,
+        without end: none up front)."""
         if self.format == "sprt":
             return 2 * self.max_pairs
+        if self.format == LADDER:
+            return 0
         return len(self.pairings()) * self.matches_per_pair
 
     def to_dict(self) -> dict[str, Any]:
@@ -150,9 +163,9 @@ def derive_seed(tournament_seed: int, *key: int) -> int:
 
 
 def plan(config: TournamentConfig) -> list[PlannedMatch]:
-    """The whole plan of a round robin or gauntlet; for sprt, its first pairs (see
-    `plan_sprt_pairs`)."""
-    if config.format == "sprt":
+    """The whole plan of a round robin or gauntlet; nothing for an sprt or a ladder, which
+    plan as they play (`plan_sprt_pairs`, `plan_ladder_pairs`)."""
+    if config.format in ("sprt", LADDER):
         return []
     return list(_plan_pairings(config))
 
@@ -180,6 +193,24 @@ def plan_sprt_pairs(config: TournamentConfig, first_pair: int, count: int) -> li
     out: list[PlannedMatch] = []
     for pair in range(first_pair, min(first_pair + count, config.max_pairs)):
         seed = derive_seed(config.seed, 0, 1, pair)
+        out.append(PlannedMatch(2 * pair, pair, a, b, seed))
+        out.append(PlannedMatch(2 * pair + 1, pair, b, a, seed))
+    return out
+
+
+def plan_ladder_pairs(
+    config: TournamentConfig, first_pair: int, pairs: Sequence[tuple[int, int]]
+) -> list[PlannedMatch]:
+    """A ladder's pairs `first_pair`, `first_pair + 1`, ... between the agents of `pairs`
+    (ids, (a, b): a blue first), two matches each on one opening seed derived from the
+    ladder's seed and the pair number alone, so the ladder's openings replay exactly."""
+    if config.format != LADDER:
+        raise ScheduleError("plan_ladder_pairs is for ladders")
+    out: list[PlannedMatch] = []
+    for pair, (a, b) in enumerate(pairs, start=first_pair):
+        if a == b:
+            raise ScheduleError(f"a ladder pair of agent {a} against itself")
+        seed = derive_seed(config.seed, pair)
         out.append(PlannedMatch(2 * pair, pair, a, b, seed))
         out.append(PlannedMatch(2 * pair + 1, pair, b, a, seed))
     return out

@@ -25,7 +25,7 @@ import uuid
 from collections.abc import Sequence
 from pathlib import Path
 
-from sqlalchemy import func, insert, select, update
+from sqlalchemy import exists, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from arena.config import DYNAMICS_VERSION, ArenaConfig
@@ -33,7 +33,7 @@ from arena.trajectory import Trajectory, write_trajectory_file
 from league.db import Database
 from league.jobs import AgentSpec, MatchJob, MatchOutcome
 from league.models import Agent, Event, Match, RobotKpi, TeamKpi, Tournament, TournamentEntry
-from league.schedule import PlannedMatch, TournamentConfig, plan
+from league.schedule import LADDER, PlannedMatch, TournamentConfig, plan
 
 _COMMON_EVENT_FIELDS = ("kind", "step", "sim_time_s", "team", "robot", "x", "y")
 # runners of this process whose run has ended: their pid is alive (it is ours), but their
@@ -62,7 +62,10 @@ def create_tournament(
     name: str | None = None,
     created_by: str | None = None,
 ) -> Tournament:
-    """A tournament with its entries and (except for sprt) every planned match."""
+    """A tournament with its entries and (except for sprt) every planned match. Not a
+    ladder: `league.ladder.ensure_ladder` makes the one of its mode and variation."""
+    if config.format == LADDER:
+        raise ValueError("a ladder is made by league.ladder.ensure_ladder, not scheduled")
     agents = {a.id: a for a in session.scalars(select(Agent).where(Agent.id.in_(config.agents)))}
     missing = [a for a in config.agents if a not in agents]
     if missing:
@@ -100,7 +103,8 @@ def add_matches(
     """Insert planned matches (pending) and count them in the tournament."""
     if not planned:
         return
-    query = select(Agent.id, Agent.sha256).where(Agent.id.in_(config.agents))
+    ids = {m.blue for m in planned} | {m.yellow for m in planned}  # a ladder's roster varies
+    query = select(Agent.id, Agent.sha256).where(Agent.id.in_(ids))
     hashes = {row.id: row.sha256 for row in session.execute(query)}
     arena = config.arena_config().to_dict()
     rows = [
@@ -182,6 +186,18 @@ def release_claims(session: Session, runner_id: str, *, tournament_id: int | Non
         query = query.where(Match.tournament_id == tournament_id)
     done = session.execute(query.values(status="pending", claimed_by=None, claimed_at=None))
     return done.rowcount
+
+
+def requeue(session: Session, tournament_id: int, runner_id: str) -> None:
+    """Release `runner_id`'s claims of a tournament and, unless another runner holds some,
+    put it back from running to pending (for the next worker; a cancelled one stays so)."""
+    release_claims(session, runner_id, tournament_id=tournament_id)
+    held = exists().where(Match.tournament_id == tournament_id, Match.status == "running")
+    session.execute(
+        update(Tournament)
+        .where(Tournament.id == tournament_id, Tournament.status == "running", ~held)
+        .values(status="pending", updated_at=utcnow())
+    )
 
 
 def reopen_failed(session: Session, tournament_id: int) -> int:

@@ -23,12 +23,10 @@ from typing import Any, NamedTuple
 from sqlalchemy.orm import Session
 
 from league.db import Database
-from league.models import Tournament, User, utcnow
+from league.models import FINAL_STATUSES, Tournament, User, utcnow
 from league.registration import AgentRefError, resolve_participants
 from league.runner import Progress, TournamentRunner
-from league.schedule import ScheduleError, TournamentConfig
-
-FINAL_STATUSES = ("finished", "cancelled", "failed")
+from league.schedule import FORMATS, LADDER, ScheduleError, TournamentConfig
 
 
 class LeagueError(Exception):
@@ -131,6 +129,11 @@ def schedule(
     """
     from league.store import create_tournament
 
+    if format == LADDER:
+        raise InvalidRequest(
+            "a ladder is the league's standing competition, not a tournament to schedule: "
+            f"choose one of {', '.join(FORMATS)}"
+        )
     with db.session() as session:
         try:
             entrants = resolve_participants(session, refs, allow_paths=allow_paths)

@@ -108,7 +108,7 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     """The whole service. `viewer_url` is the Rerun web viewer the match pages embed: the
     app's own under `/viewer/` when it is that path (`web.viewer.VIEWER_PATH`, what
     `vsss serve` passes), which this app then serves, on the replays' origin."""
-    from web.routes import agents, league, pages, replays, tournaments
+    from web.routes import agents, ladder, league, pages, replays, tournaments
     from web.viewer import VIEWER_PATH, ViewerAssets
 
     # FastAPIOffline: the /docs and /redoc pages load Swagger UI and ReDoc from files in the
@@ -158,12 +158,14 @@ def create_app(*, viewer_url: str | None = None) -> FastAPI:
     app.include_router(agents.router)
     app.include_router(tournaments.router)
     app.include_router(league.router)
+    app.include_router(ladder.router)
     app.include_router(replays.router)
     viewer_pages: list[str] = []
     if viewer_url == VIEWER_PATH:
         app.state.web.viewer_assets = ViewerAssets(get_settings().data_dir / "viewer")
         app.include_router(replays.viewer_router)
         viewer_pages = [VIEWER_PATH, VIEWER_PATH + "index.html"]
+    app.include_router(ladder.pages)
     app.include_router(pages.router)
     app.mount("/static", StaticFiles(packages=[("web", "static")]), name="static")
 

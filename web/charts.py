@@ -1,10 +1,11 @@
 """The pages' charts, returned as inline SVG strings.
 
-Two ways of drawing, by how often a chart is drawn. The two charts that a tournament redraws
-every few seconds, `ratings_chart` (the leaderboard, on each new board) and `kpi_trend_chart`
-(an agent's page, each time the agent finishes a match), are built directly as SVG text,
-without a lock: a matplotlib figure holds the GIL (and the rc lock) for 50 ms to over a
-second, and every request waiting meanwhile pays for it; the string builders take a
+Two ways of drawing, by how often a chart is drawn. The charts that a tournament or the
+ladder redraws every few seconds, `ratings_chart` (the leaderboard and the ladder, on each new
+board), `kpi_trend_chart` (an agent's page, each time the agent finishes a match) and
+`rating_history_chart` (an agent's page, on each new ladder rating), are built directly as
+SVG text, without a lock: a matplotlib figure holds the GIL (and the rc lock) for 50 ms to
+over a second, and every request waiting meanwhile pays for it; the string builders take a
 millisecond or two. The charts drawn once per finished match (`possession_timeline`,
 `zones_heatmap`) stay matplotlib figures (Agg, no pyplot) drawn under `_styled` and turned
 into inline SVG by `to_svg`, and are kept in an `SvgCache`.
@@ -235,6 +236,51 @@ def kpi_trend_chart(
     xlabel = "match (in the order played)"
     out.append(_texts([((share.x0 + share.x1) / 2, share.y1 + 40, xlabel)], anchor="middle"))
     return _svg("Goals and possession per match", share.y1 + 48, out)
+
+
+def rating_history_chart(
+    matches_seen: Sequence[int],
+    rating: Sequence[float],
+    *,
+    low: Sequence[float | None],
+    high: Sequence[float | None],
+) -> str:
+    """An agent's ladder rating as it was computed over time (the agent page's chart): its Elo
+    at each snapshot as a line with dots, its 95 % interval as a light band, against the
+    ladder's recorded matches when the snapshot was taken (oldest first). A snapshot with a
+    missing bound has no band; one alone between two such draws a bar."""
+    n = len(matches_seen)
+    if not len(rating) == len(low) == len(high) == n:
+        raise ValueError("matches_seen, rating, low and high differ in length")
+    box = _Box(64, 14, _WIDTH - 16, 214)
+    seen = [float(s) for s in matches_seen]
+    xticks = nice_ticks(min(seen, default=0.0), max(seen, default=1.0), target=8, integer=True)
+    x = _scale(xticks[0], xticks[-1], box.x0, box.x1)
+    values = [float(v) for v in (*rating, *low, *high) if _finite(v)] or [0.0]
+    yticks = nice_ticks(min(values), max(values), target=6, integer=True)
+    y = _scale(yticks[0], yticks[-1], box.y1, box.y0)
+    out = _y_axis(box, yticks, y) + _x_axis(box, xticks, x, labels=True)
+    # the band, one polygon per run of snapshots with both bounds
+    run: list[tuple[float, float, float]] = []
+    for i in range(n + 1):
+        if i < n and _finite(low[i]) and _finite(high[i]):
+            run.append((x(seen[i]), y(float(low[i])), y(float(high[i]))))
+            continue
+        if len(run) > 1:
+            edge = [(a, hi) for a, _, hi in run] + [(a, lo) for a, lo, _ in reversed(run)]
+            out.append(f'<polygon points="{_points(edge)}" fill="{BLUE}" fill-opacity=".15"/>')
+        elif run:
+            a, lo, hi = run[0]
+            out.append(_path(f"M{a:.1f} {lo:.1f}V{hi:.1f}", BLUE, 1.2, 'stroke-opacity=".5"'))
+        run = []
+    points = [(x(s), y(float(r))) for s, r in zip(seen, rating, strict=True) if _finite(r)]
+    dot = min(5.0, max(2.5, 0.6 * (box.x1 - box.x0) / max(n, 1)))
+    out += _series(points, _FOR, size=dot)
+    out.append(_spines(box))
+    out.append(_texts([(18, (box.y0 + box.y1) / 2, "Elo")], anchor="middle", rotate=True))
+    xlabel = "ladder matches recorded when the rating was computed"
+    out.append(_texts([((box.x0 + box.x1) / 2, box.y1 + 40, xlabel)], anchor="middle"))
+    return _svg("Ladder rating over time, with 95 % intervals", box.y1 + 48, out)
 
 
 def nice_ticks(lo: float, hi: float, *, target: int = 5, integer: bool = False) -> list[float]:

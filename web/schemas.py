@@ -260,6 +260,55 @@ class HeadToHead(BaseModel):
     games: list[list[int]]
 
 
+# --- the ladder -------------------------------------------------------------------------------
+
+LadderModeQuery = Annotated[Mode, Query(description="the ladder's mode")]
+LadderVariationQuery = Annotated[
+    VariationProfile, Query(description="the ladder's variation profile")
+]
+
+
+class LadderRow(BaseModel):
+    """One agent on the ladder's board; an agent on the roster with no game yet has no
+    rating (None) and 0 games."""
+
+    id: int | None = Field(description="the agent's id")
+    label: str
+    rating: float | None = Field(description="Bradley-Terry-Davidson Elo (mean 0)")
+    low: float | None = Field(description="the 95 % interval's lower end")
+    high: float | None = Field(description="the 95 % interval's upper end")
+    games: int
+    last_game_at: str | None = Field(description="ISO 8601: its last finished ladder match")
+
+
+class LadderPublic(BaseModel):
+    """A ladder (a standing tournament of format "ladder") and its stored board."""
+
+    id: int = Field(description="the ladder's tournament id")
+    name: str
+    mode: str
+    variation: str
+    status: str
+    intervals: Literal["bootstrap", "analytic"] | None = Field(
+        description="how the board's intervals were computed (None: no board fitted yet)"
+    )
+    fitted_at: str | None = Field(description="ISO 8601: when the board was fitted")
+    matches: int = Field(description="the recorded ladder matches the board reflects")
+    recorded: int = Field(description="the ladder matches recorded now")
+    rows: list[LadderRow]
+
+
+class RatingPoint(BaseModel):
+    """An agent's ladder rating as it was computed at one moment."""
+
+    at: str = Field(description="ISO 8601")
+    matches_seen: int = Field(description="the ladder's recorded matches at that moment")
+    rating: float
+    low: float | None
+    high: float | None
+    games: int
+
+
 # --- matches ----------------------------------------------------------------------------------
 
 

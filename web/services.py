@@ -54,8 +54,12 @@ def _may_manage(user: User, owner_id: int | None) -> bool:
 # --- agents -----------------------------------------------------------------------------------
 
 
-def upload_agent(db: Database, settings: Settings, user: User, data: bytes) -> tuple[Agent, bool]:
-    """Store and register an uploaded bundle (.zip bytes); returns (agent, created).
+def upload_agent(
+    db: Database, settings: Settings, user: User, data: bytes, *, ladder: bool = True
+) -> tuple[Agent, bool]:
+    """Store and register an uploaded bundle (.zip bytes); returns (agent, created). A new
+    agent joins the ladder (`league.ladder`) unless `ladder` is False; an agent uploaded
+    before keeps its own setting.
 
     The bytes are validated in full (archive limits, manifest, weights, a smoke test) in a
     sandboxed child process (`agents.sandbox`, under the settings' CPU, memory and wall-clock
@@ -98,7 +102,9 @@ def upload_agent(db: Database, settings: Settings, user: User, data: bytes) -> t
         # the stored bytes are the validated ones: the league loads them from `final`
         kept = dataclasses.replace(bundle, source=final.absolute())
         try:
-            agent = register_validated(session, kept, owner=user.name, owner_id=user.id)
+            agent = register_validated(
+                session, kept, owner=user.name, owner_id=user.id, ladder=ladder
+            )
         except AgentRefError as err:
             if placed:  # no agent refers to the file: do not keep it
                 final.unlink(missing_ok=True)

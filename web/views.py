@@ -32,6 +32,7 @@ from league.models import (
     Agent,
     Event,
     Match,
+    RatingSnapshot,
     RobotKpi,
     StoredBoard,
     TeamKpi,
@@ -72,7 +73,7 @@ def iso(value: dt.datetime | None) -> str | None:
     return (value if value.tzinfo else value.replace(tzinfo=dt.UTC)).isoformat()
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
     """A pandas/numpy cell as a JSON value: numpy scalars unwrapped, NaN and inf as None."""
     if isinstance(value, np.generic):
         value = value.item()
@@ -130,9 +131,11 @@ def get_agent(session: Session, agent_id: int) -> dict[str, Any]:
 
 
 def agent_version(session: Session, agent_id: int) -> tuple | None:
-    """A value that changes whenever the agent's page would: its row (retired, owner) and
-    each status's count, id sum and last id over its matches (statuses only move on, so a
-    match that starts, ends or is released changes one of them). None: no such agent."""
+    """A value that changes whenever the agent's page would: its row (retired, owner, on the
+    ladder or not), each status's count, id sum and last id over its matches (statuses only
+    move on, so a match that starts, ends or is released changes one of them), its rating
+    snapshots' count and last id (its ladder history), and the ladders there are. None: no
+    such agent."""
     agent = session.get(Agent, agent_id)
     if agent is None:
         return None
@@ -142,8 +145,15 @@ def agent_version(session: Session, agent_id: int) -> tuple | None:
         .group_by(Match.status)
         .order_by(Match.status)
     ).all()
-    row = (agent.name, agent.version, agent.owner, agent.owner_id, iso(agent.retired_at))
-    return row, tuple(tuple(r) for r in rows)
+    snapshots = session.execute(
+        select(func.count(RatingSnapshot.id), func.max(RatingSnapshot.id)).where(
+            RatingSnapshot.agent_id == agent_id
+        )
+    ).one()
+    ladders = tuple(session.scalars(select(Tournament.id).where(Tournament.format == "ladder")))
+    row = (agent.name, agent.version, agent.owner, agent.owner_id, iso(agent.retired_at),
+           agent.ladder)  # fmt: skip
+    return row, tuple(tuple(r) for r in rows), tuple(snapshots), ladders
 
 
 def agent_trend(session: Session, agent_id: int, *, last: int) -> dict[str, list]:
@@ -407,15 +417,15 @@ def get_match(
         "error": match.error,
         "forfeited": match.forfeited,
         "faults": [match.faults_blue, match.faults_yellow],
-        "wall_s": _plain(match.wall_s),
+        "wall_s": plain(match.wall_s),
         "created_at": iso(match.created_at),
         "has_replay": match.trajectory_path is not None,
         "team_kpis": [
-            {"agent_id": k.agent_id} | {c: _plain(getattr(k, c)) for c in TEAM_KPIS}
+            {"agent_id": k.agent_id} | {c: plain(getattr(k, c)) for c in TEAM_KPIS}
             for k in sorted(teams, key=lambda k: _SIDES.index(k.side))
         ],
         "robot_kpis": [
-            {"agent_id": k.agent_id} | {c: _plain(getattr(k, c)) for c in ROBOT_KPIS}
+            {"agent_id": k.agent_id} | {c: plain(getattr(k, c)) for c in ROBOT_KPIS}
             for k in sorted(robots, key=lambda k: (_SIDES.index(k.side), k.robot))
         ],
         "events": {
@@ -442,11 +452,11 @@ def _event_item(event: Event) -> dict[str, Any]:
     return {
         "seq": event.seq,
         "step": event.step,
-        "sim_time_s": _plain(event.sim_time_s),
+        "sim_time_s": plain(event.sim_time_s),
         "kind": event.kind,
         "team": event.team,
         "robot": event.robot,
-        "x": _plain(event.x),
-        "y": _plain(event.y),
+        "x": plain(event.x),
+        "y": plain(event.y),
         "details": event.details,
     }

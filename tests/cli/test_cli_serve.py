@@ -87,7 +87,7 @@ def test_worker_plays_a_pending_tournament_on_a_ray_cluster(league_env, ray_head
     env = {**env, "VSSS_DATA_DIR": str(league_env), "VSSS_RAY_ADDRESS": address}
     env.pop("VSSS_DATABASE_URL", None)
     worker = subprocess.run(
-        [sys.executable, "-m", "cli", "worker", "--executor", "ray", "--once"],
+        [sys.executable, "-m", "cli", "worker", "--executor", "ray", "--once", "--no-ladder"],
         env=env, capture_output=True, text=True, timeout=240,
     )  # fmt: skip
     assert worker.returncode == 0, worker.stderr[-3000:]

@@ -165,7 +165,9 @@ def test_refit_of_a_scope_without_matches_stores_nothing(db):
 def test_the_worker_leaves_final_boards_after_a_run(db, tmp_path):
     tid = schedule(db)
     with LocalExecutor(workers=1) as executor:
-        daemon = TournamentDaemon(db, data_dir=tmp_path, executor=executor, poll_s=0.05)
+        daemon = TournamentDaemon(
+            db, data_dir=tmp_path, executor=executor, poll_s=0.05, ladder=False
+        )
         (result,) = daemon.run(once=True)
     assert result.status == "finished"
     for scope in (None, tid):

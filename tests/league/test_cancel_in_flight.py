@@ -94,7 +94,8 @@ def test_a_cancel_during_a_long_batch_gives_the_worker_back_within_seconds(db, t
     with LocalExecutor(workers=1, work=WORK) as executor:
         when = cancel_once_claimed(db, long, long)
         started = time.monotonic()
-        results = TournamentDaemon(db, data_dir=tmp_path, executor=executor).run(once=True)
+        daemon = TournamentDaemon(db, data_dir=tmp_path, executor=executor, ladder=False)
+        results = daemon.run(once=True)
         wall_s = time.monotonic() - started
         when["thread"].join()
     assert [(r.tournament_id, r.status, r.finished) for r in results] == [
@@ -121,7 +122,8 @@ def test_a_cancel_leaves_the_other_tournaments_batches_in_flight_alone(db, tmp_p
     medium = create(db, "bob", steps=MEDIUM_STEPS)
     with LocalExecutor(workers=2, work=WORK) as executor:
         when = cancel_once_claimed(db, long, long, medium)
-        results = TournamentDaemon(db, data_dir=tmp_path, executor=executor).run(once=True)
+        daemon = TournamentDaemon(db, data_dir=tmp_path, executor=executor, ladder=False)
+        results = daemon.run(once=True)
         when["thread"].join()
     assert sorted((r.tournament_id, r.status, r.finished) for r in results) == [
         (long, "cancelled", 0),

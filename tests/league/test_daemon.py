@@ -58,6 +58,8 @@ def dead_pid() -> int:
 
 
 def worker(db, executor, tmp_path, **kw) -> TournamentDaemon:
+    # these tests are about tournaments: the standing ladder is tests/league/test_ladder_*.py's
+    kw.setdefault("ladder", False)
     return TournamentDaemon(db, data_dir=tmp_path, executor=executor, batch_size=2, **kw)
 
 
@@ -173,7 +175,7 @@ def _worker_process(data_dir, *args: str) -> subprocess.Popen:
     env = {**os.environ, "VSSS_DATA_DIR": str(data_dir)}
     env.pop("VSSS_DATABASE_URL", None)
     return subprocess.Popen(
-        [sys.executable, "-m", "cli", "worker", "--workers", "1", *args],
+        [sys.executable, "-m", "cli", "worker", "--workers", "1", "--no-ladder", *args],
         env=env,
         stderr=subprocess.PIPE,
         text=True,

@@ -95,7 +95,9 @@ def claimed_by_tournament(db, log: ClaimLog) -> list[int]:
 
 def play_until(db, tmp_path, log: ClaimLog, *done_ids: int, limit_s: float = 120.0) -> None:
     """Run a daemon on `log` until the tournaments `done_ids` are played (or `limit_s`)."""
-    daemon = TournamentDaemon(db, data_dir=tmp_path, executor=log, batch_size=10, poll_s=0.1)
+    daemon = TournamentDaemon(
+        db, data_dir=tmp_path, executor=log, batch_size=10, poll_s=0.1, ladder=False
+    )
 
     def played(t: Tournament) -> bool:  # an sprt's planned matches grow round by round
         return t.status == "finished" or (t.format != "sprt" and t.finished == t.planned)
@@ -151,7 +153,9 @@ def test_a_small_tournament_that_arrives_mid_run_gets_the_next_batch(db, users, 
             arrived["small"] = ask(db, users["bob"], ["scripted", "random"], matches_per_pair=4)
 
     log = ClaimLog(workers=2, on_claim=on_claim)
-    daemon = TournamentDaemon(db, data_dir=tmp_path, executor=log, batch_size=10, poll_s=0.1)
+    daemon = TournamentDaemon(
+        db, data_dir=tmp_path, executor=log, batch_size=10, poll_s=0.1, ladder=False
+    )
     deadline = time.monotonic() + 120.0
 
     def progress(p) -> None:
@@ -215,7 +219,7 @@ def test_an_idle_worker_takes_a_tournament_that_comes_in_while_another_batch_pla
     with LocalExecutor(workers=2, work="test_cancel_in_flight:sleepy") as executor:
         list(executor.run(iter([])))  # the workers started before bob's batch is claimed
         thread.start()
-        TournamentDaemon(db, data_dir=tmp_path, executor=executor).run(once=True)
+        TournamentDaemon(db, data_dir=tmp_path, executor=executor, ladder=False).run(once=True)
         thread.join()
     with db.session() as session:
         bob_done = session.scalar(select(func.min(Match.finished_at)).where(

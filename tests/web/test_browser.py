@@ -49,6 +49,9 @@ def test_upload_schedule_watch_and_read_a_match(tmp_path):
         expect.set_options(timeout=30_000)
 
         page.goto(f"{served.url}/")
+        expect(page.locator("h1")).to_have_text("Ladder")
+        page.get_by_role("link", name="Leaderboard", exact=True).click()
+        expect(page).to_have_url(f"{served.url}/leaderboard")
         expect(page.locator("h1")).to_have_text("Leaderboard")
 
         page.get_by_role("link", name="Agents", exact=True).click()

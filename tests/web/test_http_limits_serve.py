@@ -98,11 +98,14 @@ def test_the_pages_and_the_api_docs_work_under_the_content_security_policy(tmp_p
         while httpx2.get(f"{served.url}/api/tournaments/{tid}").json()["status"] != "finished":
             assert time.monotonic() < deadline, served.log_text()
             time.sleep(0.5)
-        match_id = httpx2.get(f"{served.url}/api/matches").json()["items"][0]["id"]
+        # the tournament's match (the ladder plays in the gaps too)
+        query = {"tournament": tid}
+        match_id = httpx2.get(f"{served.url}/api/matches", params=query).json()["items"][0]["id"]
         agents = httpx2.get(f"{served.url}/api/agents").json()
         agent_id = next(a["id"] for a in agents if a["name"] == "scripted")
         pages = {
             "/": "h1",
+            "/leaderboard": "h1",
             "/agents": "form#upload-form",
             f"/agents/{agent_id}": "#kpi-trend svg",
             "/tournaments": "form#schedule-form",

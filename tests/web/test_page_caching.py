@@ -42,37 +42,40 @@ def agent_id(web, name: str) -> int:
 
 
 def test_the_leaderboard_page_is_built_once_per_league_version(web, played, play, counts):
-    first = web.client.get("/")
+    first = web.client.get("/leaderboard")
     assert first.status_code == 200 and "scripted" in first.text
     for _ in range(3):
-        assert web.client.get("/").text == first.text
+        assert web.client.get("/leaderboard").text == first.text
     assert counts["sort_leaderboard"] == 1  # the page cache hits
     play(("scripted", "still"))
-    assert "still" in web.client.get("/").text  # a new result is a new version
+    assert "still" in web.client.get("/leaderboard").text  # a new result is a new version
     assert counts["sort_leaderboard"] == 2
 
 
 def test_crafted_sort_order_and_host_values_do_not_evict_the_board_page(web, played, counts):
-    real = web.client.get("/").text
+    real = web.client.get("/leaderboard").text
     assert counts["sort_leaderboard"] == 1
     for i in range(512):
         response = web.client.get(
-            f"/?sort=col{i}&order=ord{i}", headers={"Host": f"evil{i}.example"}
+            f"/leaderboard?sort=col{i}&order=ord{i}", headers={"Host": f"evil{i}.example"}
         )
         assert response.status_code == 200
         assert f"evil{i}" not in response.text
-    # unknown columns and orders are the default table (Elo, best first): the page of "/"
+    # unknown columns and orders are the default table (Elo, best first): the page of "/leaderboard"
     assert counts["sort_leaderboard"] == 1
-    assert web.client.get("/").text == real
-    assert web.client.get("/?sort=agent&order=up").status_code == 200  # agent, ascending
+    assert web.client.get("/leaderboard").text == real
+    assert web.client.get("/leaderboard?sort=agent&order=up").status_code == 200  # agent, ascending
     assert counts["sort_leaderboard"] == 2
 
 
 def test_a_valid_sort_is_cached_under_its_own_key(web, played, counts):
-    by_agent = web.client.get("/?sort=agent&order=asc").text
-    assert web.client.get("/?sort=agent&order=asc", headers={"Host": "x.example"}).text == by_agent
+    by_agent = web.client.get("/leaderboard?sort=agent&order=asc").text
+    assert (
+        web.client.get("/leaderboard?sort=agent&order=asc", headers={"Host": "x.example"}).text
+        == by_agent
+    )
     assert counts["sort_leaderboard"] == 1
-    assert web.client.get("/?sort=agent&order=desc").text != by_agent
+    assert web.client.get("/leaderboard?sort=agent&order=desc").text != by_agent
     assert counts["sort_leaderboard"] == 2
 
 

@@ -118,7 +118,7 @@ def agent_id(web, name: str) -> int:
 
 
 def test_an_empty_league_says_no_matches_are_recorded(web):
-    for url in ("/", "/leaderboard"):
+    for url in ("/leaderboard",):  # (the home page is the ladder's: tests/web/test_ladder_pages.py)
         response = web.client.get(url)
         assert response.status_code == 200
         assert response.headers["content-type"].startswith("text/html")
@@ -156,7 +156,7 @@ def test_the_leaderboard_ranks_every_agent_with_its_results(web, played):
 
 
 def test_the_ratings_chart_is_an_inline_svg(web, played):
-    html = web.client.get("/").text
+    html = web.client.get("/leaderboard").text
     svg = figure_svg(html, "ratings-chart")
     assert_svg(svg)
     assert 'aria-label="Elo ratings with 95 % intervals"' in svg
@@ -647,11 +647,11 @@ def test_a_crash_is_an_html_500_page_that_names_no_internals(web):
 
 
 def test_the_cached_leaderboard_page_follows_new_results(web, played, play):
-    before = web.client.get("/").text
-    assert web.client.get("/").text == before  # the second view comes from the page cache
+    before = web.client.get("/leaderboard").text
+    assert web.client.get("/leaderboard").text == before  # the second view: the page cache
     assert "still" not in before
     play(("scripted", "still"))
-    assert "still" in web.client.get("/").text
+    assert "still" in web.client.get("/leaderboard").text
 
 
 def test_a_recorded_match_page_is_the_same_from_the_cache(web, played):

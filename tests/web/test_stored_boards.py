@@ -55,27 +55,27 @@ def test_no_request_fits_ratings(web, played, no_fits):
 
 
 def test_the_page_says_how_new_the_board_is(web, played, play):
-    note = text(web.client.get("/"))
+    note = text(web.client.get("/leaderboard"))
     assert "Fitted over 2 matches" in note and "Intervals: bootstrap" in note
     assert "recorded since" not in note
     play(("scripted", "still"))  # recorded, and the boards refitted as the worker would
-    assert "Fitted over 4 matches" in text(web.client.get("/"))
+    assert "Fitted over 4 matches" in text(web.client.get("/leaderboard"))
 
 
 def test_a_board_behind_its_matches_says_so_and_a_missing_one_is_being_fitted(web, played):
     play_small_tournament(web.db, web.data_dir, ("scripted", "still"), refit=False)
-    page = text(web.client.get("/"))
+    page = text(web.client.get("/leaderboard"))
     assert "Fitted over 2 matches" in page and "2 more matches were recorded since" in page
     with web.db.session() as session:
         session.execute(delete(StoredBoard))
-    page = text(web.client.get("/"))
+    page = text(web.client.get("/leaderboard"))
     assert "is being fitted by the tournament worker" in page and 'id="leaderboard"' not in page
     assert web.client.get("/api/leaderboard").json() == []
 
 
 @pytest.mark.parametrize(
     "path",
-    ["/", "/leaderboard?sort=agent", "/tournaments/{t}", "/agents/1", "/matches/1",
+    ["/", "/leaderboard", "/leaderboard?sort=agent", "/tournaments/{t}", "/agents/1", "/matches/1",
      "/api/leaderboard", "/api/tournaments/{t}/leaderboard", "/api/head-to-head",
      # tagged by their body (web.conditional.ConditionalGet)
      "/agents", "/tournaments", "/api/matches/1", "/api/tournaments/{t}", "/api/agents"],
@@ -97,7 +97,7 @@ def test_a_conditional_get_is_answered_304_until_the_page_changes(web, played, p
 
 
 def test_a_new_board_is_a_new_etag(web, played, play):
-    tags = {p: web.client.get(p).headers["etag"] for p in ("/", "/api/leaderboard")}
+    tags = {p: web.client.get(p).headers["etag"] for p in ("/leaderboard", "/api/leaderboard")}
     play(("scripted", "still"))
     for path, tag in tags.items():
         response = web.client.get(path, headers={"If-None-Match": tag})
@@ -125,14 +125,14 @@ def test_a_busy_page_looks_its_version_up_once_per_ttl(web, played, play, monkey
 
     monkeypatch.setattr(views, "board_view", counted)
     web.client.app.state.web.caches.versions = Recent(ttl_s=3600.0)
-    first = web.client.get("/").text
+    first = web.client.get("/leaderboard").text
     for _ in range(5):
-        assert web.client.get("/").text == first
+        assert web.client.get("/leaderboard").text == first
     assert len(looked) == 1  # one lookup for six views
     play(("scripted", "still"))
-    assert "still" not in web.client.get("/").text  # shown late, by at most the ttl
+    assert "still" not in web.client.get("/leaderboard").text  # shown late, by at most the ttl
     web.client.app.state.web.caches.versions = Recent(ttl_s=0.0)
-    assert "still" in web.client.get("/").text
+    assert "still" in web.client.get("/leaderboard").text
 
 
 def test_recent_values_expire():
@@ -149,7 +149,9 @@ def test_recent_values_expire():
     assert recent.get("a", lambda: 4) == 4 and calls == [1, 3]
 
 
-@pytest.mark.parametrize("path", ["/", "/tournaments/{t}", "/agents/1", "/matches/1"])
+@pytest.mark.parametrize(
+    "path", ["/", "/leaderboard", "/tournaments/{t}", "/agents/1", "/matches/1"]
+)
 def test_the_cached_fast_path_serves_the_same_page_and_304(web, played, path):
     from web.deps import Recent
 
@@ -169,9 +171,9 @@ def test_an_analytic_board_says_so_until_its_bootstrap(web, played):
     with web.db.session() as session:
         session.execute(delete(StoredBoard))
     refit(web.db, None, intervals="analytic")
-    page = text(web.client.get("/"))
+    page = text(web.client.get("/leaderboard"))
     assert "Intervals: analytic" in page and "none has run yet" in page
     assert "95 % analytic intervals" in page
     refresh_boards(web.db)
-    page = text(web.client.get("/"))
+    page = text(web.client.get("/leaderboard"))
     assert "Intervals: bootstrap" in page and "95 % bootstrap intervals" in page

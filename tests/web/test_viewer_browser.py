@@ -40,7 +40,9 @@ def one_recorded_match(url: str, token: str) -> int:
     while httpx2.get(f"{url}/api/tournaments/{tid}").json()["status"] != "finished":
         assert time.monotonic() < deadline, "the tournament did not finish"
         time.sleep(0.5)
-    return httpx2.get(f"{url}/api/matches").json()["items"][0]["id"]
+    # (the tournament's: the ladder plays in the gaps too)
+    matches = httpx2.get(f"{url}/api/matches", params={"tournament": tid}).json()["items"]
+    return matches[0]["id"]
 
 
 def test_the_match_page_plays_its_replay_in_the_viewer(tmp_path):
@@ -68,6 +70,9 @@ def test_the_match_page_plays_its_replay_in_the_viewer(tmp_path):
             )
 
             page.goto(f"{served.url}/")
+            expect(page.locator("h1")).to_have_text("Ladder")
+            page.screenshot(path=shots / "ladder.png", full_page=True)
+            page.goto(f"{served.url}/leaderboard")
             expect(page.locator("h1")).to_have_text("Leaderboard")
             page.screenshot(path=shots / "leaderboard.png", full_page=True)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, Response, UploadFile
+from fastapi import APIRouter, File, Form, Response, UploadFile
 
 from web import services, views
 from web.deps import CurrentUser, DatabaseDep, SessionDep, SettingsDep
@@ -39,18 +39,22 @@ def upload_agent(
     user: CurrentUser,
     db: DatabaseDep,
     cfg: SettingsDep,
+    ladder: Annotated[
+        bool, Form(description="join the standing ladder (rated automatically); false: stay off")
+    ] = True,
 ) -> dict:
     """Register an uploaded bundle (201), or return the agent it already is (200).
 
     The bundle is validated in full (manifest, weights, a smoke test) before it is kept; a
-    422 says what to fix.
+    422 says what to fix. A new agent joins the ladder unless `ladder` is false (an agent
+    uploaded before keeps its own setting).
     """
     limit = cfg.max_upload_bytes
     data = bundle.file.read(limit + 1)  # one byte over is enough to know it is too big
     if len(data) > limit:
         size = f"{bundle.size:,} bytes" if bundle.size else "over the limit"
         raise services.ServiceError(413, f"the upload is {size}; the limit is {limit:,} bytes")
-    agent, created = services.upload_agent(db, cfg, user, data)
+    agent, created = services.upload_agent(db, cfg, user, data, ladder=ladder)
     if not created:
         response.status_code = 200
     return views.agent_view(agent)  # loaded before its session closed (no expire on commit)

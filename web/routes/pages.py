@@ -1,4 +1,5 @@
-"""The HTML pages: the leaderboard, agents, tournaments and matches, and the forms that write.
+"""The HTML pages: the leaderboard, agents, tournaments and matches, and the forms that write
+(the home page, the ladder's board, is `web.routes.ladder`'s).
 
 Server-rendered (Jinja2, autoescaped) and usable without JavaScript: tables sort through
 header links, a tournament that is still going refreshes itself with
@@ -20,8 +21,6 @@ from urllib.parse import urlencode
 
 from fastapi import APIRouter, File, Form, Path, Query, Request, UploadFile
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
-from fastapi.templating import Jinja2Templates
-from jinja2 import Environment, PackageLoader, select_autoescape
 from markupsafe import Markup
 from starlette.concurrency import run_in_threadpool
 
@@ -31,25 +30,22 @@ from league.models import User
 from league.queries import events_frame
 from league.tournaments import FINAL_STATUSES
 from web import charts, services, views
+from web import ladder as ladder_views
 from web.conditional import client_has, conditional, etag, not_modified, tagged
 from web.deps import DatabaseDep, SettingsDep, app_state, user_for_token
 from web.presenters import (
     MODES,
     ScheduleForm,
     builtin_choices,
-    duration,
-    format_details,
     manifest_rows,
     normalise_sort,
-    num,
-    pct,
     result_for,
     sort_leaderboard,
-    when,
 )
 from web.routes.replays import viewer_fragment
 from web.schemas import MAX_ID
 from web.services import ServiceError
+from web.templating import render as _render
 
 log = logging.getLogger("vsss.web.pages")
 router = APIRouter(include_in_schema=False)
@@ -106,30 +102,6 @@ def _last_page(total: int, per_page: int) -> int:
 # viewer, on another origin, fetches the replay) is put into each response, not the cache.
 
 
-@functools.cache
-def _templates() -> Jinja2Templates:
-    env = Environment(
-        loader=PackageLoader("web", "templates"),
-        autoescape=select_autoescape(),
-        trim_blocks=True,
-        lstrip_blocks=True,
-    )
-    env.filters.update(num=num, pct=pct, when=when, duration=duration, details=format_details)
-    return Jinja2Templates(env=env, context_processors=[_common])
-
-
-def _common(request: Request) -> dict[str, Any]:
-    try:
-        static = request.url_for("static", path="style.css").path
-    except Exception:  # an error page outside the router: fall back to the mount point
-        static = "/static/style.css"
-    return {"stylesheet": static, "current_path": request.url.path}
-
-
-def _render(request: Request, name: str, *, status: int = 200, **context: Any) -> HTMLResponse:
-    return _templates().TemplateResponse(request, name, context, status_code=status)
-
-
 def error_page(request: Request, status: int, message: str) -> HTMLResponse:
     """The HTML error page for every non-/api error (web.app calls it)."""
     try:
@@ -163,7 +135,6 @@ def _user(db: Database, token: str) -> User:
 # --- leaderboard ------------------------------------------------------------------------------
 
 
-@router.get("/", response_class=HTMLResponse)
 @router.get("/leaderboard", response_class=HTMLResponse, name="leaderboard_page")
 async def leaderboard_page(
     request: Request,
@@ -249,14 +220,16 @@ def upload_page(
     cfg: SettingsDep,
     token: Token = "",
     bundle: Annotated[UploadFile | None, File()] = None,
+    ladder: Annotated[bool, Form()] = True,
 ) -> Response:
-    """Upload a bundle with the form's token; on success, go to the new agent's page."""
+    """Upload a bundle with the form's token (and whether it joins the ladder); on success,
+    go to the new agent's page."""
     try:
         user = _user(db, token)
         if bundle is None or not bundle.filename:
             raise ServiceError(422, "choose a bundle (.zip) to upload")
         data = bundle.file.read(cfg.max_upload_bytes + 1)
-        agent, created = services.upload_agent(db, cfg, user, data)
+        agent, created = services.upload_agent(db, cfg, user, data, ladder=ladder)
     except ServiceError as err:
         return _agents(request, db, status=err.status, error=err.message)
     url = str(request.url_for("agent_page", agent_id=agent.id))
@@ -292,11 +265,19 @@ def _agent(
 
         # drawn once per version of the agent (whichever page of it asks), not per view
         trend = caches.charts.get(("agent-trend", _db_key(db), agent_id, version), draw)
+        ladder = ladder_views.agent_ladder(session, agent_id)
+    history = None
+    if ladder is not None and ladder["history"]:
+        history = caches.charts.get(
+            ("rating-history", _db_key(db), agent_id, version),
+            lambda: ladder_views.history_chart(ladder["history"]),
+        )
     for m in matches["items"]:
         m["result"] = result_for(m, agent_id)
     response = _render(
         request, "agent.html", status=status, agent=agent, matches=matches,
-        trend=Markup(trend or ""), manifest=manifest_rows(agent["manifest"]), **extra,
+        trend=Markup(trend or ""), manifest=manifest_rows(agent["manifest"]), ladder=ladder,
+        history=Markup(history or ""), **extra,
     )  # fmt: skip
     if cache and page <= _last_page(matches["total"], PER_PAGE):
         caches.pages.put(key, bytes(response.body))
@@ -311,8 +292,8 @@ async def agent_page(
     page: Page = 1,
     msg: str | None = None,
 ) -> HTMLResponse:
-    """One agent: its manifest, matches and KPI trends (a 304 for a browser that holds the
-    page at the agent's version)."""
+    """One agent: its manifest, its ladder rating history and placement, its matches and KPI
+    trends (a 304 for a browser that holds the page at the agent's version)."""
     if msg:  # a note after a redirect: shown once, not kept
         return await run_in_threadpool(
             functools.partial(_agent, request, db, agent_id=agent_id, page=page,
