@@ -314,7 +314,8 @@ def main() -> None:
                       f"{args.clients} clients, {how}, for {args.duration:.0f} s "
                       f"(at most {args.max_requests} requests)")  # fmt: skip
                 pages = {
-                    "/": "leaderboard",
+                    "/": "ladder",  # the home page
+                    "/leaderboard": "leaderboard",
                     f"/matches/{match_id}": "match",
                     f"/agents/{agent_id}": "agent",
                     f"/tournaments/{busy}": "tournament",

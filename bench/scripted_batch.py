@@ -18,17 +18,17 @@ Figures printed (CPU seconds, `time.process_time`, best of `--repeats`):
    half of them) with each of those, and still-vs-random as the floor that the arena, the
    recording and the random team cost without any scripted team (target: under 0.25 s).
 
-Measured (issue 19; `taskset -c 1` on a shared 2-core machine, runs within a few per cent of
-each other, `--repeats 3`):
+Measured (issue 19, 2026-12-17, `--repeats 3`, on a 2-core VM where the raw physics ran at
+half the speed of earlier days: README, Performance):
 
         B   per-match loop   act_batch rows   act_batch numpy   act_batch default
-        1             51.2             42.9             652.0                42.3
-       10             43.3             39.1              85.2                39.8
-       32             42.7             39.8              33.9                33.7
-      128             41.9             39.1              16.4                16.5
+        1             84.9             70.7            1166.5                71.8
+       10             65.3             60.1             109.9                63.0
+       32             83.7             65.5              59.1                69.3
+      128             84.4             80.1              31.0                32.2
 
-   part 2, default: 0.325 s a match, of which the scripted team 0.127 s over a floor of
-   0.20 s (the arena as it stood mid-issue: the target is not met yet).
+   part 2, default: 0.697 s a match, of which the scripted team 0.367 s over a floor of
+   0.330 s: the target (0.25 s) is not met, and the floor alone is above it on that VM.
 """
 
 from __future__ import annotations

@@ -136,8 +136,13 @@ def _home_page(request: Request, db: Database) -> Response:
         tag, key = _page_ids(db, state)
         if client_has(request.headers, tag):
             return not_modified(tag)
-        rows = [] if state is None else ladder_views.ladder_rows(session, state)
-        body = caches.board_pages.get(key, lambda: _ladder_page(request, state, rows))
+        # the rows are read only when the page of this version is to be built
+        body = caches.board_pages.get(
+            key,
+            lambda: _ladder_page(
+                request, state, [] if state is None else ladder_views.ladder_rows(session, state)
+            ),
+        )
     return tagged(HTMLResponse(body), tag)
 
 
