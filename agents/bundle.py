@@ -108,7 +108,11 @@ def read_bundle_files(path: str | os.PathLike[str]) -> dict[str, bytes]:
     try:
         if source.is_dir():
             return _read_dir(source)
-        if not source.is_file() or not zipfile.is_zipfile(source):
+        if not source.is_file():
+            raise ArchiveError(f"{source}: not a bundle: expected a directory or a .zip file")
+        if not zipfile.is_zipfile(source):
+            if source.suffix.lower() == ".zip":
+                raise ArchiveError(f"{source}: corrupt zip: not a readable zip archive")
             raise ArchiveError(f"{source}: not a bundle: expected a directory or a .zip file")
         return _read_zip(source, source, source.stat().st_size)
     except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError) as err:

@@ -208,7 +208,10 @@ def register_bundle(
     except OSError as err:
         raise AgentRefError(f"cannot read bundle {path}: {err.strerror or err}") from None
     except ValueError as err:  # every BundleError
-        raise AgentRefError(f"bundle {path} was rejected: {err}") from None
+        # the bundle's messages begin with the path already
+        message = str(err)
+        said = message if message.startswith(str(path)) else f"{path}: {message}"
+        raise AgentRefError(f"bundle rejected: {said}") from None
     return register_validated(session, bundle, owner=owner, ladder=ladder)
 
 

@@ -194,9 +194,12 @@ def test_total_size_cap(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, form: s
 
 
 def test_not_a_bundle(tmp_path: Path) -> None:
-    plain = tmp_path / "team.zip"
+    plain = tmp_path / "team.zip"  # named a zip, and not one: a corrupt zip
     plain.write_bytes(b"just some text, not a zip")
-    reject(plain, ArchiveError, "not a bundle")
+    reject(plain, ArchiveError, "corrupt zip: not a readable zip archive")
+    text = tmp_path / "team.txt"
+    text.write_bytes(b"just some text")
+    reject(text, ArchiveError, "not a bundle: expected a directory or a .zip file")
     reject(tmp_path / "missing.zip", ArchiveError, "no such file or directory")
 
 
