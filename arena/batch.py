@@ -6,7 +6,7 @@ out = batch.step(blue, yellow)                     # (n, 3, 2) each, in each tea
 out.obs                                            # (n, 6, 40): blue's three rows, yellow's
 
 A step plays every match (or the `live` ones) exactly as `Match.step` plays it, bit for bit
-(tests/arena/test_batch.py steps both side by side), at a fraction of the Python per match:
+(tests/arena/test_match_batch.py steps both side by side), at a fraction of the Python per match:
 
 - in numpy for all matches at once: the action checks and their decoding, the control bodies'
   velocities and the joints' anchors (`Physics.step`'s drive, restated on arrays), the
