@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from fastapi import Path, Query
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, field_validator
 
 from league.models import MATCH_STATUSES, TOURNAMENT_STATUSES
 from league.schedule import MAX_SEED, Format
@@ -83,6 +83,15 @@ class AgentPublic(BaseModel):
     created_at: str = Field(description="ISO 8601")
     retired_at: str | None
     retired: bool
+    ladder: bool = Field(description="on the standing ladder (False: its owner kept it off)")
+
+
+class AgentChange(BaseModel):
+    """What an agent's owner (or an admin) may change: whether it is on the standing ladder."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    ladder: StrictBool = Field(description="true: join the ladder; false: leave it")
 
 
 class AgentDetail(AgentPublic):

@@ -212,6 +212,23 @@ def delete_agent(db: Database, settings: Settings, user: User, agent_id: int) ->
     return "deleted"
 
 
+def set_ladder(db: Database, user: User, agent_id: int, ladder: bool) -> Agent:
+    """Put an agent on the standing ladder or take it off (owner or admin); returns it. Its
+    ladder games stay on the board either way. A retired agent has left the ladder for good:
+    asking to put it back is a 409."""
+    with db.session() as session:
+        agent = session.get(Agent, agent_id)
+        if agent is None:
+            raise ServiceError(404, f"no agent with id {agent_id}")
+        if not _may_manage(user, agent.owner_id):
+            raise ServiceError(403, f"agent {agent.label} belongs to someone else")
+        if ladder and agent.retired_at is not None:
+            raise ServiceError(409, f"agent {agent.label} is retired: it cannot join the ladder")
+        agent.ladder = ladder
+        session.flush()
+        return agent
+
+
 def transfer_name(db: Database, user: User, name: str, to: str | None) -> dict[str, Any]:
     """Give the agent name `name` to the user called `to` (None: the league's operator), an
     admin's decision; returns the name's record. The name's agents keep their uploaders; new

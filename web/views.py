@@ -101,6 +101,7 @@ def agent_view(agent: Agent) -> dict[str, Any]:
         "created_at": iso(agent.created_at),
         "retired_at": iso(agent.retired_at),
         "retired": agent.retired_at is not None,
+        "ladder": bool(agent.ladder),
     }
 
 

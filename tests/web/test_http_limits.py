@@ -318,7 +318,7 @@ def test_the_api_docs_may_run_their_own_scripts_and_only_those(web, path):
         ("POST", "/", "GET, HEAD"),
         ("PUT", "/api/agents", "GET, HEAD, POST"),
         ("DELETE", "/api/agents", "GET, HEAD, POST"),
-        ("PUT", "/api/agents/1", "DELETE, GET, HEAD"),
+        ("PUT", "/api/agents/1", "DELETE, GET, HEAD, PATCH"),
         ("PATCH", "/api/tournaments/1", "GET, HEAD"),
         ("GET", "/api/tournaments/1/cancel", "POST"),
         ("GET", "/agents/1/delete", "POST"),

@@ -229,3 +229,90 @@ def test_a_ladder_field_that_is_no_boolean_is_422(web, bundle_zip, value):
     response = upload(web, bundle_zip("1.0.0", "unsure"), web.alice, ladder=value)
     assert response.status_code == 422
     assert "ladder" in response.json()["detail"]
+
+
+# --- PATCH /api/agents/{id}: an owner takes an agent off the ladder, or back on -------------
+
+
+def test_an_owner_takes_an_agent_off_the_ladder_and_back_its_games_kept(web, bundle_zip, ladder):
+    created = upload(web, bundle_zip("1.0.0", "switcher"), web.alice).json()
+    assert created["ladder"] is True
+    off = web.client.patch(
+        f"/api/agents/{created['id']}", json={"ladder": False}, headers=web.auth(web.alice)
+    )
+    assert off.status_code == 200 and off.json()["ladder"] is False
+    labels = [r["label"] for r in web.client.get("/api/ladder").json()["rows"]]
+    assert "switcher@1.0.0" not in labels
+    assert web.client.get(f"/api/agents/{created['id']}").json()["ladder"] is False
+    # a built-in's games stay on the board when an admin takes it off
+    scripted = agent_id(web, "scripted")
+    by_admin = web.client.patch(
+        f"/api/agents/{scripted}", json={"ladder": False}, headers=web.auth(web.admin)
+    )
+    assert by_admin.status_code == 200
+    with web.db.session() as session:
+        board = read_board(session, ladder)
+        assert "scripted" in {row["agent"] for row in board.rows}
+        assert "scripted" not in {a.name for a in roster(session, find_ladder(session))}
+    back = web.client.patch(
+        f"/api/agents/{created['id']}", json={"ladder": True}, headers=web.auth(web.alice)
+    )
+    assert back.status_code == 200 and back.json()["ladder"] is True
+    labels = [r["label"] for r in web.client.get("/api/ladder").json()["rows"]]
+    assert "switcher@1.0.0" in labels
+
+
+def test_only_the_owner_or_an_admin_may_change_an_agent(web, bundle_zip, empty_ladder):
+    created = upload(web, bundle_zip("1.0.0", "guarded"), web.alice).json()
+    path = f"/api/agents/{created['id']}"
+    body = {"ladder": False}
+    assert web.client.patch(path, json=body).status_code == 401
+    by_bob = web.client.patch(path, json=body, headers=web.auth(web.bob))
+    assert by_bob.status_code == 403 and "belongs to someone else" in by_bob.json()["detail"]
+    builtin = web.client.patch(
+        f"/api/agents/{agent_id(web, 'random')}", json=body, headers=web.auth(web.alice)
+    )
+    assert builtin.status_code == 403
+    with web.db.session() as session:
+        assert session.get(Agent, created["id"]).ladder is True
+        assert session.get(Agent, agent_id(web, "random")).ladder is True
+
+
+def test_a_retired_agent_cannot_join_the_ladder_again(web, ladder):
+    still = agent_id(web, "still")  # it has games: deleting it retires it
+    deleted = web.client.delete(f"/api/agents/{still}", headers=web.auth(web.admin))
+    assert deleted.json()["status"] == "retired"
+    again = web.client.patch(
+        f"/api/agents/{still}", json={"ladder": True}, headers=web.auth(web.admin)
+    )
+    assert again.status_code == 409 and "retired" in again.json()["detail"]
+    off = web.client.patch(
+        f"/api/agents/{still}", json={"ladder": False}, headers=web.auth(web.admin)
+    )
+    assert off.status_code == 200 and off.json()["ladder"] is False
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        {},
+        {"ladder": "maybe"},
+        {"ladder": 1},
+        {"ladder": None},
+        {"ladder": False, "name": "x"},
+        [],
+        "false",
+    ],  # fmt: skip
+)
+def test_a_change_that_is_no_boolean_ladder_is_422(web, empty_ladder, body):
+    path = f"/api/agents/{agent_id(web, 'random')}"
+    response = web.client.patch(path, json=body, headers=web.auth(web.admin))
+    assert response.status_code == 422
+    assert response.json()["detail"]
+
+
+@pytest.mark.parametrize("path", ["/api/agents/0", "/api/agents/999999", f"/api/agents/{HUGE}"])
+def test_changing_an_unknown_agent_is_404_or_422(web, empty_ladder, path):
+    response = web.client.patch(path, json={"ladder": False}, headers=web.auth(web.admin))
+    assert response.status_code in (404, 422)
+    assert response.json()["detail"]

@@ -185,3 +185,25 @@ def test_an_upload_from_the_form_joins_the_ladder_or_stays_off(web, bundle_zip, 
     with web.db.session() as session:
         names = {a.name for a in roster(session, find_ladder(session))}
     assert (f"form-{value}" in names) is joined
+
+
+def test_the_agent_page_takes_an_agent_off_the_ladder_and_back(web, ladder):
+    still = agent_id(web, "still")
+    page = web.client.get(f"/agents/{still}").text
+    assert 'id="ladder-form"' in page and "Take it off the ladder" in page
+    refused = web.client.post(
+        f"/agents/{still}/ladder", data={"token": web.alice, "ladder": "false"}
+    )
+    assert refused.status_code == 403 and "belongs to someone else" in refused.text
+    missing = web.client.post(f"/agents/{still}/ladder", data={"ladder": "false"})
+    assert missing.status_code == 401 and "enter your API token" in missing.text
+    off = web.client.post(f"/agents/{still}/ladder", data={"token": web.admin, "ladder": "false"})
+    assert off.status_code == 200  # the agent page again, after the redirect
+    assert "still left the ladder" in off.text and "Put it on the ladder" in off.text
+    assert "Off the ladder: its owner kept it off." in words(off.text)
+    assert "still" not in [r["label"] for r in web.client.get("/api/ladder").json()["rows"]]
+    on = web.client.post(f"/agents/{still}/ladder", data={"token": web.admin, "ladder": "true"})
+    assert "still joined the ladder" in on.text and "Take it off the ladder" in on.text
+    bad = web.client.post(f"/agents/{still}/ladder", data={"token": web.admin, "ladder": "maybe"})
+    assert bad.status_code == 422
+    assert web.client.post("/agents/999999/ladder", data={"token": web.admin}).status_code == 404

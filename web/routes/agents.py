@@ -10,6 +10,7 @@ from fastapi import APIRouter, File, Form, Response, UploadFile
 from web import services, views
 from web.deps import CurrentUser, DatabaseDep, SessionDep, SettingsDep
 from web.schemas import (
+    AgentChange,
     AgentDeleted,
     AgentDetail,
     AgentNamePath,
@@ -83,6 +84,14 @@ def delete_agent(
     retired instead: kept with its matches, barred from new tournaments."""
     status = services.delete_agent(db, cfg, user, agent_id)
     return {"id": agent_id, "status": status}
+
+
+@router.patch("/{agent_id}", response_model=AgentPublic, responses=errors(401, 403, 404, 409, 422))
+def change_agent(agent_id: IdPath, change: AgentChange, user: CurrentUser, db: DatabaseDep) -> dict:
+    """Put an agent you uploaded (an admin: any agent) on the standing ladder, or take it
+    off (`{"ladder": false}`): the ladder stops scheduling it, and its games stay on the
+    board. A retired agent cannot join it (409)."""
+    return views.agent_view(services.set_ladder(db, user, agent_id, change.ladder))
 
 
 @router.post(

@@ -347,6 +347,27 @@ def delete_agent_page(
     return _redirect(str(request.url_for("agents_page")), msg=f"{label} was {outcome}")
 
 
+@router.post("/agents/{agent_id}/ladder", response_class=HTMLResponse)
+def agent_ladder_page(
+    request: Request,
+    agent_id: Id,
+    db: DatabaseDep,
+    token: Token = "",
+    ladder: Annotated[bool, Form()] = False,
+) -> Response:
+    """Put the agent on the standing ladder or take it off (its owner or an admin), then show
+    its page again."""
+    try:
+        agent = services.set_ladder(db, _user(db, token), agent_id, ladder)
+    except ServiceError as err:
+        if err.status == 404:
+            raise
+        return _agent(request, db, agent_id=agent_id, status=err.status, error=err.message)
+    note = "joined the ladder" if agent.ladder else "left the ladder (its games stay on the board)"
+    url = str(request.url_for("agent_page", agent_id=agent_id))
+    return _redirect(url, msg=f"{agent.label} {note}")
+
+
 # --- tournaments ------------------------------------------------------------------------------
 
 
