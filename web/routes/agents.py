@@ -86,7 +86,9 @@ def delete_agent(
     return {"id": agent_id, "status": status}
 
 
-@router.patch("/{agent_id}", response_model=AgentPublic, responses=errors(401, 403, 404, 409, 422))
+@router.patch(
+    "/{agent_id}", response_model=AgentPublic, responses=errors(400, 401, 403, 404, 409, 413, 422)
+)
 def change_agent(agent_id: IdPath, change: AgentChange, user: CurrentUser, db: DatabaseDep) -> dict:
     """Put an agent you uploaded (an admin: any agent) on the standing ladder, or take it
     off (`{"ladder": false}`): the ladder stops scheduling it, and its games stay on the
