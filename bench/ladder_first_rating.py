@@ -26,7 +26,6 @@ import contextlib
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -34,27 +33,13 @@ import time
 from pathlib import Path
 
 import httpx2
+from api_load import free_port, vsss  # bench/ is on the path of its scripts
 
 from agents.bundle import pack_bundle
 from agents.registry import SHIPPED_DIR
 
 START_TIMEOUT_S = 120.0
 LABEL = "newcomer@1.0.0"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def vsss(env: dict[str, str], *args: str) -> str:
-    done = subprocess.run(
-        [sys.executable, "-m", "cli", *args], env=env, capture_output=True, text=True, timeout=120
-    )
-    if done.returncode != 0:
-        raise SystemExit(f"vsss {' '.join(args)} failed:\n{done.stdout}{done.stderr}")
-    return done.stdout
 
 
 def newcomer_zip(work: Path) -> Path:
