@@ -136,6 +136,10 @@ def _run_child(data: bytes, limits: SandboxLimits, label: str) -> dict[str, Any]
     """Run one child to its verdict: {"ok": True, "sha256"} or {"ok": False, "error",
     "message"}; a child killed at a limit gets the limit's verdict here."""
     env = {**os.environ, **dict.fromkeys(THREAD_VARS, "1")}
+    # the scripted kind's compiled team runs as plain Python here: the child may write no file
+    # (numba's cache) and compiling would take most of its CPU limit; the 50 smoke steps
+    # cost little either way, and the decisions are the same (tests/agents/test_scripted_batch)
+    env["NUMBA_DISABLE_JIT"] = "1"
     argv = [sys.executable, "-I", "-c", _BOOT, _ROOT, label, str(limits.cpu_s),
             str(limits.memory_mib)]  # fmt: skip
     try:

@@ -1,34 +1,33 @@
-"""What the scripted team costs in lockstep batches: its per-match loop against `act_batch`.
+"""What the scripted team costs in lockstep batches: one `act` per match against `act_batch`.
 
     .venv/bin/python bench/scripted_batch.py             # both parts, 2000-step matches
     .venv/bin/python bench/scripted_batch.py --steps 600 --sizes 1 10 32
-    .venv/bin/python bench/scripted_batch.py --parts 1 --sizes 22 24 26 28 30 --repeats 7
+    .venv/bin/python bench/scripted_batch.py --parts 1 --sizes 1 10 --repeats 7
 
 Figures printed (CPU seconds, `time.process_time`, best of `--repeats`):
 
 1. the scripted team's cost per match and step for a batch of B matches, B = 1, 10, 32, 128:
    the per-match loop (`BaseTeam.act_batch`: one copy of the team per match, each calling
-   `act`, as every batch was played before), `act_batch` on plain-float rows and in numpy
-   (`ScriptedBatch`), and `act_batch` as it chooses (the rows below `BATCH_MIN_ROWS`
-   matches, numpy from there on: where the two cross, 26). The observations are those of
-   real scripted-vs-random matches under the `standard` variation, replayed, so only the
+   `act`) and `act_batch` (one compiled call for the whole batch). The observations are those
+   of real scripted-vs-random matches under the `standard` variation, replayed, so only the
    team is timed; the variants take turns, repeat after repeat;
 2. the CPU seconds of a 2000-step scripted-vs-random match within a lockstep batch of 10
    (`agents.play.play_matches`, recording trajectories as the league does; scripted blue in
    half of them) with each of those, and still-vs-random as the floor that the arena, the
    recording and the random team cost without any scripted team (target: under 0.25 s).
 
-Measured (issue 19, 2026-12-17, `--repeats 3`, on a 2-core VM where the raw physics ran at
-half the speed of earlier days: README, Performance):
+Measured before the team was compiled (issue 19, 2026-12-17, `--repeats 3`, the plain-float
+`act` and the numpy batch it had then, on a 2-core VM where the raw physics ran at half the
+speed of earlier days), in CPU us per match and step:
 
-        B   per-match loop   act_batch rows   act_batch numpy   act_batch default
-        1             84.9             70.7            1166.5                71.8
-       10             65.3             60.1             109.9                63.0
-       32             83.7             65.5              59.1                69.3
-      128             84.4             80.1              31.0                32.2
+        B   per-match loop   numpy batch   the default then
+        1             84.9        1166.5               71.8
+       10             65.3         109.9               63.0
+       32             83.7          59.1               69.3
+      128             84.4          31.0               32.2
 
-   part 2, default: 0.697 s a match, of which the scripted team 0.367 s over a floor of
-   0.330 s: the target (0.25 s) is not met, and the floor alone is above it on that VM.
+   part 2, the default then: 0.697 s a match, of which the scripted team 0.367 s over a floor
+   of 0.330 s. The compiled team's figures are in the README (Performance).
 """
 
 from __future__ import annotations
@@ -40,7 +39,6 @@ from collections.abc import Callable
 from agents.base import BaseTeam, RandomTeam, StillTeam, Team, TeamObservation, observe_team
 from agents.play import Fixture, play_matches
 from agents.scripted import ScriptedTeam
-from agents.scripted.team import BATCH_MIN_ROWS
 from arena.config import ArenaConfig, Mode
 from arena.match import Match
 from arena.state import other_team
@@ -48,29 +46,15 @@ from arena.variation import PROFILES
 
 
 class LoopTeam(ScriptedTeam):
-    """The scripted team played the way every batch was before `act_batch`: one copy of the
-    team per match, each calling `act`."""
+    """The scripted team played one copy per match, each calling `act`."""
 
     reset_batch = BaseTeam.reset_batch
     act_batch = BaseTeam.act_batch
 
 
-def team_from(min_rows: int) -> Callable[[], ScriptedTeam]:
-    """A scripted team whose act_batch plays in numpy from `min_rows` matches on."""
-
-    def make() -> ScriptedTeam:
-        team = ScriptedTeam()
-        team.batch_min_rows = min_rows
-        return team
-
-    return make
-
-
 VARIANTS: dict[str, Callable[[], Team]] = {
-    "per-match loop": LoopTeam,
-    "act_batch rows": team_from(2**62),
-    "act_batch numpy": team_from(1),
-    "act_batch default": ScriptedTeam,
+    "per-match act": LoopTeam,
+    "act_batch": ScriptedTeam,
 }
 
 
@@ -135,7 +119,7 @@ def main() -> None:
 
     if 1 in args.parts:
         matches = recorded_matches(8, 300)
-        print(f"1. scripted team, CPU us per match and step (default: numpy from {BATCH_MIN_ROWS})")
+        print("1. scripted team, CPU us per match and step")
         print(f"{'B':>5}" + "".join(f"{name:>20}" for name in VARIANTS))
         for size in args.sizes:
             # the variants take turns, so that a slow spell of a shared machine hits them all

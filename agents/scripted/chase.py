@@ -12,6 +12,8 @@ import numpy as np
 
 from agents.base import BaseTeam, TeamObservation
 from agents.scripted import control
+from agents.scripted.jit import jit
+from arena.observe import ACTION_SHAPE
 
 
 class ChaseTeam(BaseTeam):
@@ -24,9 +26,20 @@ class ChaseTeam(BaseTeam):
         state = observation.state
         if state is None:
             raise ValueError("ChaseTeam is privileged: it needs TeamObservation.state")
-        bx, by = float(state.ball[0]), float(state.ball[1])
-        out = np.array(
-            [control.push_toward(robot, bx, by) for robot in state.robots[:3].tolist()],
-            dtype=np.float32,
+        out = np.empty(ACTION_SHAPE, dtype=np.float32)
+        chase(
+            np.asarray(state.robots, dtype=np.float64),
+            float(state.ball[0]),
+            float(state.ball[1]),
+            out,
         )
-        return np.clip(np.nan_to_num(out), -1.0, 1.0)
+        return out
+
+
+@jit
+def chase(robots, bx: float, by: float, out) -> None:
+    """Each own robot (rows 0 to 2) pushing through the ball, wheels bounded into `out`."""
+    for r in range(3):
+        left, right = control.push_toward(robots[r], bx, by)
+        out[r, 0] = control.bounded(left)
+        out[r, 1] = control.bounded(right)

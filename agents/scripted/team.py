@@ -2,177 +2,246 @@
 
 Robots 1 and 2 share the defender and attacker roles: the one better placed to push the ball
 toward the opponent goal attacks, with some hysteresis so the roles do not flicker. At the
-other team's kickoff both of them first wall off the centre (`kickoff.KickoffWall`). Every
-command goes through a per-robot `StuckGuard`, which backs a robot off a wall or another robot
-when it has been pushing without moving.
+other team's kickoff both of them first wall off the centre (`kickoff`). Every command goes
+through a per-robot stuck guard (`control.guard_filter`), which backs a robot off a wall or
+another robot when it has been pushing without moving.
 
-For lockstep matches (`reset_batch`, `act_batch`: how `agents.play.play_matches`, and so the
-league, calls every team) a batch of at least `BATCH_MIN_ROWS` matches is played at once in
-numpy by `batch.ScriptedBatch`, which keeps each match's memory as arrays; a smaller batch is
-played by one plain-float copy per match, which numpy's cost per call makes faster there (a
-numpy batch of one costs 15 times `act`; bench/scripted_batch.py). `act` stays the plain-float
-code. tests/agents/test_scripted_batch.py checks that every path gives the same actions, bit
-for bit.
+The team's memory (roles, aim, the kickoff wall, the guards) lives in arrays, one row per
+match (`Memory`), and one compiled call, `play`, plays a step of every row: `act` is a batch
+of one, and lockstep matches (`reset_batch`, `act_batch`: how `agents.play.play_matches`, and
+so the league, calls every team) are rows of one batch. tests/agents/test_scripted_batch.py
+holds both to the decisions recorded from the plain-float implementation, bit for bit.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from agents.base import BaseTeam, TeamObservation
-from agents.scripted import roles
-from agents.scripted.batch import ScriptedBatch
-from agents.scripted.control import StuckGuard
-from agents.scripted.geometry import HALF_LENGTH_M
-from agents.scripted.kickoff import KickoffWall
+from agents.scripted import control, kickoff, roles
+from agents.scripted.control import (
+    GUARD_ESCAPE_STEPS,
+    GUARD_MIN_MOVE_M,
+    GUARD_MIN_SHARE,
+    GUARD_WINDOW,
+    bounded,
+    guard_filter,
+)
+from agents.scripted.geometry import HALF_LENGTH_M, hypot
+from agents.scripted.jit import jit
 from agents.scripted.roles import SWITCH_MARGIN_M
 from arena.observe import ACTION_SHAPE
 
-__all__ = ["BATCH_MIN_ROWS", "SWITCH_MARGIN_M", "ScriptedTeam"]
+__all__ = ["SWITCH_MARGIN_M", "Memory", "ScriptedTeam"]
 
-BATCH_MIN_ROWS = 26  # where numpy overtakes the plain-float rows (bench/scripted_batch.py)
+# a row of `Memory.counters`
+ATTACKER, LAST_STEP, WALL_STEPS, WALL_WHISTLE, WALL_PLACED = range(5)
+# `play`'s tuning: the role switch margin, how long the kickoff wall may stand, and where the
+# push along a side wall stops
+MARGIN, WALL_WINDOW, WALL_PUSH_X = range(3)
+
+
+class Memory:
+    """The memory of `n` scripted teams (row i plays match i), as arrays for `play`."""
+
+    def __init__(self, n: int) -> None:
+        if n < 0:
+            raise ValueError(f"a batch cannot have {n} rows")
+        self.counters = np.zeros((n, 5), dtype=np.int64)
+        self.aim_y = np.zeros(n)
+        self.guard_counts = np.zeros((n, 3, 3), dtype=np.int64)  # control's COUNT, HEAD, ...
+        self.guard_poses = np.zeros((n, 3, GUARD_WINDOW, 3))
+        self.guard_efforts = np.zeros((n, 3, GUARD_WINDOW))
+        self.escape = np.zeros((n, 3, 2))
+        self.reset()
+
+    def __len__(self) -> int:
+        return len(self.aim_y)
+
+    def reset(self, rows: np.ndarray | slice | Sequence[int] | None = None) -> None:
+        """Start new matches in `rows` (indices or a mask; all rows when None)."""
+        rows = slice(None) if rows is None else rows
+        self.counters[rows] = [2, -1, -1, 0, 0]  # robot 2 attacks; no step seen; no wall
+        self.aim_y[rows] = 0.0
+        self.guard_counts[rows] = 0
+
+    @property
+    def attacker(self) -> np.ndarray:
+        """(n,) which of robots 1 and 2 attacks."""
+        return self.counters[:, ATTACKER]
+
+    @property
+    def wall_active(self) -> np.ndarray:
+        """(n,) whether the kickoff wall stands."""
+        return self.counters[:, WALL_STEPS] >= 0
+
+    @property
+    def escaping(self) -> np.ndarray:
+        """(n, 3) whether each robot's stuck guard is backing it off."""
+        return self.guard_counts[:, :, control.ESCAPE_LEFT] > 0
 
 
 class ScriptedTeam(BaseTeam):
-    """Competent rule-based play from the privileged world state (deterministic)."""
+    """Competent rule-based play from the privileged world state (deterministic).
+
+    `wall_window_steps` (how long the kickoff wall may stand, 0 for the whistle only) and
+    `wall_push_max_x_m` (up to where a ball on a side wall is pushed along it) are there to
+    measure what the kickoff wall and the wall push are worth.
+    """
 
     name = "scripted"
     privileged = True
-    batch_min_rows = BATCH_MIN_ROWS  # per team, so that tests and benches can pick a path
 
-    def __init__(self, switch_margin_m: float = SWITCH_MARGIN_M) -> None:
+    def __init__(
+        self,
+        switch_margin_m: float = SWITCH_MARGIN_M,
+        *,
+        wall_window_steps: int = kickoff.WINDOW_STEPS,
+        wall_push_max_x_m: float = roles.WALL_PUSH_MAX_X_M,
+    ) -> None:
         self.switch_margin_m = float(switch_margin_m)
-        self._guards = [StuckGuard() for _ in range(3)]
-        self.kickoff_wall = KickoffWall()
-        # the lockstep matches of the last reset_batch: arrays, or a few plain-float copies
-        self.batch: ScriptedBatch | None = None
-        self._rows: list[ScriptedTeam] | None = None
-        self.reset()
+        self.tuning = np.array([switch_margin_m, wall_window_steps, wall_push_max_x_m], float)
+        self.memory = Memory(1)  # act's
+        self.batch: Memory | None = None  # the lockstep matches of the last reset_batch
 
     def reset(self, seed: int | None = None) -> None:
         """Start a match (no randomness: `seed` is unused)."""
-        self.attacker = 2
-        self.aim_y = 0.0
-        self._last_step = -1
-        self.kickoff_wall.reset()
-        for guard in self._guards:
-            guard.reset()
+        self.memory.reset()
 
     def act(self, observation: TeamObservation) -> np.ndarray:
-        return np.array(self.wheels(observation), dtype=np.float32)
-
-    def wheels(self, observation: TeamObservation) -> list[tuple[float, float]]:
-        """The three robots' [left, right] wheels, in [-1, 1] (NaN as 0), as floats."""
         state = observation.state
         if state is None:
             raise ValueError("ScriptedTeam is privileged: it needs TeamObservation.state")
-        if observation.step <= self._last_step:  # a new match without a reset
-            self.reset()
-        self._last_step = observation.step
-        robots = state.robots.tolist()
-        ball = state.ball.tolist()
-        commands = self.plan(robots, ball)
-        rows = zip(self._guards, robots[:3], commands, strict=True)
-        out = []
-        for i, (guard, robot, cmd) in enumerate(rows):
-            left, right = guard.filter(robot, cmd, enabled=self._may_back_off(i, robot, ball))
-            out.append((_bounded(left), _bounded(right)))
-        return out
+        out = np.empty((1, *ACTION_SHAPE), dtype=np.float32)
+        robots = np.asarray(state.robots, dtype=np.float64)[None]
+        ball = np.asarray(state.ball, dtype=np.float64)[None]
+        play(robots, ball, np.array([observation.step]), self.tuning, *_arrays(self.memory), out)
+        return out[0]
 
     def reset_batch(self, seeds: Sequence[int | None]) -> None:
         """Start len(seeds) lockstep matches (no randomness: the seeds are unused)."""
-        n = len(seeds)
-        if n >= self.batch_min_rows:
-            self.batch, self._rows = ScriptedBatch(n, switch_margin_m=self.switch_margin_m), None
-        else:
-            self.batch, self._rows = None, [ScriptedTeam(self.switch_margin_m) for _ in range(n)]
+        self.batch = Memory(len(seeds))
 
     def reset_rows(self, rows: Sequence[int]) -> None:
         """Start new matches in these rows of the last `reset_batch` (a row also starts afresh
         by itself when its step is not after its last one)."""
-        if self.batch is not None:
-            self.batch.reset(np.asarray(rows, dtype=np.int64))
-        elif self._rows is not None:
-            for i in rows:
-                self._rows[i].reset()
-        else:
+        if self.batch is None:
             raise RuntimeError("reset_rows before reset_batch")
+        self.batch.reset(np.asarray(rows, dtype=np.int64))
 
     def act_batch(self, observations: Sequence[TeamObservation]) -> np.ndarray:
         """(n, 3, 2) float32 actions, `act`'s for each match of the last `reset_batch`. A row
         whose step is not after its last one starts a new match, as in `act`."""
-        n, rows = len(observations), self._rows
-        held = len(self.batch) if self.batch is not None else len(rows) if rows is not None else -1
-        if held != n:
+        n = len(observations)
+        if self.batch is None or len(self.batch) != n:
             raise RuntimeError(
                 f"act_batch got {n} observations: call reset_batch with one seed per match first"
             )
+        out = np.empty((n, *ACTION_SHAPE), dtype=np.float32)
         if n == 0:
-            return np.zeros((0, *ACTION_SHAPE), dtype=np.float32)
-        if rows is not None:  # a few rows: the plain-float code, one match after another
-            wheels = [row.wheels(o) for row, o in zip(rows, observations, strict=True)]
-            return np.array(wheels, dtype=np.float32)
+            return out
         states = [o.state for o in observations]
         if any(state is None for state in states):
             raise ValueError("ScriptedTeam is privileged: it needs TeamObservation.state")
-        robots = np.stack([state.robots for state in states])
-        ball = np.stack([state.ball for state in states])
-        step = np.array([o.step for o in observations], dtype=np.int64)
-        return self.batch.act(robots, ball, step)
-
-    def plan(self, robots: list[list[float]], ball: list[float]):
-        """The three robots' wheel commands, before the stuck guards."""
-        own, opponents = robots[:3], robots[3:]
-        self.aim_y = roles.choose_aim(ball, opponents, self.aim_y)
-        self._assign_roles(own, ball)
-        att, dfd = self.attacker, 3 - self.attacker
-        commands = [(0.0, 0.0)] * 3
-        commands[0] = roles.goalkeeper(own[0], ball)
-        self.kickoff_wall.update(robots, ball)
-        if self.kickoff_wall.active:  # the other team's kickoff: both field players wall it off
-            commands[1] = self.kickoff_wall.plan(1, own[1])
-            commands[2] = self.kickoff_wall.plan(2, own[2])
-            return commands
-        commands[att] = roles.attacker(own[att], ball, self.aim_y)
-        commands[dfd] = roles.defender(own[dfd], ball, self._defender_intercepts(own, ball))
-        return commands
-
-    @staticmethod
-    def _may_back_off(index: int, robot: list[float], ball: list[float]) -> bool:
-        """Whether a stuck robot may back off: the keeper only while the ball is in the other
-        half, field players unless they are at the ball near their own goal (backing off there
-        could knock the ball in)."""
-        if index == 0:
-            return ball[0] > 0.0
-        near = math.hypot(ball[0] - robot[0], ball[1] - robot[1]) < 0.15
-        return not (near and ball[0] < -0.45)
-
-    def _assign_roles(self, own: list[list[float]], ball: list[float]) -> None:
-        tx, ty = HALF_LENGTH_M, self.aim_y
-        att, dfd = self.attacker, 3 - self.attacker
-        cost_att = roles.line_up_cost(own[att], ball, tx, ty)
-        cost_dfd = roles.line_up_cost(own[dfd], ball, tx, ty)
-        if cost_dfd + self.switch_margin_m < cost_att:
-            self.attacker = dfd
-
-    def _defender_intercepts(self, own: list[list[float]], ball: list[float]) -> bool:
-        """The defender goes for the ball in its own half when it is behind the ball and the
-        keeper is not already clearing it."""
-        dfd = own[3 - self.attacker]
-        if ball[0] > 0.0 or roles.in_goal_area(ball, margin=0.0):
-            return False
-        behind = dfd[0] < ball[0] - 0.03
-        near = math.hypot(dfd[0] - ball[0], dfd[1] - ball[1]) < 0.4
-        return behind and near
+        robots = np.stack([state.robots for state in states]).astype(np.float64, copy=False)
+        ball = np.stack([state.ball for state in states]).astype(np.float64, copy=False)
+        steps = np.fromiter((o.step for o in observations), np.int64, n)
+        play(robots, ball, steps, self.tuning, *_arrays(self.batch), out)
+        return out
 
 
-def _bounded(value: float) -> float:
-    """`value` in [-1, 1], NaN as 0: np.clip(np.nan_to_num(float32)), as the team's actions
-    always were, without numpy's cost per call (clamping before the float32 rounding gives
-    the same floats, since that rounding is monotonic and keeps 1.0)."""
-    if value != value:
-        return 0.0
-    return -1.0 if value < -1.0 else 1.0 if value > 1.0 else value
+def _arrays(memory: Memory) -> tuple[np.ndarray, ...]:
+    return (
+        memory.counters,
+        memory.aim_y,
+        memory.guard_counts,
+        memory.guard_poses,
+        memory.guard_efforts,
+        memory.escape,
+    )
+
+
+@jit
+def play(robots, ball, steps, tuning, counters, aim_y, guard_counts, poses, efforts, escape, out):
+    """One step of every row: (n, 3, 2) float32 wheels into `out` from the (n, 6, 6) robots
+    and (n, 4) balls in each team's frame (own robots first) and the (n,) steps, updating
+    the memory. A row whose step is not after its last one starts a new match."""
+    for i in range(len(steps)):
+        row = counters[i]
+        if steps[i] <= row[LAST_STEP]:  # a new match without a reset
+            row[ATTACKER], row[WALL_STEPS], row[WALL_WHISTLE], row[WALL_PLACED] = 2, -1, 0, 0
+            aim_y[i] = 0.0
+            guard_counts[i] = 0
+        row[LAST_STEP] = steps[i]
+        own, b = robots[i], ball[i]
+        commands = _plan(own, b, row, aim_y, i, tuning)
+        for r in range(3):
+            robot = own[r]
+            if r == 0:  # the keeper backs off only while the ball is in the other half
+                enabled = b[0] > 0.0
+            else:  # field players unless at the ball near their own goal (it could go in)
+                near = hypot(b[0] - robot[0], b[1] - robot[1]) < 0.15
+                enabled = not (near and b[0] < -0.45)
+            left, right = guard_filter(
+                robot,
+                commands[2 * r],
+                commands[2 * r + 1],
+                enabled,
+                poses[i, r],
+                efforts[i, r],
+                guard_counts[i, r],
+                escape[i, r],
+                GUARD_ESCAPE_STEPS,
+                GUARD_MIN_MOVE_M,
+                GUARD_MIN_SHARE,
+            )
+            out[i, r, 0] = bounded(left)
+            out[i, r, 1] = bounded(right)
+
+
+@jit
+def _plan(robots, ball, row, aim_y, i, tuning):
+    """The three robots' wheel commands before the stuck guards, flat (l0, r0, l1, ...)."""
+    aim = roles.choose_aim(ball, robots, aim_y[i])
+    aim_y[i] = aim
+    # the roles: the defender takes over the attack when better placed by the margin
+    att = row[ATTACKER]
+    dfd = 3 - att
+    cost_att = roles.line_up_cost(robots[att], ball, HALF_LENGTH_M, aim)
+    cost_dfd = roles.line_up_cost(robots[dfd], ball, HALF_LENGTH_M, aim)
+    if cost_dfd + tuning[MARGIN] < cost_att:
+        att, dfd = dfd, att
+        row[ATTACKER] = att
+    push_x = tuning[WALL_PUSH_X]
+    keeper = roles.goalkeeper(robots[0], ball, push_x)
+    steps, whistle, placed = kickoff.wall_update(
+        robots,
+        ball,
+        row[WALL_STEPS],
+        row[WALL_WHISTLE],
+        row[WALL_PLACED] != 0,
+        int(tuning[WALL_WINDOW]),
+    )
+    row[WALL_STEPS], row[WALL_WHISTLE], row[WALL_PLACED] = steps, whistle, placed
+    if steps >= 0:  # the other team's kickoff: both field players wall it off
+        one = kickoff.wall_plan(1, robots[1], steps)
+        two = kickoff.wall_plan(2, robots[2], steps)
+        return keeper[0], keeper[1], one[0], one[1], two[0], two[1]
+    attack = roles.attacker(robots[att], ball, aim, push_x)
+    defend = roles.defender(robots[dfd], ball, _defender_intercepts(robots[dfd], ball), push_x)
+    if att == 1:
+        return keeper[0], keeper[1], attack[0], attack[1], defend[0], defend[1]
+    return keeper[0], keeper[1], defend[0], defend[1], attack[0], attack[1]
+
+
+@jit
+def _defender_intercepts(robot, ball) -> bool:
+    """The defender goes for the ball in its own half when it is behind the ball and the
+    keeper is not already clearing it."""
+    if ball[0] > 0.0 or roles.in_goal_area(ball[0], ball[1], 0.0):
+        return False
+    behind = robot[0] < ball[0] - 0.03
+    near = hypot(robot[0] - ball[0], robot[1] - ball[1]) < 0.4
+    return behind and near

@@ -12,7 +12,7 @@ import pytest
 from agents.base import RandomTeam, StillTeam, Team, observe_team
 from agents.play import Fixture, play_match, play_matches
 from agents.registry import BUILTINS, make_builtin
-from agents.scripted import ChaseTeam, ScriptedTeam, kickoff, roles
+from agents.scripted import ChaseTeam, ScriptedTeam, kickoff
 from agents.scripted.control import StuckGuard
 from agents.scripted.geometry import BALL_RADIUS_M, HALF_WIDTH_M, ROBOT_HALF_M
 from arena.config import ArenaConfig, Mode
@@ -204,7 +204,7 @@ def test_gets_unstuck_from_a_robot_in_its_way(side: Side) -> None:
     for result in play(match, first, side, team, 80):  # 2 s
         if result.goal is not None:  # it got round and scored: the kickoff moves everyone
             break
-        escaped |= team._guards[2].escaping
+        escaped |= bool(team.memory.escaping[0, 2])
         best_x = max(best_x, float(team_state(result, side).robots[2, 0]))
     assert escaped
     assert best_x > -0.10 or result.goal == side  # it got past the blocker
@@ -246,14 +246,14 @@ def test_beats_random_by_more_than_three_goals() -> None:
 # --- the other team's kickoff, a ball against the side wall, and the `chase` yardstick --------
 
 
-def kickoff_against(kicker_team: Team, seed: int, *, steps: int, window_steps=None):
+def kickoff_against(kicker_team: Team, seed: int, *, steps: int, **tuning):
     """A deterministic match (no opening variation) whose first kickoff is `kicker_team`'s,
     against ScriptedTeam: (scripted's side, scripted, every result)."""
     match = Match(ArenaConfig(mode=Mode.MATCH, match_steps=steps))
     result = match.reset(seed=seed)
     (kicker,) = [e.team for e in result.events if isinstance(e, Kickoff)]
     side = other_team(kicker)
-    team = ScriptedTeam()
+    team = ScriptedTeam(**tuning)
     results = []
     for _ in range(steps):
         ours = team.act(observe_team(result, side, privileged=True))
@@ -305,16 +305,16 @@ def test_kickoff_wall_closes_the_centre_and_stops_a_straight_kickoff(seed: int) 
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_without_the_wall_the_straight_kickoff_scores(seed: int, monkeypatch) -> None:
-    monkeypatch.setattr(kickoff, "WINDOW_STEPS", 0)  # the wall stands for the whistle only
-    side, _, results = kickoff_against(ChaseTeam(), seed, steps=150)
+def test_without_the_wall_the_straight_kickoff_scores(seed: int) -> None:
+    # the wall stands for the whistle only
+    side, _, results = kickoff_against(ChaseTeam(), seed, steps=150, wall_window_steps=0)
     assert first_goal(results) == (51, other_team(side))
 
 
 def test_kickoff_wall_stands_only_for_the_other_teams_played_kickoff() -> None:
     # a kicker that does not go for the ball: the wall comes down after the first look
     _, team, results = kickoff_against(StillTeam(), 0, steps=kickoff.LOOK_STEPS + 2)
-    assert not team.kickoff_wall.active
+    assert not team.memory.wall_active[0]
     # the wall never goes up at the team's own kickoff
     match = Match(ArenaConfig(mode=Mode.MATCH, match_steps=20))
     result = match.reset(seed=0)
@@ -322,19 +322,24 @@ def test_kickoff_wall_stands_only_for_the_other_teams_played_kickoff() -> None:
     team = ScriptedTeam()
     for _ in range(20):
         ours = team.act(observe_team(result, kicker, privileged=True))
-        assert not team.kickoff_wall.active
+        assert not team.memory.wall_active[0]
         result = match.step(*((ours, ZERO) if kicker == "blue" else (ZERO, ours)))
 
 
 def test_kickoff_kicker_reads_the_placement() -> None:
-    ball = [0.0, 0.0, 0.0, 0.0]
+    ball = np.zeros(4)
     own = [[-0.675, 0.0], [-0.30, 0.15], [-0.30, -0.15]]
     striker = [[0.675, 0.0], [0.10, 0.0], [0.35, 0.20]]
-    assert kickoff.kickoff_kicker(own + striker, ball) == "them"
+
+    def rows(points: list[list[float]]) -> np.ndarray:
+        return np.pad(np.array(points), ((0, 0), (0, 4)))  # (6, 6), at rest, heading 0
+
+    assert kickoff.kickoff_kicker(rows(own + striker), ball) == kickoff.THEM
     mirrored = [[-x, y] for x, y in striker] + [[-x, y] for x, y in own]
-    assert kickoff.kickoff_kicker(mirrored, ball) == "us"
-    assert kickoff.kickoff_kicker(own + striker, [0.0, 0.0, -0.5, 0.0]) is None  # moving
-    assert kickoff.kickoff_kicker(own + striker, [0.2, 0.0, 0.0, 0.0]) is None  # off the spot
+    assert kickoff.kickoff_kicker(rows(mirrored), ball) == kickoff.US
+    moving, off_spot = np.array([0.0, 0.0, -0.5, 0.0]), np.array([0.2, 0.0, 0.0, 0.0])
+    assert kickoff.kickoff_kicker(rows(own + striker), moving) == kickoff.NOBODY
+    assert kickoff.kickoff_kicker(rows(own + striker), off_spot) == kickoff.NOBODY
 
 
 @pytest.mark.parametrize("side", SIDES)
@@ -348,11 +353,11 @@ def test_pushes_a_ball_along_the_side_wall_out_of_its_own_corner(side: Side) -> 
 
 
 @pytest.mark.parametrize("side", SIDES)
-def test_without_the_wall_push_the_attacker_waits_beside_the_ball(side: Side, monkeypatch):
-    monkeypatch.setattr(roles, "WALL_PUSH_MAX_X_M", -10.0)
+def test_without_the_wall_push_the_attacker_waits_beside_the_ball(side: Side) -> None:
     own = [KEEPER, (-0.40, 0.0, 0.0), (-0.64, 0.58, 0.0)]
     match, first = scene(side, (-0.54, HALF_WIDTH_M - BALL_RADIUS_M - 0.001), own=own)
-    xs = [float(team_state(r, side).ball[0]) for r in play(match, first, side, ScriptedTeam(), 80)]
+    team = ScriptedTeam(wall_push_max_x_m=-10.0)  # never pushed along the wall
+    xs = [float(team_state(r, side).ball[0]) for r in play(match, first, side, team, 80)]
     assert max(xs) < -0.50
 
 
