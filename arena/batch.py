@@ -36,12 +36,13 @@ from collections.abc import Sequence
 import numpy as np
 import pymunk.batch as pb
 
-from arena.chipmunk import ANCHORS, ANG, PAD, POS, SPIN, STATE_COLS, STRIDE, VEL, chipmunk_lib
+from arena.chipmunk import ANCHORS, ANG, PAD, POS, STATE_COLS, STRIDE, VEL, chipmunk_lib
 from arena.config import ArenaConfig, Mode
 from arena.events import AgentError, Event, Forfeit, Timeout
+from arena.jit import jit
 from arena.match import BALL_COLUMNS, Match, StepResult, fault_event
 from arena.observe import action_to_wheels, batch_observations
-from arena.physics import GROOVE_M, MAX_ARC_RADIUS_M, N_ROBOTS, Physics
+from arena.physics import N_ROBOTS, Physics, drive
 from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
 
 PER_MATCH_BELOW = 3  # measured: at 2 matches per-match stepping is 12 % faster, at 3 9 % slower
@@ -381,44 +382,15 @@ class MatchBatch:
 
     # --- numpy for all matches --------------------------------------------------------------
     def _drive(self, wheels: np.ndarray) -> None:
-        """`Physics.step`'s drive for every robot at once, into the bodies' records and the
-        anchors; rows of matches not stepped are computed too and never written to a space."""
+        """`Physics.step`'s drive for every robot of every match (`physics.drive`), into the
+        bodies' records and the anchors; rows of matches not stepped are computed too and
+        never written to a space."""
         cfg = self.cfg
         turn = cfg.spin_efficiency / cfg.track_m
-        dv_max = cfg.robot_accel_mps2 * cfg.dt_s
-        rob = self._bodies_view[:, self._robot_rows]  # (n, 6, stride) the bodies' own values
-        x, y, theta = rob[..., POS], rob[..., POS + 1], rob[..., ANG]
-        vx, vy = rob[..., VEL], rob[..., VEL + 1]
-        left, right = wheels[..., 0], wheels[..., 1]
-        speed = 0.5 * (left + right)
-        omega = (right - left) * turn
-        # libm's cos and sin, as Physics.step's math.cos: numpy's may differ in the last bit
-        angles = theta.ravel().tolist()
-        cos_t = np.fromiter(map(math.cos, angles), np.float64, len(angles)).reshape(theta.shape)
-        sin_t = np.fromiter(map(math.sin, angles), np.float64, len(angles)).reshape(theta.shape)
-        forward = vx * cos_t + vy * sin_t
-        forward += 0.5 * np.maximum(-dv_max, np.minimum(dv_max, speed - forward))
-        arc = np.abs(omega) * MAX_ARC_RADIUS_M > np.maximum(np.abs(speed), np.abs(forward))
-        safe = np.where(arc, omega, 1.0)
-        robot_r = np.where(arc, forward / safe, 0.0)
-        grip_r = np.where(arc, speed / safe, 0.0)
-        fx, fy = robot_r * sin_t, -robot_r * cos_t
-        fx[~arc], fy[~arc] = 0.0, 0.0
-        control = self._bodies_view[:, self._control_rows]
-        control[..., POS], control[..., POS + 1] = x - fx, y - fy
-        control[..., ANG] = 0.0
-        control[..., VEL] = np.where(arc, 0.0, speed * cos_t)
-        control[..., VEL + 1] = np.where(arc, 0.0, speed * sin_t)
-        control[..., SPIN] = omega
-        straight = ~arc
-        self._bodies_view[:, self._control_rows] = control
-        anchors = self._anchors
-        anchors[:, 0, :, 0] = np.where(straight, 0.0, grip_r * sin_t)
-        anchors[:, 0, :, 1] = np.where(straight, 0.0, -grip_r * cos_t)
-        gx, gy = GROOVE_M * cos_t, GROOVE_M * sin_t
-        anchors[:, 1, :, 0], anchors[:, 1, :, 1] = fx - gx, fy - gy
-        anchors[:, 2, :, 0], anchors[:, 2, :, 1] = fx + gx, fy + gy
-        # the straight branch's position is (x, y) itself: x - 0.0 is x
+        drive_batch(
+            wheels, self._bodies_view, self._robot_rows, self._control_rows, self._anchors,
+            turn, cfg.robot_accel_mps2 * cfg.dt_s,
+        )  # fmt: skip
 
     def _stop_balls(self, full: np.ndarray, rows: np.ndarray) -> None:
         """Physics' ball stop (rSim's, below `ball_stop_speed_mps`) where it applies."""
@@ -609,3 +581,17 @@ def _frozen(ball, robots, obs, wheels, goal, term, trunc, restarted, events) -> 
     ball.setflags(write=False)
     robots.setflags(write=False)
     return BatchStep(ball, robots, obs, wheels, goal, term, trunc, restarted, events)
+
+
+@jit
+def drive_batch(wheels, records, robot_rows, control_rows, anchors, turn, dv_max) -> None:
+    """`physics.drive` for each match i: its (6, 2) wheels and its robots' x, y, theta, vx, vy
+    read from its (bodies, STRIDE) records, into the same records and its (3, 6, 2) anchors."""
+    robots = np.empty((len(robot_rows), 5))
+    for i in range(len(wheels)):
+        own = records[i]
+        for k in range(len(robot_rows)):
+            body = own[robot_rows[k]]
+            robots[k, 0], robots[k, 1], robots[k, 2] = body[POS], body[POS + 1], body[ANG]
+            robots[k, 3], robots[k, 4] = body[VEL], body[VEL + 1]
+        drive(wheels[i], robots, turn, dv_max, own, control_rows, anchors[i])

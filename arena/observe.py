@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from arena.config import ArenaConfig
+from arena.jit import jit
 from arena.state import ROBOTS_PER_TEAM, Side, WorldState, team_offset
 
 OBS_SIZE = 40
@@ -78,6 +79,14 @@ _PAIR_INDEX = (
     np.concatenate([_INDEX["blue"][0], _INDEX["yellow"][1]]),
     np.concatenate([_INDEX["blue"][1], _INDEX["yellow"][0]]),
 )
+# the same for `_observe`, by whether the state is swapped: (2, 6, 40) both teams, and (2, 3, 40)
+# per team (blue is mirrored once swapped, yellow until then)
+_PAIRS = np.stack(_PAIR_INDEX)
+_TEAM_INDEX = {
+    "blue": np.stack([_INDEX["blue"][0], _INDEX["blue"][1]]),
+    "yellow": np.stack([_INDEX["yellow"][1], _INDEX["yellow"][0]]),
+}
+_SWAPPED = (np.zeros(1, dtype=bool), np.ones(1, dtype=bool))
 
 
 @functools.lru_cache(maxsize=8)
@@ -94,17 +103,48 @@ def _divisor(max_speed_mps: float) -> np.ndarray:
     return div
 
 
-def _features(state: WorldState, max_speed_mps: float) -> np.ndarray:
-    """[normalised clipped features, their negation] as float32, shape (2 * _N_FEAT,)."""
-    theta = state.robots[:, 2]
-    feat = np.concatenate((state.ball, state.robots.ravel(), np.sin(theta), np.cos(theta)))
-    buf = np.empty(2 * _N_FEAT, dtype=np.float32)
-    half = buf[:_N_FEAT]
-    np.divide(feat, _divisor(max_speed_mps), out=half, casting="same_kind")
-    np.maximum(half, -NORM_BOUND, out=half)
-    np.minimum(half, NORM_BOUND, out=half)
-    np.negative(half, out=buf[_N_FEAT:])
-    return buf
+@jit
+def _observe(balls, robots, divisor, bound, index, swapped, out) -> None:
+    """Observations of n states into out (n, R, 40) float32: each state's feature vector
+    [ball, robots.ravel(), sin theta, cos theta], divided by `divisor` (in float64, rounded to
+    float32), clipped to +-bound (NaN kept, as np.maximum and np.minimum do), and its
+    negation, gathered by index[swapped[i]] (R, 40). The C library's sin and cos, as
+    CPython's math (and numpy's on machines without AVX-512)."""
+    n_robots = robots.shape[1]
+    n_feat = 4 + 8 * n_robots
+    buf = np.empty(2 * n_feat, dtype=np.float32)
+    low, high = np.float32(-bound), np.float32(bound)
+    for i in range(len(balls)):
+        for f in range(n_feat):
+            if f < 4:
+                value = balls[i, f]
+            elif f < 4 + 6 * n_robots:
+                value = robots[i, (f - 4) // 6, (f - 4) % 6]
+            elif f < 4 + 7 * n_robots:
+                value = math.sin(robots[i, f - 4 - 6 * n_robots, 2])
+            else:
+                value = math.cos(robots[i, f - 4 - 7 * n_robots, 2])
+            q = np.float32(value / divisor[f])
+            if q < low:
+                q = low
+            elif q > high:
+                q = high
+            buf[f] = q
+            buf[n_feat + f] = -q
+        gather = index[1 if swapped[i] else 0]
+        for r in range(gather.shape[0]):
+            for c in range(gather.shape[1]):
+                out[i, r, c] = buf[gather[r, c]]
+
+
+def _observed(state: WorldState, max_speed_mps: float, index: np.ndarray) -> np.ndarray:
+    """One state's rows gathered by `index` (2, R, 40): [unswapped, swapped]."""
+    out = np.empty((1, index.shape[1], OBS_SIZE), dtype=np.float32)
+    _observe(
+        state.ball[None], state.robots[None], _divisor(max_speed_mps), NORM_BOUND, index,
+        _SWAPPED[bool(state.swapped)], out,
+    )  # fmt: skip
+    return out[0]
 
 
 def observation(
@@ -120,8 +160,7 @@ def observation(
     Returns:
         Row k is robot k's observation (layout in the module docstring).
     """
-    mirrored = state.attack_sign(team) < 0
-    return _features(state, max_speed_mps).take(_INDEX[team][mirrored])
+    return _observed(state, max_speed_mps, _TEAM_INDEX[team])
 
 
 def observations(
@@ -136,7 +175,7 @@ def observations(
     Returns:
         (blue, yellow), each (3, 40) float32 in that team's own frame.
     """
-    both = _features(state, max_speed_mps).take(_PAIR_INDEX[bool(state.swapped)])
+    both = _observed(state, max_speed_mps, _PAIRS)
     return both[:ROBOTS_PER_TEAM], both[ROBOTS_PER_TEAM:]
 
 
@@ -154,18 +193,11 @@ def batch_observations(
         ball: (n, 4) balls; robots: (n, 6, 6) robots; swapped: (n,) bool, the states' sides.
         max_speed_mps: Speed normaliser (rSoccer's max_v).
     """
-    n = len(ball)
-    theta = robots[..., 2]
-    feat = np.concatenate((ball, robots.reshape(n, -1), np.sin(theta), np.cos(theta)), axis=1)
-    buf = np.empty((n, 2 * _N_FEAT), dtype=np.float32)
-    half = buf[:, :_N_FEAT]
-    np.divide(feat, _divisor(max_speed_mps), out=half, casting="same_kind")
-    np.maximum(half, -NORM_BOUND, out=half)
-    np.minimum(half, NORM_BOUND, out=half)
-    np.negative(half, out=buf[:, _N_FEAT:])
-    obs = buf.take(_PAIR_INDEX[0], axis=1)  # the usual case: nobody has swapped sides
-    if swapped.any():
-        obs[swapped] = buf[swapped].take(_PAIR_INDEX[1], axis=1)
+    obs = np.empty((len(ball), 2 * ROBOTS_PER_TEAM, OBS_SIZE), dtype=np.float32)
+    _observe(
+        np.asarray(ball, dtype=np.float64), np.asarray(robots, dtype=np.float64),
+        _divisor(max_speed_mps), NORM_BOUND, _PAIRS, np.asarray(swapped, dtype=bool), obs,
+    )  # fmt: skip
     return obs
 
 
@@ -236,17 +268,25 @@ def action_to_wheels(
     a = np.asarray(actions, dtype=np.float64)
     if mirrored:
         a = a[..., ::-1]
-    # the common case first: a finite sum means every value is finite (a huge-but-finite sum
-    # that overflows only sends the call down the exact path below)
-    if math.isfinite(a.sum()):
-        invalid = np.zeros(a.shape[:-1], dtype=bool)
-    else:
-        finite = np.isfinite(a)
-        invalid = ~finite.all(axis=-1)
-        a = np.where(finite, a, 0.0)
-    # maximum/minimum with out= is about twice as fast as np.clip on arrays this small
-    v = np.maximum(a, -1.0)
-    np.minimum(v, 1.0, out=v)
-    v *= cfg.max_speed_mps
-    v *= np.abs(v) >= cfg.wheel_deadzone_mps  # the deadzone
+    v = np.empty(a.shape)
+    invalid = np.empty(a.shape[:-1], dtype=bool)
+    _wheels(a.reshape(-1, 2), cfg.max_speed_mps, cfg.wheel_deadzone_mps, v.reshape(-1, 2),
+            invalid.reshape(-1))  # fmt: skip
     return v, invalid
+
+
+@jit
+def _wheels(pairs, max_speed, deadzone, out, invalid) -> None:
+    """`action_to_wheels` on (n, 2) pairs: a pair with a NaN or an infinity counts as
+    invalid and its values as 0; each value clipped to [-1, 1] (a NaN-free clip: the same
+    floats as np.clip), scaled to m/s, and zeroed below the deadzone."""
+    for k in range(len(pairs)):
+        left, right = pairs[k, 0], pairs[k, 1]
+        bad = not (math.isfinite(left) and math.isfinite(right))
+        invalid[k] = bad
+        for j, value in ((0, left), (1, right)):
+            if not math.isfinite(value):
+                value = 0.0
+            value = -1.0 if value < -1.0 else 1.0 if value > 1.0 else value
+            value *= max_speed
+            out[k, j] = value if abs(value) >= deadzone else value * 0.0

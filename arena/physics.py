@@ -24,7 +24,6 @@ cost per step stays small.
 
 from __future__ import annotations
 
-import array
 import math
 
 import numpy as np
@@ -33,6 +32,7 @@ import pymunk.batch as pb
 
 from arena.chipmunk import BODY_FIELDS, STATE_COLS, STRIDE, SpaceLink, chipmunk_lib
 from arena.config import ArenaConfig
+from arena.jit import jit
 
 WALL_TYPE, BALL_TYPE, ROBOT_TYPE = 1, 2, 3
 # beyond this turning radius a command is driven as a straight line (and the centre of rotation
@@ -40,6 +40,8 @@ WALL_TYPE, BALL_TYPE, ROBOT_TYPE = 1, 2, 3
 MAX_ARC_RADIUS_M = 100.0
 GROOVE_M = 0.5  # half length of the lateral-grip groove, longer than a step's travel
 N_ROBOTS = 6
+_ROWS = np.arange(N_ROBOTS)
+_POS, _ANG, _VEL, _SPIN = (int(STATE_COLS[k]) for k in (0, 2, 3, 5))
 
 
 def field_outline(cfg: ArenaConfig) -> list[tuple[float, float]]:
@@ -98,10 +100,11 @@ class Physics:
         self.ball_rows = np.array([rows[b.id] for b in [self.ball, *self.robots]])
         self.control_rows = np.array([rows[b.id] for b in self.controls])
         self._state_index = (self.ball_rows[:, None], STATE_COLS)
-        # the control bodies' x, y, angle, vx, vy, omega as flat indices into the records
-        self._control_flat = (self.control_rows[:, None] * STRIDE + STATE_COLS).ravel()
         # the drive starts from the robots' poses and body velocities of the last read
-        self._robot_rows: list[list[float]] = []
+        self._robot_state = np.zeros((N_ROBOTS, 5))
+        self._turn = cfg.spin_efficiency / cfg.track_m
+        self._dv_max = cfg.robot_accel_mps2 * cfg.dt_s
+        self._stride = STRIDE
         self.read()
 
     # --- construction -------------------------------------------------------------------
@@ -226,8 +229,8 @@ class Physics:
             records = np.frombuffer(self._read_buf.float_buf(), dtype=np.float64)
             records = records.reshape(-1, STRIDE)
         full = records[self._state_index]  # a new array: the caller may keep or change it;
-        # the drive's inputs are taken now, as floats: x, y, theta, vx, vy of each robot
-        self._robot_rows = full[1:, :5].tolist()
+        # the drive's inputs are taken now: x, y, theta, vx, vy of each robot
+        self._robot_state = full[1:, :5].copy()
         return full
 
     def step(self, wheel_mps: np.ndarray) -> None:
@@ -244,64 +247,40 @@ class Physics:
           force cap gives the torque-limited acceleration;
         - the lateral-grip groove runs along the heading through the robot itself, so it
           holds the robot on its arc (no sideways slip) with a force cap of its own.
-        Nearly straight commands use a translating control body instead.
+        Nearly straight commands use a translating control body instead. `drive` computes it,
+        compiled, into the control bodies' records and the joints' anchors.
         """
         cfg = self.cfg
-        turn = cfg.spin_efficiency / cfg.track_m
-        dv_max = cfg.robot_accel_mps2 * cfg.dt_s
-        # six robots: plain floats beat numpy calls on tiny arrays. Flat lists: robot by
-        # robot, the control body's x, y, angle, vx, vy, omega; the grips' anchors, the
-        # grooves' starts and ends (x, y each)
-        bodies: list[float] = []
-        grip: list[float] = []
-        start: list[float] = []
-        end: list[float] = []
-        for (left, right), robot in zip(wheel_mps.tolist(), self._robot_rows, strict=True):
-            speed = 0.5 * (left + right)
-            omega = (right - left) * turn
-            x, y, theta, vx, vy = robot
-            cos_t, sin_t = math.cos(theta), math.sin(theta)
-            forward = vx * cos_t + vy * sin_t  # current speed along the heading
-            # the groove must move with the robot: at its mean speed over the step, which the
-            # drive's force cap limits
-            forward += 0.5 * max(-dv_max, min(dv_max, speed - forward))
-            # the control body's angle is 0, so that the local offsets below are world offsets
-            if abs(omega) * MAX_ARC_RADIUS_M > max(abs(speed), abs(forward)):
-                # offsets from the centre of rotation are multiples of -n_left = (sin, -cos)
-                robot_r, grip_r = forward / omega, speed / omega
-                fx, fy = robot_r * sin_t, -robot_r * cos_t  # the robot, seen from the centre
-                bodies += (x - fx, y - fy, 0.0, 0.0, 0.0, omega)
-                grip += (grip_r * sin_t, -grip_r * cos_t)
-            else:
-                fx = fy = 0.0
-                bodies += (x, y, 0.0, speed * cos_t, speed * sin_t, omega)
-                grip += (0.0, 0.0)
-            gx, gy = GROOVE_M * cos_t, GROOVE_M * sin_t  # the groove runs along the heading
-            start += (fx - gx, fy - gy)
-            end += (fx + gx, fy + gy)
+        wheels = np.asarray(wheel_mps, dtype=np.float64)
         self.touches.clear()
         link = self.link
         if link is not None:
-            link.records.put(self._control_flat, bodies)
-            link.anchor_floats[:] = array.array("d", grip + start + end)
+            drive(
+                wheels, self._robot_state, self._turn, self._dv_max,
+                link.records, self.control_rows, link.anchors,
+            )  # fmt: skip
             link.advance()
             return
-        self._drive_public(bodies, [grip, start, end])
+        records, anchors = np.zeros((N_ROBOTS, self._stride)), np.zeros((3, N_ROBOTS, 2))
+        drive(wheels, self._robot_state, self._turn, self._dv_max, records, _ROWS, anchors)
+        self._drive_public(records[:, STATE_COLS], anchors)
         for _ in range(cfg.substeps):
             self.space.step(self.substep_s)
 
-    def _drive_public(self, bodies: list[float], anchors: list[list[float]]) -> None:
-        """`step`'s drive through pymunk's properties (a pymunk that hides its internals)."""
-        grips, starts, ends = anchors
+    def _drive_public(self, bodies: np.ndarray, anchors: np.ndarray) -> None:
+        """`step`'s drive through pymunk's properties (a pymunk that hides its internals):
+        (6, 6) control bodies [x, y, angle, vx, vy, omega], (3, 6, 2) grips, grooves' starts
+        and ends."""
+        grips, starts, ends = anchors.tolist()
         for k, (control, grip, slide) in enumerate(
             zip(self.controls, self.grips, self.slides, strict=True)
         ):
-            x, y, angle, vx, vy, spin = bodies[6 * k : 6 * k + 6]
+            x, y, angle, vx, vy, spin = bodies[k].tolist()
             control.position, control.angle = (x, y), angle
             control.velocity, control.angular_velocity = (vx, vy), spin
-            grip.anchor_a = (grips[2 * k], grips[2 * k + 1])
-            slide.groove_a = (starts[2 * k], starts[2 * k + 1])
-            slide.groove_b = (ends[2 * k], ends[2 * k + 1])
+            grip.anchor_a = tuple(grips[k])
+            slide.groove_a = tuple(starts[k])
+            slide.groove_b = tuple(ends[k])
 
     def stop_ball(self) -> None:
         """Zero the ball's velocity and its roll (rSim does this below 0.01 m/s)."""
@@ -316,3 +295,43 @@ def _surface_friction(cfg: ArenaConfig) -> float:
     """Per-shape friction of robots and walls: Chipmunk multiplies the two shapes' values, so
     robot-robot and robot-wall contacts get cfg.robot_friction (rSim's default surface mu)."""
     return math.sqrt(cfg.robot_friction)
+
+
+@jit
+def drive(wheel_mps, robots, turn, dv_max, records, control_rows, anchors) -> None:
+    """`Physics.step`'s drive: from the (6, 2) wheel rim speeds and the (6, 5) robots [x, y,
+    theta, vx, vy] of the last read, each control body's x, y, angle, vx, vy, omega into row
+    control_rows[k] of `records`, and the (3, 6, 2) grip anchors, groove starts and ends into
+    `anchors`. The floats of the plain-Python drive it replaced, bit for bit (the C library's
+    cos and sin; Python's min and max of two)."""
+    for k in range(N_ROBOTS):
+        left, right = wheel_mps[k, 0], wheel_mps[k, 1]
+        speed = 0.5 * (left + right)
+        omega = (right - left) * turn
+        x, y, theta, vx, vy = robots[k, 0], robots[k, 1], robots[k, 2], robots[k, 3], robots[k, 4]
+        cos_t, sin_t = math.cos(theta), math.sin(theta)
+        forward = vx * cos_t + vy * sin_t  # current speed along the heading
+        # the groove must move with the robot: at its mean speed over the step, which the
+        # drive's force cap limits
+        gap = speed - forward
+        capped = gap if gap < dv_max else dv_max  # min(dv_max, gap)
+        forward += 0.5 * (capped if capped > -dv_max else -dv_max)  # max(-dv_max, ...)
+        row = records[control_rows[k]]
+        row[_ANG] = 0.0  # the control body's angle is 0: the local offsets are world offsets
+        row[_SPIN] = omega
+        fast = abs(forward) if abs(forward) > abs(speed) else abs(speed)
+        if abs(omega) * MAX_ARC_RADIUS_M > fast:
+            # offsets from the centre of rotation are multiples of -n_left = (sin, -cos)
+            robot_r, grip_r = forward / omega, speed / omega
+            fx, fy = robot_r * sin_t, -robot_r * cos_t  # the robot, seen from the centre
+            row[_POS], row[_POS + 1] = x - fx, y - fy
+            row[_VEL], row[_VEL + 1] = 0.0, 0.0
+            anchors[0, k, 0], anchors[0, k, 1] = grip_r * sin_t, -grip_r * cos_t
+        else:
+            fx = fy = 0.0
+            row[_POS], row[_POS + 1] = x, y
+            row[_VEL], row[_VEL + 1] = speed * cos_t, speed * sin_t
+            anchors[0, k, 0], anchors[0, k, 1] = 0.0, 0.0
+        gx, gy = GROOVE_M * cos_t, GROOVE_M * sin_t  # the groove runs along the heading
+        anchors[1, k, 0], anchors[1, k, 1] = fx - gx, fy - gy
+        anchors[2, k, 0], anchors[2, k, 1] = fx + gx, fy + gy

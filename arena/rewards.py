@@ -22,6 +22,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from arena.jit import jit
 from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
 
 GOAL_REWARD = 10.0
@@ -62,6 +63,7 @@ class RewardTerm(Protocol):
         ...
 
 
+@jit
 def ball_potential(ball_x_m: float, ball_y_m: float) -> float:
     """rSoccer's ball potential φ in a frame where the team attacks +x.
 
@@ -224,6 +226,8 @@ class RewardFunction:
             _floats_all_of(term, floats)
             for term, floats in zip(self.terms, self._floats, strict=True)
         ]
+        # built-in terms only (any weights, any order): one compiled pass for all of them
+        self._fused = _fused_spec(self.terms)
 
     def __call__(
         self,
@@ -239,6 +243,9 @@ class RewardFunction:
         if goal is not None:  # the ±10 and nothing else
             reward = [GOAL_REWARD if goal == team else -GOAL_REWARD] * ROBOTS_PER_TEAM
             return reward, [reward, *([0.0] * ROBOTS_PER_TEAM for _ in self.terms)]
+        if self._fused is not None:
+            signs = _SIGN_ROWS[state.attack_sign(team) < 0]
+            return self._run_fused(prev, state, state.team_robots(team), wheel_mps, signs)
         columns = [[0.0] * ROBOTS_PER_TEAM]
         # summed robot by robot in term order, as numpy's `reward += value` does: same floats
         r0 = r1 = r2 = 0.0
@@ -264,6 +271,9 @@ class RewardFunction:
             blue = GOAL_REWARD if goal == "blue" else -GOAL_REWARD
             reward = [blue] * ROBOTS_PER_TEAM + [-blue] * ROBOTS_PER_TEAM
             return reward, [reward, *([0.0] * len(reward) for _ in self.terms)]
+        if self._fused is not None:
+            signs = _SIGN_ROWS[2 + bool(state.swapped)]
+            return self._run_fused(prev, state, state.robots, wheel_mps, signs)
         reward = [0.0] * (2 * ROBOTS_PER_TEAM)
         columns = [[0.0] * (2 * ROBOTS_PER_TEAM)]
         for floats_all in self._floats_all:
@@ -272,6 +282,94 @@ class RewardFunction:
             reward = [r + v for r, v in zip(reward, column, strict=True)]
             columns.append(column)
         return reward, columns
+
+    def _run_fused(
+        self,
+        prev: WorldState | None,
+        state: WorldState,
+        robots: np.ndarray,
+        wheel_mps: np.ndarray,
+        signs: np.ndarray,
+    ) -> tuple[list[float], list[list[float]]]:
+        kinds, weights, params = self._fused
+        out = np.empty((len(kinds) + 2, len(robots)))  # the reward, the goal column, the terms
+        has_prev = prev is not None
+        fused_terms(
+            kinds, weights, params, state.ball, prev.ball if has_prev else state.ball,
+            has_prev, robots, np.asarray(wheel_mps, dtype=np.float64), signs, out,
+        )  # fmt: skip
+        rows = out.tolist()
+        return rows[0], rows[1:]
+
+
+# each robot row's attack sign (`WorldState.attack_sign`): [0] and [1] a team attacking +x or
+# -x, [2] and [3] all six robots, blue attacking +x (unswapped) or -x (swapped)
+_SIGN_ROWS = [
+    np.full(ROBOTS_PER_TEAM, 1.0),
+    np.full(ROBOTS_PER_TEAM, -1.0),
+    np.repeat([1.0, -1.0], ROBOTS_PER_TEAM),
+    np.repeat([-1.0, 1.0], ROBOTS_PER_TEAM),
+]
+BALL_GRADIENT, MOVE, ENERGY = 0, 1, 2
+
+
+def _fused_spec(terms: tuple[RewardTerm, ...]) -> tuple[np.ndarray, ...] | None:
+    """(kinds, weights, params) for `fused_terms` when every term is a built-in one (their
+    exact types: a subclass may compute something else), else None."""
+    kinds, weights, params = [], [], []
+    for term in terms:
+        if type(term) is BallGradient:
+            kinds.append(BALL_GRADIENT)
+            params.append(term.dt_s)
+        elif type(term) is Move:
+            kinds.append(MOVE)
+            params.append(0.0)
+        elif type(term) is Energy:
+            kinds.append(ENERGY)
+            params.append(term.wheel_radius_m)
+        else:
+            return None
+        weights.append(term.weight)
+    return (
+        np.array(kinds, dtype=np.int64),
+        np.array(weights, dtype=np.float64),
+        np.array(params, dtype=np.float64),
+    )
+
+
+@jit
+def fused_terms(kinds, weights, params, ball, prev_ball, has_prev, robots, wheels, signs, out):
+    """The built-in terms for each robot row: out[0] the reward, out[1] the goal column (0),
+    out[2 + t] term t's values; the floats of the terms' `floats`, added up robot by robot in
+    term order as `RewardFunction` does (Python's min and max written out)."""
+    n = len(robots)
+    for r in range(n):
+        out[0, r] = 0.0
+        out[1, r] = 0.0
+    bx, by = ball[0], ball[1]
+    for t in range(len(kinds)):
+        kind, weight, param = kinds[t], weights[t], params[t]
+        for r in range(n):
+            if kind == BALL_GRADIENT:
+                value = 0.0
+                if has_prev:
+                    sign = signs[r]
+                    phi = ball_potential(sign * bx, by)
+                    phi_prev = ball_potential(sign * prev_ball[0], prev_ball[1])
+                    grad = (phi - phi_prev) * 3.0 / param
+                    grad = -5.0 if grad < -5.0 else grad  # max(grad, -5.0)
+                    grad = 5.0 if grad > 5.0 else grad  # min(..., 5.0)
+                    value = weight * grad
+            elif kind == MOVE:
+                dx, dy = bx - robots[r, 0], by - robots[r, 1]
+                dist = math.sqrt(dx * dx + dy * dy)
+                move = (dx * robots[r, 3] + dy * robots[r, 4]) / dist / 0.4 if dist > 0.0 else 0.0
+                move = -5.0 if move < -5.0 else move
+                value = weight * (5.0 if move > 5.0 else move)
+            else:  # ENERGY
+                value = (abs(wheels[r, 0]) + abs(wheels[r, 1])) * (-weight / param)
+            out[2 + t, r] = value
+            out[0, r] += value
 
 
 def _floats_of(term: RewardTerm) -> TermFloats:

@@ -12,7 +12,7 @@ import numpy as np
 
 from agents.base import BaseTeam, TeamObservation
 from agents.scripted import control
-from agents.scripted.jit import jit
+from arena.jit import jit
 from arena.observe import ACTION_SHAPE
 
 

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from agents.scripted.geometry import DT_S, MAX_SPEED_MPS, hypot, pmax, pmin, wrap
-from agents.scripted.jit import jit
+from arena.jit import jit
 
 Wheels = tuple[float, float]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from agents.scripted.jit import jit
+from arena.jit import jit
 
 HALF_LENGTH_M = 0.75
 HALF_WIDTH_M = 0.65

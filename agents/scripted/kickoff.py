@@ -19,7 +19,7 @@ from __future__ import annotations
 from agents.scripted import control
 from agents.scripted.control import Wheels
 from agents.scripted.geometry import ROBOT_HALF_M, hypot
-from agents.scripted.jit import jit
+from arena.jit import jit
 
 CENTRE_M = 0.05  # the ball this close to the centre spot, at rest: a kickoff placement
 STILL_MPS = 0.02

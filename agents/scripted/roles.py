@@ -26,7 +26,7 @@ from agents.scripted.geometry import (
     to_local,
     unit,
 )
-from agents.scripted.jit import jit
+from arena.jit import jit
 
 BEHIND_M = 0.10  # where the robot lines up behind the ball before a push
 CLEARANCE_M = 0.10  # how wide of the ball a robot passes when going round it

@@ -30,7 +30,7 @@ from agents.scripted.control import (
     guard_filter,
 )
 from agents.scripted.geometry import HALF_LENGTH_M, hypot
-from agents.scripted.jit import jit
+from arena.jit import jit
 from agents.scripted.roles import SWITCH_MARGIN_M
 from arena.observe import ACTION_SHAPE
 

@@ -208,3 +208,36 @@ def test_reward_function_all_robots_is_compute_rewards_per_team(swapped: bool) -
             assert reward[rows] == want.tolist()
             for key, column in zip(function.keys, columns, strict=True):
                 assert column[rows] == info[key].tolist(), key
+
+
+@pytest.mark.parametrize(
+    "terms",
+    [DEFAULT_TERMS, (Energy(0.3), BallGradient(1.1, 0.02)), (Move(0.5), Move(0.1))],
+    ids=["default", "two-reweighted", "move-twice"],
+)
+def test_the_compiled_pass_gives_the_terms_own_floats(terms) -> None:
+    """Built-in terms only: `RewardFunction` runs one compiled pass (`fused_terms`); its
+    rewards and columns must be the floats of the terms' own `floats`, bit for bit, for one
+    team and for all six robots, swapped or not, with and without a previous state."""
+    rng = np.random.default_rng(5)
+    fused, plain = RewardFunction(terms), RewardFunction(terms)
+    assert fused._fused is not None
+    plain._fused = None  # the terms' own floats, term by term
+    for k in range(400):
+        robots, ball = rng.normal(0.0, 0.5, (6, 6)), rng.normal(0.0, 0.5, 4)
+        if k % 7 == 0:
+            robots[2, :2] = ball[:2]  # a robot on the ball: no direction to it
+        state = WorldState(step=1, sim_time_s=0.0, ball=ball, robots=robots, swapped=k % 2 == 1)
+        prev = None if k % 5 == 0 else dataclasses.replace(state, ball=rng.normal(0, 0.5, 4))
+        wheels = rng.normal(0.0, 1.0, (6, 2))
+        assert fused.all_robots(prev, state, wheels) == plain.all_robots(prev, state, wheels)
+        for team, rows in (("blue", wheels[:3]), ("yellow", wheels[3:])):
+            assert fused(prev, state, team, rows) == plain(prev, state, team, rows)
+
+
+def test_a_term_of_its_own_takes_the_plain_path() -> None:
+    class Twice(Move):
+        pass
+
+    assert RewardFunction((Twice(),))._fused is None
+    assert RewardFunction((*DEFAULT_TERMS, Twice()))._fused is None
