@@ -9,11 +9,16 @@ import pytest
 
 from arena.config import ArenaConfig
 from arena.observe import (
+    _INDEX,
+    _PAIR_INDEX,
     ANG_VEL_NORM_DEGPS,
+    DEFAULT_MAX_SPEED_MPS,
     NORM_BOUND,
     OBS_SIZE,
     POS_NORM_M,
+    _divisor,
     action_to_wheels,
+    batch_observations,
     observation,
     observations,
     validate_actions,
@@ -262,3 +267,75 @@ def test_validate_wrong_shape_names_team() -> None:
 def test_validate_bad_types_name_team(bad: object) -> None:
     with pytest.raises(ValueError, match=r"^yellow actions .*\(3, 2\)"):
         validate_actions(bad, "yellow")
+
+
+def numpy_features(state: WorldState) -> np.ndarray:
+    """The feature vector the compiled `_observe` replaced, in numpy: [ball, robots, sin
+    theta, cos theta] / divisor as float32, clipped, then its negation."""
+    theta = state.robots[:, 2]
+    feat = np.concatenate((state.ball, state.robots.ravel(), np.sin(theta), np.cos(theta)))
+    half = np.empty(len(feat), dtype=np.float32)
+    np.divide(feat, _divisor(DEFAULT_MAX_SPEED_MPS), out=half, casting="same_kind")
+    np.maximum(half, -NORM_BOUND, out=half)
+    np.minimum(half, NORM_BOUND, out=half)
+    return np.concatenate([half, -half])
+
+
+def test_the_compiled_observations_are_the_numpy_gather_bit_for_bit() -> None:
+    """States far out of range (clipped), NaN (kept), swapped or not: `observation`,
+    `observations` and `batch_observations` give numpy's features gathered by the index
+    tables, byte for byte (libm's sin and cos, which numpy uses without AVX-512)."""
+    rng = np.random.default_rng(3)
+    states = []
+    for k in range(200):
+        robots = rng.normal(0.0, 1.0, (6, 6)) * rng.choice([1.0, 3.0, 30.0], (6, 6))
+        if k % 50 == 0:
+            robots[1, 3] = np.nan
+        ball = rng.normal(0.0, 1.0, 4)
+        states.append(WorldState(1, 0.025, ball, robots, swapped=k % 2 == 1))
+    for state in states:
+        feat = numpy_features(state)
+        swapped = bool(state.swapped)
+        for team in ("blue", "yellow"):
+            mirrored = state.attack_sign(team) < 0
+            expected = feat.take(_INDEX[team][mirrored])
+            assert observation(state, team).tobytes() == expected.tobytes()
+        both = np.concatenate(observations(state))
+        assert both.tobytes() == feat.take(_PAIR_INDEX[swapped]).tobytes()
+    batch = batch_observations(
+        np.stack([s.ball for s in states]),
+        np.stack([s.robots for s in states]),
+        np.array([s.swapped for s in states]),
+    )
+    for state, rows in zip(states, batch, strict=True):
+        assert rows.tobytes() == np.concatenate(observations(state)).tobytes()
+
+
+def test_the_compiled_action_decoding_is_numpys_bit_for_bit() -> None:
+    """`action_to_wheels` against the numpy it replaced: clip, scale, deadzone (a zeroed value
+    keeps its sign, as numpy's product by False does), non-finite values as 0 and flagged,
+    for one team, both teams and a batch, mirrored or not."""
+    cfg = ArenaConfig()
+    rng = np.random.default_rng(0)
+
+    def numpy_wheels(a: np.ndarray, mirrored: bool):
+        a = np.asarray(a, dtype=np.float64)
+        a = a[..., ::-1] if mirrored else a
+        finite = np.isfinite(a)
+        v = np.maximum(np.where(finite, a, 0.0), -1.0)
+        np.minimum(v, 1.0, out=v)
+        v *= cfg.max_speed_mps
+        v *= np.abs(v) >= cfg.wheel_deadzone_mps
+        return v, ~finite.all(axis=-1)
+
+    for k in range(600):
+        shape = [(3, 2), (6, 2), (4, 6, 2)][k % 3]
+        a = rng.normal(0.0, 1.5, shape) * rng.choice([1.0, 0.01, 0.05], shape)
+        if k % 4 == 0:
+            a.flat[rng.integers(a.size)] = rng.choice([np.nan, np.inf, -np.inf, -0.0])
+        a = a.astype(np.float32) if k % 2 else a
+        for mirrored in (False, True):
+            v, invalid = action_to_wheels(a, mirrored=mirrored, cfg=cfg)
+            expected_v, expected_invalid = numpy_wheels(a, mirrored)
+            assert v.tobytes() == expected_v.tobytes()
+            assert np.array_equal(invalid, expected_invalid)
