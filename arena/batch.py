@@ -40,7 +40,7 @@ from arena.chipmunk import ANCHORS, ANG, PAD, POS, STATE_COLS, STRIDE, VEL, chip
 from arena.config import ArenaConfig, Mode
 from arena.events import AgentError, Event, Forfeit, Timeout
 from arena.jit import jit
-from arena.match import BALL_COLUMNS, Match, StepResult, fault_event
+from arena.match import BALL_COLUMNS, Match, StepResult, fault_event, settle_batch
 from arena.observe import action_to_wheels, batch_observations
 from arena.physics import N_ROBOTS, Physics, drive
 from arena.state import ROBOTS_PER_TEAM, TEAMS, Side, WorldState
@@ -218,11 +218,8 @@ class MatchBatch:
         full = self._bodies_view[:, self._dyn_rows[:, None], STATE_COLS]  # (n, 7, 6), new
         self._stop_balls(full, rows)
         # the snapshot (Match._snapshot on arrays); matches not stepped keep their rows
-        poses = full[:, :, :3].copy()
-        velocities = poses - self._poses
-        velocities *= 1.0 / self.cfg.dt_s
-        full[:, :, 3:] = velocities
-        _wrap(full[:, :, 2])
+        poses = np.empty((n, len(self._dyn_rows), 3))
+        settle_batch(full, self._poses, 1.0 / self.cfg.dt_s, poses)
         ball = full[:, 0].take(BALL_COLUMNS, axis=1)
         robots = full[:, 1:]
         stale = ~live
@@ -568,13 +565,6 @@ def _checked(actions: object, team: Side, n: int) -> np.ndarray:
             f"got {arr.dtype} {arr.shape}"
         )
     return arr
-
-
-def _wrap(angle: np.ndarray) -> None:
-    """`match._wrap_in_place` on an array view."""
-    np.subtract(math.pi, angle, out=angle)
-    np.remainder(angle, 2.0 * math.pi, out=angle)
-    np.subtract(math.pi, angle, out=angle)
 
 
 def _frozen(ball, robots, obs, wheels, goal, term, trunc, restarted, events) -> BatchStep:

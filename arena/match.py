@@ -30,6 +30,7 @@ from arena.events import (
     Timeout,
     robot_label,
 )
+from arena.jit import jit
 from arena.observe import action_to_wheels, checked_actions, observation, observations
 from arena.physics import Physics
 from arena.state import TEAMS, Side, WorldState, other_team
@@ -261,17 +262,9 @@ class Match:
         """
         # pymunk's angles are continuous (never wrapped), so the finite differences are taken
         # on them before the state's angles are wrapped
-        poses = full[:, :3].copy()
-        if moving:
-            # on the contiguous copy, then stored: a ufunc writing into the strided block of
-            # `full` costs about twice as much
-            velocities = poses - self._poses
-            velocities *= 1.0 / self.cfg.dt_s
-            full[:, 3:] = velocities
-        else:
-            full[:, 3:] = 0.0
+        poses = np.empty((len(full), 3))
+        settle(full, self._poses if moving else poses, 1.0 / self.cfg.dt_s, moving, poses)
         self._poses = poses
-        _wrap_in_place(full[:, 2])
         full.setflags(write=False)
         ball = full[0].take(BALL_COLUMNS)  # a copy: make it read-only too
         ball.setflags(write=False)
@@ -438,3 +431,24 @@ def _wrap_in_place(angle_rad: np.ndarray) -> None:
     np.subtract(math.pi, angle_rad, out=angle_rad)
     np.remainder(angle_rad, 2.0 * math.pi, out=angle_rad)
     np.subtract(math.pi, angle_rad, out=angle_rad)
+
+
+@jit
+def settle(full, prev_poses, inv_dt, moving, poses) -> None:
+    """`Match._snapshot`'s arithmetic on a (7, 6) read block, in place: its poses copied into
+    `poses` (n, 3); its velocities (p - p_prev) * inv_dt when `moving`, else 0; its angles
+    wrapped into (-pi, pi] (`_wrap_in_place`: numpy's remainder is Python's float %)."""
+    two_pi = 2.0 * math.pi
+    for k in range(len(full)):
+        for j in range(3):
+            poses[k, j] = full[k, j]
+            full[k, 3 + j] = (full[k, j] - prev_poses[k, j]) * inv_dt if moving else 0.0
+        full[k, 2] = math.pi - (math.pi - full[k, 2]) % two_pi
+
+
+@jit
+def settle_batch(full, prev_poses, inv_dt, poses) -> None:
+    """`settle`, moving, for each of n (7, 6) blocks (n, 7, 6), their previous and new poses
+    (n, 7, 3)."""
+    for i in range(len(full)):
+        settle(full[i], prev_poses[i], inv_dt, True, poses[i])
