@@ -122,6 +122,17 @@ class MatchBatch:
         self._over = np.zeros(n, dtype=bool)  # ended by an rsoccer goal
         self._length = cfg.steps_per_match
         self._free_ball_steps = round(cfg.free_ball_time_s / cfg.dt_s)
+        self._screen_limits = np.array(
+            [
+                cfg.possession_radius_m,
+                cfg.free_ball_speed_mps,
+                cfg.half_length_m,
+                cfg.goal_width_m / 2.0,
+                cfg.ball_decel_mps2,
+                cfg.goal_area_depth_m,
+                cfg.goal_area_width_m / 2.0,
+            ]
+        )
         self._noisy = cfg.variation.noisy_wheels or cfg.variation.noisy_vision
         self._views: list[tuple[WorldState, WorldState] | None] = [None] * n
         self._seen: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # this step's noisy views' obs
@@ -402,70 +413,25 @@ class MatchBatch:
     def _screen(
         self, ball: np.ndarray, robots: np.ndarray, live: np.ndarray, touched: dict
     ) -> np.ndarray:
-        """(n,) which live matches must be judged this step; applies the quiet ones' step."""
+        """(n,) which live matches must be judged this step; applies the quiet ones' step
+        (`screen`)."""
         cfg = self.cfg
-        n = self.n
-        bx, by, vx, vy = ball[:, 0], ball[:, 1], ball[:, 2], ball[:, 3]
-        judge = np.zeros(n, dtype=bool)
+        judge = np.zeros(self.n, dtype=bool)
         if touched:
             judge[list(touched)] = True
-        # possession (EventDetector._update_possession): the holder keeps the ball, or no robot
-        # is near it; anything else may change who holds it
-        radius = cfg.possession_radius_m
-        dist = np.hypot(robots[..., 0] - bx[:, None], robots[..., 1] - by[:, None])
-        holder = self._holder
-        held = dist[np.arange(n), np.maximum(holder, 0)]
-        kept = (holder >= 0) & (held < radius - _TOL)
-        alone = (dist > radius + _TOL).all(axis=1)
-        judge |= ~(kept | alone)
-        speed = np.hypot(vx, vy)
-        # a shot (EventDetector._check_shot) is possible: judged where the screen cannot rule
-        # it out (the formulas are its own; only the speed's last bit may differ)
-        armed = self._armed & (self._toucher >= 0) & (speed >= cfg.free_ball_speed_mps - _TOL)
-        if armed.any():
-            team = self._toucher // ROBOTS_PER_TEAM  # 0 blue, 1 yellow
-            sign = np.where(self.swapped, -1.0, 1.0) * np.where(team == 0, 1.0, -1.0)
-            goal_x = sign * cfg.half_length_m
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                t_line = (goal_x - bx) / vx
-                target_y = by + vy * t_line
-                reach = speed * speed / (2.0 * cfg.ball_decel_mps2)
-                shot = (
-                    armed
-                    & (vx != 0.0)
-                    & (t_line > 0.0)
-                    & (np.abs(target_y) < cfg.goal_width_m / 2.0 + _TOL)
-                    & (speed * t_line <= reach + _TOL)
-                )
-            judge |= shot
-        judge |= np.abs(bx) > cfg.half_length_m  # a goal is possible
-        mode = cfg.mode
-        stuck = self._stuck
-        if mode is not Mode.RSOCCER:
-            fb = cfg.free_ball_speed_mps
-            judge |= np.abs(speed - fb) <= _TOL  # the counter's own test, decided exactly
-            counted = np.where(speed <= fb, stuck + 1, 0)
-            judge |= counted >= self._free_ball_steps
-            if mode is Mode.OFFICIAL:
-                judge |= (self.step_no == cfg.steps_per_half) & (self.half == 1)
-                outside = (np.abs(bx) < cfg.half_length_m - cfg.goal_area_depth_m) | (
-                    np.abs(by) > cfg.goal_area_width_m / 2
-                )
-                judge |= ~outside
         if self._noisy:  # the vision noise is drawn per match: judged one by one
             judge |= np.array([m._vision is not None for m in self.matches])
-        judge &= live
-        quiet = live & ~judge
-        # a quiet step's effects: the possession clock, the free-ball counter, the foul zone
-        team = holder // ROBOTS_PER_TEAM
-        for t in range(len(TEAMS)):
-            self._possession[:, t] += quiet & (holder >= 0) & (team == t)
-        if mode is not Mode.RSOCCER:
-            stuck[quiet] = counted[quiet]
-            if mode is Mode.OFFICIAL:
-                for i in np.flatnonzero(quiet & self._area).tolist():
-                    self.matches[i]._area_steps.clear()
-                self._area[quiet] = False
+        mode = _MODES.index(cfg.mode)
+        quiet = np.empty(self.n, dtype=bool)
+        screen(
+            ball, robots, live, judge, quiet, self._holder, self._toucher, self._armed,
+            self.swapped, self._stuck, self.step_no, self.half, self._possession,
+            self._screen_limits, self._free_ball_steps, cfg.steps_per_half, mode,
+        )  # fmt: skip
+        if cfg.mode is Mode.OFFICIAL:
+            for i in np.flatnonzero(quiet & self._area).tolist():
+                self.matches[i]._area_steps.clear()
+            self._area[quiet] = False
         return judge
 
     def _judge(
@@ -585,3 +551,66 @@ def drive_batch(wheels, records, robot_rows, control_rows, anchors, turn, dv_max
             robots[k, 0], robots[k, 1], robots[k, 2] = body[POS], body[POS + 1], body[ANG]
             robots[k, 3], robots[k, 4] = body[VEL], body[VEL + 1]
         drive(wheels[i], robots, turn, dv_max, own, control_rows, anchors[i])
+
+
+_MODES = (Mode.RSOCCER, Mode.MATCH, Mode.OFFICIAL)  # `screen`'s mode numbers
+
+
+@jit
+def screen(
+    ball, robots, live, judge, quiet, holder, toucher, armed, swapped, stuck, step_no, half,
+    possession, limits, free_ball_steps, steps_per_half, mode,
+) -> None:  # fmt: skip
+    """Which live matches may see something happen this step (set in `judge`, which arrives
+    with the matches that must be judged anyway): a possession change, a shot, a goal, a free
+    ball or, in official mode, the half's end or the ball in a goal area; each test is the
+    detector's or the rule's own, widened by _TOL where a last-bit difference of hypot could
+    decide it. The others are `quiet`: their possession clock and free-ball counter advance
+    here, as `Match._judge` would have advanced them."""
+    radius, free_ball, half_length, goal_half, decel = (
+        limits[0], limits[1], limits[2], limits[3], limits[4],
+    )  # fmt: skip
+    area_depth, area_half = limits[5], limits[6]
+    for i in range(len(ball)):
+        bx, by, vx, vy = ball[i, 0], ball[i, 1], ball[i, 2], ball[i, 3]
+        check = judge[i]
+        # possession (EventDetector._update_possession): the holder keeps the ball, or no
+        # robot is near it; anything else may change who holds it
+        keeps = False
+        alone = True
+        for r in range(robots.shape[1]):
+            dist = math.hypot(robots[i, r, 0] - bx, robots[i, r, 1] - by)
+            if r == holder[i] and dist < radius - _TOL:
+                keeps = True
+            if not dist > radius + _TOL:
+                alone = False
+        check = check or not (keeps or alone)
+        speed = math.hypot(vx, vy)
+        # a shot (EventDetector._check_shot) is possible where this cannot rule it out
+        if armed[i] and toucher[i] >= 0 and speed >= free_ball - _TOL and vx != 0.0:
+            sign = -1.0 if swapped[i] else 1.0
+            if toucher[i] // ROBOTS_PER_TEAM != 0:
+                sign = -sign
+            t_line = (sign * half_length - bx) / vx
+            target_y = by + vy * t_line
+            reach = speed * speed / (2.0 * decel)
+            if t_line > 0.0 and abs(target_y) < goal_half + _TOL and speed * t_line <= reach + _TOL:
+                check = True
+        check = check or abs(bx) > half_length  # a goal is possible
+        counted = 0
+        if mode != 0:  # match and official: the free-ball counter
+            check = check or abs(speed - free_ball) <= _TOL  # the counter's own test, exactly
+            counted = stuck[i] + 1 if speed <= free_ball else 0
+            check = check or counted >= free_ball_steps
+            if mode == 2:
+                check = check or (step_no[i] == steps_per_half and half[i] == 1)
+                outside = abs(bx) < half_length - area_depth or abs(by) > area_half
+                check = check or not outside
+        check = check and live[i]
+        judge[i] = check
+        quiet[i] = live[i] and not check
+        if quiet[i]:  # a quiet step's effects: the possession clock, the free-ball counter
+            if holder[i] >= 0:
+                possession[i, holder[i] // ROBOTS_PER_TEAM] += 1
+            if mode != 0:
+                stuck[i] = counted
