@@ -22,10 +22,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from arena.jit import jit
 from arena.match import StepResult
 from arena.observe import ACTION_SHAPE
 from arena.opponent import OrnsteinUhlenbeck
-from arena.state import R_THETA, ROBOTS_PER_TEAM, Side, WorldState, wrap_angle
+from arena.state import R_THETA, ROBOTS_PER_TEAM, Side, WorldState
 
 # WorldState.in_frame's work as two table look-ups: each team's rows own robots first, and the
 # mirror's negations (x, vx and omega of the robots, x and vx of the ball) as factors of -1
@@ -63,13 +64,8 @@ def state_in_frame(state: WorldState, side: Side) -> WorldState:
     """`state.in_frame(side)`: the same record, its arrays fresh, read-only and equal bit for
     bit, at a third of the cost for a mirrored team (one row look-up, one product by the
     mirror's signs and one angle wrap, where `in_frame` negates columns one by one)."""
-    robots = state.robots.take(_OWN_FIRST[side], axis=0)
-    if state.attack_sign(side) < 0:
-        robots *= _ROBOT_MIRROR  # x * -1.0 is -x exactly, and x * 1.0 is x
-        robots[:, R_THETA] = wrap_angle(math.pi - robots[:, R_THETA])
-        ball = state.ball * _BALL_MIRROR
-    else:
-        ball = state.ball.copy()
+    robots, ball = np.empty((2 * ROBOTS_PER_TEAM, 6)), np.empty(4)
+    _in_frame(state.robots, state.ball, _OWN_FIRST[side], state.attack_sign(side) < 0, robots, ball)
     ball.setflags(write=False)
     robots.setflags(write=False)
     # every field of WorldState (tests/agents/test_random_batch.py checks the list)
@@ -82,6 +78,23 @@ def state_in_frame(state: WorldState, side: Side) -> WorldState:
         half=state.half,
         swapped=False,
     )
+
+
+@jit
+def _in_frame(robots, ball, order, mirrored, out_robots, out_ball) -> None:
+    """The rows of `robots` in `order` and the ball, mirrored when `mirrored` (x, vx and
+    omega negated, theta to wrap_angle(pi - theta): the floats of numpy's product by the
+    mirror's signs and of `wrap_angle`, whose np.mod is Python's float %)."""
+    for k in range(len(order)):
+        row = robots[order[k]]
+        for j in range(6):
+            out_robots[k, j] = row[j] * _ROBOT_MIRROR[j] if mirrored else row[j]
+        if mirrored:
+            out_robots[k, R_THETA] = math.pi - (math.pi - (math.pi - row[R_THETA])) % (
+                2.0 * math.pi
+            )
+    for j in range(4):
+        out_ball[j] = ball[j] * _BALL_MIRROR[j] if mirrored else ball[j]
 
 
 @runtime_checkable

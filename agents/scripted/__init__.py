@@ -9,18 +9,8 @@ __all__ = ["ChaseTeam", "ScriptedTeam", "warm"]
 
 
 def warm() -> None:
-    """Compile both teams now (or load them from numba's cache): `make` runs this once after
-    installing, so that the first match does not wait for the compiler."""
-    import numpy as np
-
-    from agents.base import TeamObservation
-    from arena.state import WorldState
-
-    robots = np.zeros((6, 6))
-    robots[:, 0] = np.linspace(-0.6, 0.6, 6)
-    state = WorldState(step=0, sim_time_s=0.0, ball=np.zeros(4), robots=robots)
-    observation = TeamObservation(side="blue", step=0, obs=np.zeros((3, 40)), state=state)
-    for team in (ScriptedTeam(), ChaseTeam()):
-        team.act(observation)
-        team.reset_batch([0])
-        team.act_batch([observation])
+    """Compile both teams now (or load them from numba's cache; building a team does it):
+    `make` runs this once after installing, so that the first match does not wait for the
+    compiler."""
+    ScriptedTeam()
+    ChaseTeam()

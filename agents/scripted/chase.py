@@ -22,18 +22,20 @@ class ChaseTeam(BaseTeam):
     name = "chase"
     privileged = True
 
+    def __init__(self) -> None:
+        # `chase`'s arguments are always these types (see team.ScriptedTeam), and it is
+        # compiled when the team is built, not in its first timed act
+        self._robots = np.zeros((6, 6))
+        self._out = np.zeros(ACTION_SHAPE, dtype=np.float32)
+        chase(self._robots, 0.0, 0.0, self._out)
+
     def act(self, observation: TeamObservation) -> np.ndarray:
         state = observation.state
         if state is None:
             raise ValueError("ChaseTeam is privileged: it needs TeamObservation.state")
-        out = np.empty(ACTION_SHAPE, dtype=np.float32)
-        chase(
-            np.asarray(state.robots, dtype=np.float64),
-            float(state.ball[0]),
-            float(state.ball[1]),
-            out,
-        )
-        return out
+        self._robots[:] = state.robots
+        chase(self._robots, float(state.ball[0]), float(state.ball[1]), self._out)
+        return self._out.copy()
 
 
 @jit

@@ -30,8 +30,8 @@ from agents.scripted.control import (
     guard_filter,
 )
 from agents.scripted.geometry import HALF_LENGTH_M, hypot
-from arena.jit import jit
 from agents.scripted.roles import SWITCH_MARGIN_M
+from arena.jit import jit
 from arena.observe import ACTION_SHAPE
 
 __all__ = ["SWITCH_MARGIN_M", "Memory", "ScriptedTeam"]
@@ -105,6 +105,13 @@ class ScriptedTeam(BaseTeam):
         self.tuning = np.array([switch_margin_m, wall_window_steps, wall_push_max_x_m], float)
         self.memory = Memory(1)  # act's
         self.batch: Memory | None = None  # the lockstep matches of the last reset_batch
+        # act's inputs and output, always these arrays: `play` is compiled for one set of
+        # argument types (a read-only or strided array would be another, compiled on first use)
+        self._robots = np.zeros((1, 6, 6))
+        self._ball = np.zeros((1, 4))
+        self._step = np.zeros(1, dtype=np.int64)
+        self._out = np.zeros((1, *ACTION_SHAPE), dtype=np.float32)
+        _compile_once()
 
     def reset(self, seed: int | None = None) -> None:
         """Start a match (no randomness: `seed` is unused)."""
@@ -114,11 +121,11 @@ class ScriptedTeam(BaseTeam):
         state = observation.state
         if state is None:
             raise ValueError("ScriptedTeam is privileged: it needs TeamObservation.state")
-        out = np.empty((1, *ACTION_SHAPE), dtype=np.float32)
-        robots = np.asarray(state.robots, dtype=np.float64)[None]
-        ball = np.asarray(state.ball, dtype=np.float64)[None]
-        play(robots, ball, np.array([observation.step]), self.tuning, *_arrays(self.memory), out)
-        return out[0]
+        self._robots[0] = state.robots
+        self._ball[0] = state.ball
+        self._step[0] = observation.step
+        play(self._robots, self._ball, self._step, self.tuning, *_arrays(self.memory), self._out)
+        return self._out[0].copy()
 
     def reset_batch(self, seeds: Sequence[int | None]) -> None:
         """Start len(seeds) lockstep matches (no randomness: the seeds are unused)."""
@@ -145,11 +152,30 @@ class ScriptedTeam(BaseTeam):
         states = [o.state for o in observations]
         if any(state is None for state in states):
             raise ValueError("ScriptedTeam is privileged: it needs TeamObservation.state")
-        robots = np.stack([state.robots for state in states]).astype(np.float64, copy=False)
-        ball = np.stack([state.ball for state in states]).astype(np.float64, copy=False)
+        robots = np.empty((n, 6, 6))  # fresh writable arrays: `play`'s one set of types
+        ball = np.empty((n, 4))
+        for i, state in enumerate(states):
+            robots[i], ball[i] = state.robots, state.ball
         steps = np.fromiter((o.step for o in observations), np.int64, n)
         play(robots, ball, steps, self.tuning, *_arrays(self.batch), out)
         return out
+
+
+def _compile_once() -> None:
+    """Compile `play` (or load it from numba's cache) on a batch of no rows, once per process:
+    when a team is built, not in its first timed `act`, which the compiler would make miss
+    the league's step budget (a cache load takes a few tenths of a second, a compile
+    seconds)."""
+    global _COMPILED
+    if not _COMPILED:
+        memory = Memory(0)
+        robots, ball = np.zeros((0, 6, 6)), np.zeros((0, 4))
+        out = np.zeros((0, *ACTION_SHAPE), dtype=np.float32)
+        play(robots, ball, np.zeros(0, dtype=np.int64), np.zeros(3), *_arrays(memory), out)
+        _COMPILED = True
+
+
+_COMPILED = False
 
 
 def _arrays(memory: Memory) -> tuple[np.ndarray, ...]:
