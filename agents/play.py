@@ -242,12 +242,14 @@ def _act(
     privileged = bool(getattr(team, "privileged", False))
     observations = [observe_team(results[s.match], s.side, privileged=privileged) for s in seats]
     raw, fault = _guarded_act_batch(team, observations, budget_s)
+    # every seat's actions finite? (one call for the batch; the seats one by one only if not)
+    finite = fault is None and np.isfinite(raw.sum())
     for k, s in enumerate(seats):
         if not live[s.match]:
             continue
         row = 0 if s.side == "blue" else 1
         seat_fault = fault
-        if seat_fault is None and not np.isfinite(raw[k]).all():
+        if seat_fault is None and not finite and not np.isfinite(raw[k]).all():
             seat_fault = (AgentError, "act returned NaN or infinite values")
         if seat_fault is None:
             actions[s.match, row] = raw[k]

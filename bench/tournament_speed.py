@@ -20,8 +20,9 @@ lineup's are the bench's older ones, kept to compare with).
 
 Figures printed, each with its lineup, its target and PASS or FAIL:
 
-1. CPU seconds (time.process_time) of one 2000-step match, alone and per match in a
-   lockstep batch of 10 (agents.play.play_matches, record=True as the league plays):
+1. CPU seconds (time.process_time, best of 3 after an untimed warm-up match) of one
+   2000-step match, alone and per match in a lockstep batch of 10
+   (agents.play.play_matches, record=True as the league plays):
    scripted vs random for `paper` (target: under 0.25 s in the batch), MLP vs MLP for `mlp`
    (target: under 0.5 s in the batch);
 2. matches per minute of a small round robin (10 matches per pairing, 60 in all; 4 and 24
@@ -47,6 +48,8 @@ os.environ.update(
 )
 
 import argparse
+import dataclasses
+import math
 import tempfile
 import time
 from dataclasses import dataclass
@@ -64,6 +67,7 @@ from league.store import create_tournament
 
 BEST_MLP_BUNDLE = "maddpg-v3"  # see the module docstring for why this one
 LOCKSTEP = 10  # matches per lockstep batch, the league runner's default batch size
+REPEATS = 3  # the CPU figures are the best of this many runs
 SPEED_UP_TARGET = 1.7  # on two cores
 FULL_TARGET_S, FULL_TARGET_MATCHES = 90.0, 300  # on the 2-core machine
 
@@ -114,15 +118,20 @@ def cpu_per_match(lineup: Lineup) -> tuple[float, float]:
     a lockstep batch of `LOCKSTEP` (colours alternating)."""
     teams = [make_team(lineup.refs[0]), make_team(lineup.refs[1])]
     cfg = ArenaConfig()
-    start = time.process_time()
-    (report,) = play_matches(teams, [Fixture(0, 1, 1)], cfg=cfg, record=True)
-    alone = time.process_time() - start
-    assert report.steps == 2000
+    # a short match first, untimed: the first use in a process loads the compiled kernels
+    # (arena.jit) from numba's cache, which a league worker does once for all its matches
+    play_matches(teams, [Fixture(0, 1, 0)], cfg=dataclasses.replace(cfg, match_steps=50))
+    alone = lockstep = math.inf
     fixtures = [Fixture(i % 2, 1 - i % 2, i // 2) for i in range(LOCKSTEP)]
-    start = time.process_time()
-    reports = play_matches(teams, fixtures, cfg=cfg, record=True)
-    lockstep = (time.process_time() - start) / len(fixtures)
-    assert all(r.steps == 2000 for r in reports)
+    for _ in range(REPEATS):  # best of REPEATS: a shared VM's slow spells only add
+        start = time.process_time()
+        (report,) = play_matches(teams, [Fixture(0, 1, 1)], cfg=cfg, record=True)
+        alone = min(alone, time.process_time() - start)
+        assert report.steps == 2000
+        start = time.process_time()
+        reports = play_matches(teams, fixtures, cfg=cfg, record=True)
+        lockstep = min(lockstep, (time.process_time() - start) / len(fixtures))
+        assert all(r.steps == 2000 for r in reports)
     return alone, lockstep
 
 
