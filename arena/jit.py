@@ -5,9 +5,10 @@ What runs once per robot per step in plain Python, and costs microseconds there 
 handful of floats, is compiled: the physics drive (`physics.drive`, and `batch.drive_batch`
 for lockstep matches), the observations (`observe._observe`), the action decoding
 (`observe._wheels`), the built-in reward terms (`rewards.fused_terms`) and the scripted team
-(`agents.scripted`). The first use in a fresh checkout compiles them (several seconds; numba
-keeps the result in `__pycache__`, or under the user's cache directory where that is
-read-only), later processes load it; `NUMBA_DISABLE_JIT=1` runs the same functions as Python,
+(`agents.scripted`). The first use in a fresh checkout compiles them (18 s for all of them on
+the 2-core VM, with an empty NUMBA_CACHE_DIR; numba keeps the result in `__pycache__`, or
+under the user's cache directory where that is read-only), later processes load it (a few
+tenths of a second); `NUMBA_DISABLE_JIT=1` runs the same functions as Python,
 for a debugger or coverage, and in the upload sandbox (agents/sandbox.py), which may write no
 file.
 
