@@ -49,9 +49,27 @@ START_S = 120.0  # a node's processes up and registered, on a slow machine
 
 
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_ports(1)[0]
+
+
+def free_ports(count: int, *, besides: tuple[int, ...] = ()) -> list[int]:
+    """`count` distinct free ports, none of them in `besides`: the sockets are held open
+    together while the ports are read (ports asked for one after another can repeat, and Ray
+    refuses to start when two of its components are given the same one)."""
+    sockets = []
+    try:
+        ports: list[int] = []
+        while len(ports) < count:
+            s = socket.socket()
+            sockets.append(s)
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+            if port not in besides and port not in ports:
+                ports.append(port)
+        return ports
+    finally:
+        for s in sockets:
+            s.close()
 
 
 def session_pids(sid: int) -> list[int]:
@@ -94,15 +112,20 @@ class LocalCluster:
         self.nodes: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, *, head: bool = False, cpus: int = 2) -> subprocess.Popen:
+        # every port a node listens on given, distinct (left to Ray, its own picks can meet
+        # these: "trying to use a port number ... that is used by other components")
+        picked = free_ports(8, besides=(self.port,))
         ports = [
-            f"--dashboard-agent-listen-port={free_port()}",
-            f"--dashboard-agent-grpc-port={free_port()}",
-            f"--runtime-env-agent-port={free_port()}",
-            f"--metrics-export-port={free_port()}",
+            f"--dashboard-agent-listen-port={picked[0]}",
+            f"--dashboard-agent-grpc-port={picked[1]}",
+            f"--runtime-env-agent-port={picked[2]}",
+            f"--metrics-export-port={picked[3]}",
+            f"--node-manager-port={picked[6]}",
+            f"--object-manager-port={picked[7]}",
         ]
         if head:
             role = ["--head", f"--port={self.port}", "--include-dashboard=false"]
-            role += [f"--dashboard-port={free_port()}", f"--ray-client-server-port={free_port()}"]
+            role += [f"--dashboard-port={picked[4]}", f"--ray-client-server-port={picked[5]}"]
         else:
             role = [f"--address={self.address}"]
         log = self.root / f"{name}.log"
