@@ -15,6 +15,7 @@ holds both to the decisions recorded from the plain-float implementation, bit fo
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -101,8 +102,8 @@ class ScriptedTeam(BaseTeam):
         wall_window_steps: int = kickoff.WINDOW_STEPS,
         wall_push_max_x_m: float = roles.WALL_PUSH_MAX_X_M,
     ) -> None:
-        self.switch_margin_m = float(switch_margin_m)
-        self.tuning = np.array([switch_margin_m, wall_window_steps, wall_push_max_x_m], float)
+        self.tuning = _tuning(switch_margin_m, wall_window_steps, wall_push_max_x_m)
+        self.switch_margin_m = float(self.tuning[MARGIN])
         self.memory = Memory(1)  # act's
         self.batch: Memory | None = None  # the lockstep matches of the last reset_batch
         # act's inputs and output, always these arrays: `play` is compiled for one set of
@@ -159,6 +160,25 @@ class ScriptedTeam(BaseTeam):
         steps = np.fromiter((o.step for o in observations), np.int64, n)
         play(robots, ball, steps, self.tuning, *_arrays(self.batch), out)
         return out
+
+
+MAX_WALL_WINDOW_STEPS = 100_000  # far past a match's 2000 steps
+
+
+def _tuning(switch_margin_m: object, wall_window_steps: object, wall_push_max_x_m: object):
+    """`play`'s tuning array from the team's parameters (a scripted bundle's `params`: anything
+    TOML holds), or a ValueError naming the one at fault."""
+    margin, push = float(switch_margin_m), float(wall_push_max_x_m)  # type: ignore[arg-type]
+    if not (math.isfinite(margin) and math.isfinite(push)):
+        raise ValueError("switch_margin_m and wall_push_max_x_m must be finite numbers")
+    window = wall_window_steps
+    if isinstance(window, bool) or not isinstance(window, int):
+        raise ValueError(f"wall_window_steps must be a whole number of steps, got {window!r}")
+    if not 0 <= window <= MAX_WALL_WINDOW_STEPS:
+        raise ValueError(
+            f"wall_window_steps must be from 0 to {MAX_WALL_WINDOW_STEPS}, got {window}"
+        )
+    return np.array([margin, window, push])
 
 
 def _compile_once() -> None:

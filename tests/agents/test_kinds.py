@@ -398,3 +398,33 @@ def test_register_kind_refuses_a_clash_unless_replacing() -> None:
     finally:
         register_kind("mlp", mlp, replace=True)
     assert get_handler("mlp") is mlp
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"wall_window_steps": 2.5}, "whole number of steps, got 2.5"),
+        ({"wall_window_steps": True}, "whole number of steps, got True"),
+        ({"wall_window_steps": -1}, "from 0 to 100000, got -1"),
+        ({"wall_window_steps": 10**9}, "from 0 to 100000"),
+        ({"switch_margin_m": "far"}, "could not convert string to float"),
+    ],
+)
+def test_scripted_tuning_params_are_checked(params: dict, message: str) -> None:
+    """The scripted team's tuning reaches its compiled kernel as floats: a window past any
+    match, or a fraction of a step, would play nonsense there, so the bundle is refused with a
+    clear error (the manifest itself refuses NaN, infinities and huge integers)."""
+    with pytest.raises(ManifestError, match=message):
+        get_handler("scripted").check(manifest("scripted", team="scripted", params=params), {})
+    ok = {"switch_margin_m": 0.2, "wall_window_steps": 0, "wall_push_max_x_m": -10.0}
+    team = get_handler("scripted").build(manifest("scripted", team="scripted", params=ok), {})
+    assert team.tuning.tolist() == [0.2, 0.0, -10.0]
+
+
+def test_the_scripted_team_refuses_non_finite_tuning_from_code() -> None:
+    from agents.scripted import ScriptedTeam
+
+    with pytest.raises(ValueError, match="must be finite"):
+        ScriptedTeam(float("nan"))
+    with pytest.raises(ValueError, match="must be finite"):
+        ScriptedTeam(wall_push_max_x_m=float("-inf"))
