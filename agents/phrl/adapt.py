@@ -3,7 +3,8 @@ opponent, and the NN and RN ablation coaches that share a P-HRL team's controlle
 
 A P-HRL bundle plays `matches` `match`-mode games against the opponent(s), colours
 alternating; every T_p steps its observation (team frame, robot 0's row) is stored with the
-zone the ball is in T_p steps later, skipping windows cut by a goal's kickoff. The coach's
+zone the ball is in T_p steps later, skipping windows cut by a restart (a goal's kickoff or a
+free ball's re-placement: `WindowPairs`). The coach's
 predictor then trains on those pairs with cross-entropy (from the bundle's weights when the
 kind is the same, else from a fresh init), every tenth pair held out for the accuracy it
 reports. The new bundle keeps the controllers' file byte for byte.
@@ -73,22 +74,38 @@ def collect_pairs(
         ours_blue = (i // len(rivals)) % 2 == 0
         fixtures.append(Fixture(0 if ours_blue else rival, rival if ours_blue else 0, seed + i))
     sides = ["blue" if f.blue == 0 else "yellow" for f in fixtures]
-    pending: list[np.ndarray | None] = [None] * matches
     buffer = PredictionBuffer(max(1, matches * cfg.steps_per_match // t_p + 1))
+    windows = [WindowPairs(t_p, cfg, buffer) for _ in fixtures]
 
     def observe(i: int, result: StepResult) -> None:
-        if result.goal is not None:  # the kickoff re-places the ball: no label across it
-            pending[i] = None
-        step = result.state.step
-        if step % t_p:
-            return
-        row = np.asarray(result.obs(sides[i])[0], dtype=np.float32)
-        if pending[i] is not None:
-            buffer.add(pending[i], int(zone_label(row, cfg)))
-        pending[i] = row
+        restart = result.restarted or result.goal is not None
+        windows[i].see(result.state.step, result.obs(sides[i])[0], restart=restart)
 
     play_matches(teams, fixtures, cfg=cfg, on_step=observe)
     return buffer
+
+
+class WindowPairs:
+    """One match's D2 pairs: every T_p steps the observation (robot 0's row) is paired with
+    the zone the ball is in T_p steps later, unless a restart came between them: a kickoff
+    after a goal, or a free ball's re-placement, moves the ball, so the zone after it says
+    nothing about the play before it."""
+
+    def __init__(self, t_p: int, cfg: ArenaConfig, buffer: PredictionBuffer) -> None:
+        self.t_p, self.cfg, self.buffer = t_p, cfg, buffer
+        self.pending: np.ndarray | None = None
+
+    def see(self, step: int, row: np.ndarray, *, restart: bool) -> None:
+        """The observation after `step`; `restart` when that step re-placed the bodies (the
+        row is then the new placement's, and may start the next window)."""
+        if restart:
+            self.pending = None
+        if step % self.t_p:
+            return
+        row = np.asarray(row, dtype=np.float32)
+        if self.pending is not None:
+            self.buffer.add(self.pending, int(zone_label(row, self.cfg)))
+        self.pending = row
 
 
 def train_predictor(

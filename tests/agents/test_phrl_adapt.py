@@ -64,3 +64,25 @@ def test_adapting_needs_a_phrl_bundle_and_a_known_coach(phrl_bundle, tmp_path):
                     coach="oracle")  # fmt: skip
     with pytest.raises(ValueError, match="at least one match"):
         collect_pairs(phrl_bundle, ["random"], 0)
+
+
+def test_no_pair_spans_a_restart() -> None:
+    """A free ball's re-placement moves the ball as a goal's kickoff does: the window it cuts
+    gives no pair (only a goal did before), and the re-placed state starts the next one."""
+    from agents.phrl.adapt import WindowPairs
+    from agents.phrl.sppn import PredictionBuffer
+
+    buffer = PredictionBuffer(100, holdout_every=1000)
+    windows = WindowPairs(3, SHORT, buffer)
+    rows = np.zeros((13, 40), dtype=np.float32)
+    rows[:, 0] = np.linspace(-0.9, 0.9, 13)  # the ball's x, normalised: a zone per step
+    restarts = {7, 9}  # a free ball mid-window, then one on a window's own step
+    for step, row in enumerate(rows):
+        windows.see(step, row, restart=step in restarts)
+    # windows 0-3 and 3-6 are whole; 6-9 is cut at 7; the state re-placed at 9 starts 9-12
+    assert len(buffer) == 3
+    obs, labels = buffer.sample(300, np.random.default_rng(0))
+    starts = {round(float(x), 4) for x in obs[:, 0]}
+    assert starts == {round(float(rows[k, 0]), 4) for k in (0, 3, 9)}
+    expected = {int(zone_label(rows[k], SHORT)) for k in (3, 6, 12)}
+    assert {int(v) for v in labels} == expected
