@@ -23,14 +23,14 @@ from typing import Literal
 
 import numpy as np
 
-from agents.base import Team, TeamObservation, observe_team
+from agents.base import Team, TeamObservation, state_in_frame
 from arena.batch import MatchBatch
 from arena.config import ArenaConfig
 from arena.events import AgentError, Event, Forfeit, Timeout
 from arena.match import StepResult
 from arena.observe import ACTION_SHAPE
-from arena.state import TEAMS, Side
-from arena.trajectory import Trajectory, TrajectoryRecorder
+from arena.state import ROBOTS_PER_TEAM, TEAMS, Side
+from arena.trajectory import Trajectory, TrajectoryBatchRecorder
 
 DEFAULT_STEP_BUDGET_S = 0.025
 DEFAULT_MAX_FAULTS = 20
@@ -123,6 +123,7 @@ def play_matches(
     max_faults: int = DEFAULT_MAX_FAULTS,
     record: bool = False,
     on_step: StepObserver | None = None,
+    on_batch_step: Callable[[], None] | None = None,
 ) -> list[MatchReport]:
     """Play several matches in lockstep: each step, every team acts for all the matches it
     plays in with one `act_batch` call (one forward pass for a network team).
@@ -131,7 +132,9 @@ def play_matches(
     match: stateful teams keep one copy per seat). Matches that end early (a forfeit, an
     rSoccer goal) stop stepping while the others go on. `record` keeps each match's
     trajectory (positions and actions) in its report. `on_step(i, result)` is called after the
-    reset and after every step of match i (a live viewer hooks in here).
+    reset and after every step of match i (a live viewer hooks in here; it costs a StepResult
+    per match and step, which the loop otherwise reads off the batch's arrays), and
+    `on_batch_step()` after every lockstep step (a heartbeat).
     """
     if step_budget_s <= 0 or max_faults < 1:
         raise ValueError("step_budget_s must be positive and max_faults at least 1")
@@ -142,19 +145,21 @@ def play_matches(
     if not fixtures:
         return []
     started = time.perf_counter()
-    matches = MatchBatch(cfg, len(fixtures))  # the physics stepped for all matches at once
-    recorders = [TrajectoryRecorder(cfg.steps_per_match) if record else None for _ in fixtures]
+    n = len(fixtures)
+    matches = MatchBatch(cfg, n)  # the physics stepped for all matches at once
+    recorder = TrajectoryBatchRecorder(n, cfg.steps_per_match) if record else None
     events: list[list[Event]] = [[] for _ in fixtures]
     faults = [{"blue": 0, "yellow": 0} for _ in fixtures]
-    forfeited: list[Side | None] = [None] * len(fixtures)
-    matches.reset(list(range(len(fixtures))), [f.seed for f in fixtures])
-    results = [matches.result(i) for i in range(len(fixtures))]
-    for i in range(len(fixtures)):
-        events[i].extend(results[i].events)
-        if recorders[i] is not None:
-            recorders[i].record_state(results[i].state)
+    forfeited: list[Side | None] = [None] * n
+    every = np.arange(n)
+    matches.reset(every.tolist(), [f.seed for f in fixtures])
+    last = matches.last
+    for i in range(n):
+        events[i].extend(last.events[i])
         if on_step is not None:
-            on_step(i, results[i])
+            on_step(i, matches.result(i))
+    if recorder is not None:
+        recorder.record_states(every, last.ball, last.robots, matches.score, matches.swapped)
     seats: list[list[_Seat]] = [[] for _ in teams]
     for i, f in enumerate(fixtures):
         seats[f.blue].append(_Seat(i, "blue"))
@@ -162,14 +167,16 @@ def play_matches(
     for team, team_seats in zip(teams, seats, strict=True):
         if team_seats:
             _guarded_reset(team, team_seats, fixtures, matches, faults)
-    live = [not r.done for r in results]
-    actions = np.zeros((len(fixtures), 2, *ACTION_SHAPE), dtype=np.float32)
-    while any(live):
+    live = ~(last.terminated | last.truncated)
+    actions = np.zeros((n, 2, *ACTION_SHAPE), dtype=np.float32)
+    # the matches with a new fault (a reset's, then each step's acts'): may they go on?
+    faulted = {i for i in range(n) if any(faults[i].values())}
+    while live.any():
         for team, team_seats in zip(teams, seats, strict=True):
             if team_seats:
-                _act(team, team_seats, results, actions, step_budget_s, live, matches, faults)
-        for i in range(len(fixtures)):
-            if not live[i]:
+                faulted |= _act(team, team_seats, actions, step_budget_s, live, matches, faults)
+        for i in sorted(faulted):
+            if not live[i] or forfeited[i] is not None:
                 continue
             for side in TEAMS:
                 if faults[i][side] >= max_faults and forfeited[i] is None:
@@ -178,21 +185,27 @@ def play_matches(
                 matches.report_fault(i, Forfeit, forfeited[i], f"{faults[i][forfeited[i]]} faults")
                 events[i].extend(matches.pending_events(i))
                 live[i] = False
-            elif recorders[i] is not None:
-                recorders[i].record_actions(actions[i, 0], actions[i, 1])
-        if not any(live):
+        faulted = set()
+        if not live.any():
             break
-        stepping = np.array(live)
+        stepping = live.copy()
+        rows = np.flatnonzero(stepping)
+        if recorder is not None:
+            recorder.record_actions(rows, actions)
         matches.step(actions[:, 0], actions[:, 1], stepping)
-        for i in np.flatnonzero(stepping).tolist():
-            results[i] = matches.result(i)
-            events[i].extend(results[i].events)
-            if recorders[i] is not None:
-                recorders[i].record_state(results[i].state)
+        last = matches.last
+        for i in rows.tolist():
+            if last.events[i]:
+                events[i].extend(last.events[i])
             if on_step is not None:
-                on_step(i, results[i])
-            live[i] = not results[i].done
+                on_step(i, matches.result(i))
+        if recorder is not None:
+            recorder.record_states(rows, last.ball, last.robots, matches.score, matches.swapped)
+        if on_batch_step is not None:
+            on_batch_step()
+        live = stepping & ~(last.terminated | last.truncated)
     wall_s = time.perf_counter() - started
+    results = [matches.result(i) for i in range(n)]
     return [
         MatchReport(
             seed=f.seed,
@@ -205,7 +218,7 @@ def play_matches(
             faults=faults[i],
             possession_steps=matches.possession_steps(i),
             wall_s=wall_s,
-            trajectory=recorders[i].finish() if recorders[i] is not None else None,
+            trajectory=recorder.finish(i) if recorder is not None else None,
         )
         for i, f in enumerate(fixtures)
     ]
@@ -231,19 +244,20 @@ def _guarded_reset(
 def _act(
     team: Team,
     seats: list[_Seat],
-    results: list[StepResult],
     actions: np.ndarray,
     budget_s: float,
-    live: list[bool],
+    live: np.ndarray,
     matches: MatchBatch,
     faults: list[dict[str, int]],
-) -> None:
-    """One guarded `act_batch` for all of a team's seats; writes `actions`, reports faults."""
+) -> set[int]:
+    """One guarded `act_batch` for all of a team's seats; writes `actions`, reports faults and
+    returns the matches that had one."""
     privileged = bool(getattr(team, "privileged", False))
-    observations = [observe_team(results[s.match], s.side, privileged=privileged) for s in seats]
+    observations = _observations(matches, seats, privileged)
     raw, fault = _guarded_act_batch(team, observations, budget_s)
     # every seat's actions finite? (one call for the batch; the seats one by one only if not)
     finite = fault is None and np.isfinite(raw.sum())
+    faulted: set[int] = set()
     for k, s in enumerate(seats):
         if not live[s.match]:
             continue
@@ -257,6 +271,24 @@ def _act(
             actions[s.match, row] = 0.0
             faults[s.match][s.side] += 1
             matches.report_fault(s.match, seat_fault[0], s.side, seat_fault[1])
+            faulted.add(s.match)
+    return faulted
+
+
+def _observations(
+    matches: MatchBatch, seats: list[_Seat], privileged: bool
+) -> list[TeamObservation]:
+    """Each seat's observation of its match's last step, read off the batch's arrays (what
+    `observe_team` makes of the match's StepResult, without building one per match)."""
+    last = matches.last
+    out = []
+    for s in seats:
+        i, side = s.match, s.side
+        rows = slice(0, ROBOTS_PER_TEAM) if side == "blue" else slice(ROBOTS_PER_TEAM, None)
+        state = state_in_frame(matches.view(i, side), side) if privileged else None
+        step = int(matches.step_no[i])
+        out.append(TeamObservation(side=side, step=step, obs=last.obs[i, rows], state=state))
+    return out
 
 
 def _guarded_act_batch(

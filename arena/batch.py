@@ -295,6 +295,14 @@ class MatchBatch:
             bool(last.restarted[i]),
         )
 
+    def view(self, i: int, team: Side) -> WorldState:
+        """Match i's state as `team` saw it on the last step (`StepResult.view`): the true
+        state unless vision is noisy."""
+        if self.per_match:
+            return self.result(i).view(team)
+        views = self._views[i]
+        return self.state(i) if views is None else views[TEAMS.index(team)]
+
     def possession_steps(self, i: int) -> tuple[int, int]:
         """Steps in which blue / yellow was last to control the ball, in match i."""
         if self.per_match:

@@ -135,39 +135,76 @@ def write_trajectory_file(path: str | os.PathLike[str], data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+class TrajectoryBatchRecorder:
+    """Fills preallocated arrays as n lockstep matches are played (`arena.batch.MatchBatch`'s
+    rows: one call per step for all of them); `finish(i)` trims match i's to the steps it took.
+    A match's rows are its own: matches that stop early (a forfeit, an rSoccer goal) simply
+    stop being recorded."""
+
+    def __init__(self, n: int, max_steps: int) -> None:
+        rows = max_steps + 1
+        self._ball = np.zeros((n, rows, 2), dtype=np.float32)
+        self._robots = np.zeros((n, rows, 6, 3), dtype=np.float32)
+        self._actions = np.zeros((n, max_steps, 6, 2), dtype=np.float32)
+        self._score = np.zeros((n, rows, 2), dtype=np.int16)
+        self._swapped = np.zeros((n, rows), dtype=bool)
+        self._rows = np.zeros(n, dtype=np.int64)
+
+    def record_states(
+        self,
+        which: np.ndarray,
+        ball: np.ndarray,
+        robots: np.ndarray,
+        score: np.ndarray,
+        swapped: np.ndarray,
+    ) -> None:
+        """The states of matches `which` (indices) after the reset, then after each step:
+        rows of the (n, 4) balls, (n, 6, 6) robots, (n, 2) scores and (n,) sides."""
+        k = self._rows[which]
+        self._ball[which, k] = ball[which, :2]
+        self._robots[which, k] = robots[which, :, :3]
+        self._score[which, k] = score[which]
+        self._swapped[which, k] = swapped[which]
+        self._rows[which] = k + 1
+
+    def record_actions(self, which: np.ndarray, actions: np.ndarray) -> None:
+        """The (n, 2, 3, 2) actions about to be stepped (blue's, yellow's) of matches `which`
+        (before the states they produce)."""
+        k = self._rows[which] - 1
+        self._actions[which, k, :3] = actions[which, 0]
+        self._actions[which, k, 3:] = actions[which, 1]
+
+    def finish(self, i: int) -> Trajectory:
+        n = int(self._rows[i])
+        return Trajectory(
+            ball=self._ball[i, :n].copy(),
+            robots=self._robots[i, :n].copy(),
+            actions=self._actions[i, : n - 1].copy(),
+            score=self._score[i, :n].copy(),
+            swapped=self._swapped[i, :n].copy(),
+        )
+
+
 class TrajectoryRecorder:
-    """Fills preallocated arrays as a match is played; `finish` trims them to the steps taken."""
+    """One match's `TrajectoryBatchRecorder`, fed its `WorldState`s one by one; `finish`
+    trims the arrays to the steps taken."""
 
     def __init__(self, max_steps: int) -> None:
-        n = max_steps + 1
-        self._ball = np.zeros((n, 2), dtype=np.float32)
-        self._robots = np.zeros((n, 6, 3), dtype=np.float32)
-        self._actions = np.zeros((max_steps, 6, 2), dtype=np.float32)
-        self._score = np.zeros((n, 2), dtype=np.int16)
-        self._swapped = np.zeros(n, dtype=bool)
-        self._rows = 0
+        self._batch = TrajectoryBatchRecorder(1, max_steps)
 
     def record_state(self, state: WorldState) -> None:
         """The state after the reset, then after each step."""
-        i = self._rows
-        self._ball[i] = state.ball[:2]
-        self._robots[i] = state.robots[:, :3]
-        self._score[i] = state.score
-        self._swapped[i] = state.swapped
-        self._rows = i + 1
+        self._batch.record_states(
+            _ONLY, state.ball[None], state.robots[None], np.array([state.score]),
+            np.array([state.swapped]),
+        )  # fmt: skip
 
     def record_actions(self, blue: np.ndarray, yellow: np.ndarray) -> None:
         """The actions about to be stepped (before the state they produce)."""
-        i = self._rows - 1
-        self._actions[i, :3] = blue
-        self._actions[i, 3:] = yellow
+        self._batch.record_actions(_ONLY, np.stack([blue, yellow])[None])
 
     def finish(self) -> Trajectory:
-        n = self._rows
-        return Trajectory(
-            ball=self._ball[:n].copy(),
-            robots=self._robots[:n].copy(),
-            actions=self._actions[: n - 1].copy(),
-            score=self._score[:n].copy(),
-            swapped=self._swapped[:n].copy(),
-        )
+        return self._batch.finish(0)
+
+
+_ONLY = np.zeros(1, dtype=np.int64)  # the one match of a TrajectoryRecorder

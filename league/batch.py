@@ -174,7 +174,7 @@ def _play_group(jobs: list[MatchJob]) -> list[MatchOutcome]:
                 step_budget_s=budget_s,
                 max_faults=playable[0].max_faults,
                 record=True,
-                on_step=watchdog.beat,
+                on_batch_step=watchdog.beat,
             )
         wall_s = (time.perf_counter() - wall0) / len(playable)
         cpu_s = (time.process_time() - cpu0) / len(playable)
