@@ -6,7 +6,8 @@ FROM python:3.11-slim
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    NUMBA_CACHE_DIR=/opt/numba-cache
 
 # The builder's pip configuration, for both installs below: unset unless passed, as in
 # `docker compose build --build-arg PIP_EXTRA_INDEX_URL=...`.
@@ -32,12 +33,17 @@ RUN pip install '.[ray,postgres]' \
     && vsss --help > /dev/null \
     && python -c "from agents.registry import shipped_bundles; assert shipped_bundles(), \
 'the shipped bundles are missing from the installed package (package-data)'" \
-    && python -c "from league.db import MIGRATIONS; assert any(MIGRATIONS.glob('versions/*.py'))"
+    && python -c "from league.db import MIGRATIONS; assert any(MIGRATIONS.glob('versions/*.py'))" \
+    && python -c "import agents.scripted; agents.scripted.warm()"
+# (the last line compiles the arena's and the scripted team's numba kernels into
+# NUMBA_CACHE_DIR, so that no container's first match waits for the compiler: arena/jit.py)
 
 # not root; /data is made here so that a fresh named volume mounted on it is the user's too
+# (and the compiled kernels are the user's, for any it must compile anew)
 RUN useradd --create-home --uid 1000 vsss \
     && mkdir /data \
-    && chown vsss:vsss /data
+    && chown vsss:vsss /data \
+    && chown -R vsss:vsss /opt/numba-cache
 USER vsss
 # the same working directory everywhere: Ray workers run in their raylet's, like any command
 WORKDIR /data

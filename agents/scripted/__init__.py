@@ -9,8 +9,11 @@ __all__ = ["ChaseTeam", "ScriptedTeam", "warm"]
 
 
 def warm() -> None:
-    """Compile both teams now (or load them from numba's cache; building a team does it):
-    `make` runs this once after installing, so that the first match does not wait for the
-    compiler."""
+    """Compile the arena's kernels and both teams now (or load them from numba's cache;
+    building a team does its part): `make` runs this once after installing, and the Docker
+    image when it is built, so that no first match waits for the compiler."""
+    from arena.jit import warm as warm_arena
+
+    warm_arena()
     ScriptedTeam()
     ChaseTeam()
