@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e '.[dev,ray,postgres]'
-	$(PY) -c 'import agents.scripted; agents.scripted.warm()'  # numba compiles the teams once
+	$(PY) -c 'import agents.scripted; agents.scripted.warm()'  # numba compiles the kernels once
 	touch $(STAMP)
 
 # the web service at once, the demo league playing in it in the background (Ctrl-C stops it)

@@ -12,7 +12,7 @@ def warm() -> None:
     """Compile the arena's kernels and both teams now (or load them from numba's cache;
     building a team does its part): `make` runs this once after installing, and the Docker
     image when it is built, so that no first match waits for the compiler."""
-    from arena.jit import warm as warm_arena
+    from arena.warm import warm as warm_arena
 
     warm_arena()
     ScriptedTeam()
