@@ -5,6 +5,7 @@ half-done upload stays in the bundle directory."""
 
 from __future__ import annotations
 
+import gc
 import io
 import re
 import struct
@@ -166,15 +167,23 @@ def test_a_hostile_model_is_refused_while_other_clients_are_served(web, model, f
     worker = threading.Thread(target=lambda: box.update(response=upload(web, data)), daemon=True)
     bundle_dir = web.data_dir / "bundles"
     latencies, leftovers = [], set()
-    worker.start()
-    while worker.is_alive() and len(latencies) < 10_000:
-        started = time.monotonic()
-        assert web.client.get("/api/agents").status_code == 200
-        latencies.append(time.monotonic() - started)
-        leftovers |= (
-            {p.name for p in bundle_dir.glob(".upload-*")} if bundle_dir.is_dir() else set()
-        )
-        time.sleep(0.05)
+    # the objects the test session has made so far leave the collector's generations, so that
+    # what is timed is the server while it validates, not a full collection of the whole
+    # suite's heap: a GET once took 2.8 s in a full run (never with the module alone), and
+    # such a collection is the likeliest pause of that length in a process this size
+    gc.freeze()
+    try:
+        worker.start()
+        while worker.is_alive() and len(latencies) < 10_000:
+            started = time.monotonic()
+            assert web.client.get("/api/agents").status_code == 200
+            latencies.append(time.monotonic() - started)
+            leftovers |= (
+                {p.name for p in bundle_dir.glob(".upload-*")} if bundle_dir.is_dir() else set()
+            )
+            time.sleep(0.05)
+    finally:
+        gc.unfreeze()
     worker.join(get_settings().sandbox_wall_s + 30)
     assert not worker.is_alive(), "the upload did not finish within the sandbox's wall limit"
     assert_refused(web, box["response"], fragment)
