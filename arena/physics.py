@@ -104,7 +104,6 @@ class Physics:
         self._robot_state = np.zeros((N_ROBOTS, 5))
         self._turn = cfg.spin_efficiency / cfg.track_m
         self._dv_max = cfg.robot_accel_mps2 * cfg.dt_s
-        self._stride = STRIDE
         self.read()
 
     # --- construction -------------------------------------------------------------------
@@ -261,7 +260,7 @@ class Physics:
             )  # fmt: skip
             link.advance()
             return
-        records, anchors = np.zeros((N_ROBOTS, self._stride)), np.zeros((3, N_ROBOTS, 2))
+        records, anchors = np.zeros((N_ROBOTS, STRIDE)), np.zeros((3, N_ROBOTS, 2))
         drive(wheels, self._robot_state, self._turn, self._dv_max, records, _ROWS, anchors)
         self._drive_public(records[:, STATE_COLS], anchors)
         for _ in range(cfg.substeps):

@@ -192,11 +192,7 @@ def delete_agent(db: Database, settings: Settings, user: User, agent_id: int) ->
     result is lost; it can no longer enter tournaments.
     """
     with db.session() as session:
-        agent = session.get(Agent, agent_id)
-        if agent is None:
-            raise ServiceError(404, f"no agent with id {agent_id}")
-        if not _may_manage(user, agent.owner_id):
-            raise ServiceError(403, f"agent {agent.label} belongs to someone else")
+        agent = _managed_agent(session, user, agent_id)
         if agent.retired_at is not None:
             return "retired"
         if agent_has_history(session, agent_id):
@@ -212,16 +208,23 @@ def delete_agent(db: Database, settings: Settings, user: User, agent_id: int) ->
     return "deleted"
 
 
+def _managed_agent(session: Session, user: User, agent_id: int) -> Agent:
+    """The agent `user` may manage (its owner or an admin): 404 when there is none, 403 when
+    it is someone else's."""
+    agent = session.get(Agent, agent_id)
+    if agent is None:
+        raise ServiceError(404, f"no agent with id {agent_id}")
+    if not _may_manage(user, agent.owner_id):
+        raise ServiceError(403, f"agent {agent.label} belongs to someone else")
+    return agent
+
+
 def set_ladder(db: Database, user: User, agent_id: int, ladder: bool) -> Agent:
     """Put an agent on the standing ladder or take it off (owner or admin); returns it. Its
     ladder games stay on the board either way. A retired agent has left the ladder for good:
     asking to put it back is a 409."""
     with db.session() as session:
-        agent = session.get(Agent, agent_id)
-        if agent is None:
-            raise ServiceError(404, f"no agent with id {agent_id}")
-        if not _may_manage(user, agent.owner_id):
-            raise ServiceError(403, f"agent {agent.label} belongs to someone else")
+        agent = _managed_agent(session, user, agent_id)
         if ladder and agent.retired_at is not None:
             raise ServiceError(409, f"agent {agent.label} is retired: it cannot join the ladder")
         agent.ladder = ladder
