@@ -110,6 +110,11 @@ class MlpTeam(BaseTeam):
         self.shared = shared
         self._layers = list(layers)
 
+    @property
+    def layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The (weights (n, in, out), biases (n, 1, out)) of each layer, n = 1 net shared or 3."""
+        return [(w.copy(), b.copy()) for w, b in self._layers]
+
     def reset_batch(self, seeds: Sequence[int | None]) -> None:
         """Stateless: nothing to reset."""
 

@@ -43,6 +43,12 @@ def _train(
     demo_batch: int = 256,
     demo_noise: float = 0.1,
     envs: int | None = None,
+    arena: str = "match",
+    rsoccer_share: float = 0.25,
+    init: Path | None = None,
+    critic_warmup: int = 0,
+    td3bc_alpha: float = 0.0,
+    gamma: float = 0.95,
 ) -> None:
     from agents.marl.algo import AlgoConfig
     from agents.marl.train import TrainConfig, Trainer
@@ -60,12 +66,16 @@ def _train(
         else:
             if out.exists() and any(out.iterdir()):
                 raise ValueError(f"{out} is not empty: pass --resume to continue its run")
+            if init is not None and not actor_hidden:
+                actor_hidden = _init_width(init)
             cfg = TrainConfig(
                 algo=AlgoConfig(
                     algo="maddpg" if algo == "phrl" else algo,
                     actor_hidden=actor_hidden,
                     bc_weight=bc_weight,
                     q_filter=q_filter,
+                    td3bc_alpha=td3bc_alpha,
+                    gamma=gamma,
                 ),
                 steps=steps,
                 seed=seed,
@@ -79,6 +89,10 @@ def _train(
                 demo_batch=demo_batch,
                 demo_noise=demo_noise,
                 envs=1 if envs is None else envs,
+                arena=arena,
+                rsoccer_share=rsoccer_share,
+                init="" if init is None else str(init),
+                critic_warmup=critic_warmup,
             )
             trainer = trainer_cls(cfg, out, name=name or out.name)
     except ValueError as err:
@@ -126,6 +140,17 @@ def _train(
     console.print(f"bundle written: {path} ({trainer.step} steps, {trainer.wall_s:.0f} s)")
 
 
+def _init_width(init: Path) -> int:
+    """The hidden width of the clone `--init` names (the learner's actors must match it)."""
+    from agents.manifest import BundleError
+    from agents.marl.train import init_layers
+
+    try:
+        return int(init_layers(init)[0][0].shape[2])
+    except BundleError as err:
+        raise ValueError(f"--init: {err}") from None
+
+
 def _metrics_recording(target: str):
     """A Rerun recording of the training metrics: `spawn` a viewer, a gRPC URL, or a file."""
     try:
@@ -158,7 +183,15 @@ def _log_metrics(recording, row: dict) -> None:
         recording.log(path, rr.Scalars(float(value)))
 
 
+class TrainArena(enum.StrEnum):
+    MATCH = "match"
+    RSOCCER = "rsoccer"
+
+
 def _command(algo: str):
+    # P-HRL trains in rsoccer mode until its D2 pairs learn to skip match-mode restarts
+    default_arena = TrainArena.RSOCCER if algo == "phrl" else TrainArena.MATCH
+
     def command(
         steps: Annotated[int, typer.Option(help="env steps in all")] = 1_000_000,
         seed: Annotated[int, typer.Option(help="seed of the run")] = 0,
@@ -171,9 +204,11 @@ def _command(algo: str):
         update_every: Annotated[int, typer.Option(help="env steps per gradient update")] = 4,
         warmup: Annotated[int, typer.Option(help="random-action steps before learning")] = 10_000,
         eval_every: Annotated[int, typer.Option(help="steps between evaluations (0: none)")] = (
-            100_000
+            25_000
         ),
-        eval_matches: Annotated[int, typer.Option(help="matches per evaluation")] = 20,
+        eval_matches: Annotated[
+            int, typer.Option(help="perturbed matches per opponent per evaluation")
+        ] = 40,
         threads: Annotated[int, typer.Option(help="torch threads for the updates")] = 1,
         name: Annotated[str | None, typer.Option(help="bundle name (default: --out's)")] = None,
         rerun: Annotated[
@@ -202,15 +237,40 @@ def _command(algo: str):
                 "env; on --resume, the run's)"
             ),
         ] = None,
+        arena: Annotated[
+            TrainArena,
+            typer.Option(
+                help="the game: match (kickoffs, perturbed openings) or rsoccer "
+                "(the paper's: random placements, a goal ends the episode)"
+            ),
+        ] = default_arena,
+        rsoccer_share: Annotated[
+            float, typer.Option(help="with --arena match: the share of --envs playing rsoccer")
+        ] = 0.25,
+        init: Annotated[
+            Path | None,
+            typer.Option(help="start from this clone (`vsss train clone`): actors and data"),
+        ] = None,
+        critic_warmup: Annotated[
+            int, typer.Option(help="critic-only updates before the actors learn")
+        ] = 0,
+        td3bc_alpha: Annotated[
+            float, typer.Option(help="TD3+BC: scale the Q term to alpha / mean|Q| (0: off)")
+        ] = 0.0,
+        gamma: Annotated[float, typer.Option(help="discount")] = 0.95,
     ) -> None:
         _train(algo, steps=steps, seed=seed, out=out, opponent=opponent, resume=resume,
                update_every=update_every, warmup=warmup, eval_every=eval_every,
                eval_matches=eval_matches, threads=threads, name=name, rerun=rerun,
                actor_hidden=actor_hidden, bc_weight=bc_weight, q_filter=q_filter,
                demo_steps=demo_steps, demo_batch=demo_batch, demo_noise=demo_noise,
-               envs=envs)  # fmt: skip
+               envs=envs, arena=arena.value, rsoccer_share=rsoccer_share, init=init,
+               critic_warmup=critic_warmup, td3bc_alpha=td3bc_alpha, gamma=gamma)  # fmt: skip
 
-    command.__doc__ = f"Train a {algo.upper()} team (three blue robots, rsoccer mode)."
+    command.__doc__ = (
+        f"Train a {algo.upper()} team (three blue robots), by default in the evaluated game "
+        "(--arena match); --arena rsoccer is the paper's setting."
+    )
     if algo == "phrl":
         command.__doc__ = (
             "Train a P-HRL team (paper Algorithm 1): the SPPN coach and the subtask-conditioned "
@@ -222,6 +282,73 @@ def _command(algo: str):
 train_app.command("maddpg")(_command("maddpg"))
 train_app.command("matd3")(_command("matd3"))
 train_app.command("phrl")(_command("phrl"))
+
+
+@train_app.command("clone")
+def clone_command(
+    expert: Annotated[str, typer.Option(help="the team to clone: built-in or bundle")] = (
+        "scripted"
+    ),
+    out: Annotated[Path, typer.Option(help="bundle directory to write")] = Path("clone-run"),
+    opponents: Annotated[
+        str, typer.Option(help="comma-separated teams driving yellow, one drawn per match")
+    ] = "scripted,chase,random",
+    iterations: Annotated[
+        int, typer.Option(help="DAgger iterations (the expert drives the first)")
+    ] = (8),
+    matches: Annotated[int, typer.Option(help="2000-step matches collected per iteration")] = 16,
+    variation: Annotated[str, typer.Option(help="opening variation of every game")] = "standard",
+    hidden: Annotated[int, typer.Option(help="actor hidden size")] = 256,
+    epochs: Annotated[float, typer.Option(help="passes over the data per iteration")] = 3.0,
+    noise: Annotated[float, typer.Option(help="noise std on the driver's wheel commands")] = 0.1,
+    beta: Annotated[float, typer.Option(help="expert-driving probability: beta ** iteration")] = (
+        0.0
+    ),
+    weight_decay: Annotated[float, typer.Option(help="Adam weight decay")] = 0.0,
+    eval_matches: Annotated[int, typer.Option(help="matches per opponent per evaluation")] = 40,
+    seed: Annotated[int, typer.Option(help="seed of the run")] = 0,
+    threads: Annotated[int, typer.Option(help="torch threads")] = 1,
+    name: Annotated[str | None, typer.Option(help="bundle name (default: --out's)")] = None,
+) -> None:
+    """Clone a team into three MLP actors with DAgger, in perturbed match-mode games, keeping
+    the iteration that plays best (the start for `vsss train matd3 --init`)."""
+    from agents.marl.imitate import CloneConfig, Cloner
+
+    try:
+        if out.exists() and any(out.iterdir()):
+            raise ValueError(f"{out} is not empty: choose another --out")
+        teams = tuple(o.strip() for o in opponents.split(",") if o.strip())
+        for team in (expert, *teams):
+            _check_team(team)
+        cfg = CloneConfig(expert=expert, opponents=teams, iterations=iterations,
+                          matches=matches, variation=variation, hidden=hidden, epochs=epochs,
+                          noise=noise, beta=beta, weight_decay=weight_decay,
+                          eval_matches=eval_matches, seed=seed, threads=threads)  # fmt: skip
+        cloner = Cloner(cfg, out, name=name or out.name)
+    except ValueError as err:
+        console.print(str(err), style="red", soft_wrap=True, markup=False)
+        raise typer.Exit(2) from None
+
+    def show(row: dict) -> None:
+        scores = "  ".join(f"{k} {r['goals_for']}:{r['goals_against']}"
+                           for k, r in row["results"].items())  # fmt: skip
+        console.print(f"iteration {row['iteration']}: {row['samples']} samples, "
+                      f"mse {row['fit_mse']:.4f}  {scores}", markup=False)  # fmt: skip
+
+    cloner.progress = show
+    path = cloner.run()
+    console.print(f"bundle written: {path} ({cloner.wall_s:.0f} s)", markup=False)
+
+
+def _check_team(spec: str) -> None:
+    """A team the run will build: refused before any game is played if it does not load."""
+    from agents.manifest import BundleError
+    from agents.registry import make_team
+
+    try:
+        make_team(spec)
+    except (BundleError, OSError) as err:
+        raise ValueError(f"{spec}: {err}") from None
 
 
 class CoachKind(enum.StrEnum):

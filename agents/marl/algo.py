@@ -63,6 +63,11 @@ class AlgoConfig:
     # cloned only where the robot's critic rates it above the actor's own action
     bc_weight: float = 0.0
     q_filter: bool = True
+    # TD3+BC (Fujimoto and Gu 2021, "A minimalist approach to offline reinforcement
+    # learning"): with alpha > 0 each robot's Q term in the actor loss is scaled by
+    # alpha / mean|Q| of its batch, so that the behaviour-cloning term (bc_weight) keeps the
+    # same weight against it whatever the scale of the returns; 0 leaves the plain -Q
+    td3bc_alpha: float = 0.0
 
     def __post_init__(self) -> None:
         if self.algo not in ("maddpg", "matd3"):
@@ -79,6 +84,8 @@ class AlgoConfig:
             raise ValueError(f"{', '.join(bad)} must be positive")
         if self.actor_hidden < 0 or self.bc_weight < 0 or self.cond_dim < 0:
             raise ValueError("actor_hidden, bc_weight and cond_dim must not be negative")
+        if not (self.td3bc_alpha >= 0 and np.isfinite(self.td3bc_alpha)):
+            raise ValueError("td3bc_alpha must be finite and not negative")
         if not (0 < self.gamma <= 1 and 0 < self.tau <= 1):
             raise ValueError("gamma and tau must be in (0, 1]")
         if self.noise_min < 0 or self.noise_start < self.noise_min or self.noise_decay < 0:
@@ -218,16 +225,26 @@ class Learner:
         return np.concatenate([obs, cond], axis=-1).astype(np.float32)
 
     def update(
-        self, batch: dict[str, torch.Tensor], demo: dict[str, torch.Tensor] | None = None
+        self,
+        batch: dict[str, torch.Tensor],
+        demo: dict[str, torch.Tensor] | None = None,
+        *,
+        actor: bool = True,
     ) -> dict[str, float]:
         """One critic step (and, every `delay` updates, an actor step and the target update).
 
         `demo`, a minibatch of demonstrations with the same keys, joins the batch for the
-        critic and the actor; its samples also carry the behaviour-cloning term (`bc_weight`).
+        critic and the actor; its samples also carry the behaviour-cloning term (`bc_weight`),
+        toward the demonstration's `labels` where it has them (an expert's commands in states
+        another policy drove into, as DAgger records them), else toward its actions. With
+        `actor=False` only the critic learns (a critic warm-up before the actor moves).
         """
         cfg = self.cfg
         n_demo = 0
+        labels = None
         if demo is not None:
+            demo = dict(demo)
+            labels = demo.pop("labels", None)
             n_demo = int(demo["obs"].shape[0])
             batch = {k: torch.cat([v, demo[k]]) for k, v in batch.items()}
         obs = self._robot_major(batch["obs"], batch.get("cond"))  # (3, B, obs_in)
@@ -255,8 +272,11 @@ class Learner:
         nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
         self.critic_opt.step()
         out = {"critic_loss": critic_loss.item() / self.n_critics}
-        if self.updates % cfg.delay == 0:
-            actor_loss, bc = self._actor_step(obs, actions, n_demo)
+        if not actor:
+            soft_update(self.critic_target, self.critic, cfg.tau)
+        elif self.updates % cfg.delay == 0:
+            targets = None if labels is None else labels.permute(1, 0, 2)
+            actor_loss, bc = self._actor_step(obs, actions, n_demo, targets)
             out["actor_loss"] = actor_loss
             if n_demo:
                 out["bc_loss"] = bc
@@ -266,10 +286,15 @@ class Learner:
         return out
 
     def _actor_step(
-        self, obs: torch.Tensor, actions: torch.Tensor, n_demo: int = 0
+        self,
+        obs: torch.Tensor,
+        actions: torch.Tensor,
+        n_demo: int = 0,
+        labels: torch.Tensor | None = None,
     ) -> tuple[float, float]:
         """Ascend each robot's critic; the last `n_demo` samples are demonstrations, which
-        also carry the behaviour-cloning term. Returns (actor loss, bc loss) per robot."""
+        also carry the behaviour-cloning term, toward `labels` (3, n_demo, 2) where given.
+        Returns (actor loss, bc loss) per robot."""
         pre = self.actor.pre_activation(obs)
         mine = torch.tanh(pre)  # (3, B, 2)
         batch = obs.shape[1]
@@ -280,12 +305,16 @@ class Learner:
         flat_obs = obs.permute(1, 0, 2).reshape(1, batch, -1).expand(N_ROBOTS, -1, -1)
         flat_act = joint.permute(0, 2, 1, 3).reshape(N_ROBOTS, batch, -1)
         q = self._critic_q1(torch.cat([flat_obs, flat_act], dim=-1))
-        actor_loss = -q.mean(dim=(1, 2)).sum()
+        if self.cfg.td3bc_alpha > 0:
+            scale = self.cfg.td3bc_alpha / q.abs().mean(dim=(1, 2), keepdim=True).detach()
+            actor_loss = -(scale.clamp(max=1e6) * q).mean(dim=(1, 2)).sum()
+        else:
+            actor_loss = -q.mean(dim=(1, 2)).sum()
         loss = actor_loss + self.cfg.action_reg * (pre**2).mean(dim=(1, 2)).sum()
         bc = torch.zeros(())
         if n_demo and self.cfg.bc_weight > 0:
             demos = slice(batch - n_demo, batch)
-            demo_actions = actions[:, demos]
+            demo_actions = actions[:, demos] if labels is None else labels
             with torch.no_grad():
                 demo_joint = demo_actions.permute(1, 0, 2).reshape(1, n_demo, -1)
                 demo_joint = torch.cat(
@@ -324,6 +353,24 @@ class Learner:
             dim=-1,
         )
         return flat.unsqueeze(0).expand(copies, -1, -1)
+
+    @torch.no_grad()
+    def load_actor(self, layers: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """Start the actors (and their targets) from these layers: (weights (3, in, out),
+        biases (3, 1, out)) per layer, the shape `BatchedMLP.numpy_layers` gives."""
+        shapes = [(tuple(w.shape), tuple(b.shape)) for w, b in layers]
+        mine = [(tuple(w.shape), tuple(b.shape))
+                for w, b in zip(self.actor.weights, self.actor.biases, strict=True)]  # fmt: skip
+        if shapes != mine:
+            widths = [w[0][2] for w in shapes[:-1]]
+            raise ValueError(
+                f"the actors to start from are {widths} wide with {shapes[0][0][1]} inputs; "
+                f"this learner's are {[w[0][2] for w in mine[:-1]]} (--actor-hidden)"
+            )
+        for net in (self.actor, self.actor_target):
+            for (w, b), pw, pb in zip(layers, net.weights, net.biases, strict=True):
+                pw.copy_(torch.from_numpy(np.asarray(w, dtype=np.float32)))
+                pb.copy_(torch.from_numpy(np.asarray(b, dtype=np.float32)))
 
     # --- state for checkpoints ---------------------------------------------------------------
     def state(self) -> tuple[dict[str, torch.Tensor], dict]:

@@ -51,6 +51,27 @@ class ReplayBuffer:
         self._next = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
+    def extend(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        done: np.ndarray,
+        **extra: np.ndarray,
+    ) -> None:
+        """`add` for a block of transitions at once (arrays with a leading transition axis)."""
+        n = len(obs)
+        if n > self.capacity:
+            raise ValueError(f"{n} transitions do not fit a buffer of {self.capacity}")
+        idx = (self._next + np.arange(n)) % self.capacity
+        self.obs[idx], self.actions[idx], self.rewards[idx] = obs, actions, rewards
+        self.next_obs[idx], self.done[idx] = next_obs, np.asarray(done, dtype=np.float32)
+        for k, v in extra.items():
+            self.extra[k][idx] = v
+        self._next = int((self._next + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
     def sample(self, batch: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         """A uniform minibatch (with replacement), as torch tensors sharing no memory."""
         if self.size == 0:

@@ -39,10 +39,12 @@ class Trainer(Protocol):
     cfg: Any  # the run's TrainConfig
     step: int
     rng: np.random.Generator
-    train_arena: ArenaConfig
 
+    def arena_cfg(self, *, rsoccer: bool) -> ArenaConfig: ...
     def vector_reward_terms(self) -> Any: ...
-    def vector_rewards(self, rewards: np.ndarray, states: Any, shaped: Any) -> np.ndarray: ...
+    def vector_rewards(
+        self, rewards: np.ndarray, states: Any, shaped: Any, offset: int = 0
+    ) -> np.ndarray: ...
     def begin_episode(self, obs: np.ndarray, *, match: int = 0) -> None: ...
     def extras(
         self, next_obs: np.ndarray, done: bool, *, demo: bool, match: int = 0
@@ -94,24 +96,36 @@ def vector_transitions(trainer: Trainer) -> Iterator[Transition]:
     the trainer reaches `cfg.steps`: the last vector step gives only the transitions still
     wanted, in match order.
 
-    The trainer's RNG seeds the vector env (once) and draws the warm-up actions and the
+    In the `match` arena the matches are two vector envs, stepped one after the other: the
+    first `envs - k` play match mode and the last k (`cfg.rsoccer_envs()`) rsoccer episodes.
+    The trainer's RNG seeds each vector env (once) and draws the warm-up actions and the
     exploration noise; the vector step in which the warm-up ends is random for every match.
     """
-    collector = VectorCollector(trainer)
+    cfg = trainer.cfg
+    k = cfg.rsoccer_envs()
+    parts = [(cfg.envs - k, False), (k, True)]
+    collectors, offset = [], 0
+    for n, rsoccer in parts:
+        if n:
+            arena = trainer.arena_cfg(rsoccer=rsoccer)
+            collectors.append(VectorCollector(trainer, n=n, arena=arena, offset=offset))
+            offset += n
     while trainer.step < trainer.cfg.steps:
-        out = collector.step()
+        out = [t for c in collectors for t in c.step()]
         yield from out[: trainer.cfg.steps - trainer.step]
 
 
 class VectorCollector:
     """The N matches a trainer collects from: the vector env, the opponent driving yellow in
     every match, and each match's episode seeds. Built at the start of a run: it seeds the
-    env from the trainer's RNG and starts every match's first episode."""
+    env from the trainer's RNG and starts every match's first episode. Its matches are the
+    trainer's matches `offset` to `offset + n - 1` (in its transitions and episode calls)."""
 
-    def __init__(self, trainer: Trainer) -> None:
+    def __init__(self, trainer: Trainer, *, n: int, arena: ArenaConfig, offset: int = 0) -> None:
         self.trainer = trainer
-        self.n = n = trainer.cfg.envs
-        self.env = VsssVectorEnv(num_envs=n, cfg=trainer.train_arena,
+        self.n = n
+        self.offset = offset
+        self.env = VsssVectorEnv(num_envs=n, cfg=arena,
                                  reward_terms=trainer.vector_reward_terms())  # fmt: skip
         self.opponent = VectorOpponent(trainer.cfg.opponent, n)
         seed = int(trainer.rng.integers(2**31))
@@ -119,7 +133,7 @@ class VectorCollector:
         self.obs, _ = self.env.reset(seed=seed)
         self.opponent.start([self.seeds.next(i) for i in range(n)])
         for i in range(n):
-            trainer.begin_episode(self.obs[i, BLUE_ROWS], match=i)
+            trainer.begin_episode(self.obs[i, BLUE_ROWS], match=offset + i)
         self.states = [self.env.state(i) for i in range(n)]
         self.resetting = np.zeros(n, dtype=bool)  # the env resets these at the next step
 
@@ -137,19 +151,22 @@ class VectorCollector:
         goals = [None if resetting[i] else goal_of(infos["events"][i]) for i in range(n)]
         # the matches whose reward is a sum of terms: stepped, and nobody scored
         shaped = np.array([not resetting[i] and goals[i] is None for i in range(n)])
-        reward = trainer.vector_rewards(rewards[:, BLUE_ROWS], self.states, shaped)
+        reward = trainer.vector_rewards(rewards[:, BLUE_ROWS], self.states, shaped, self.offset)
         reward = reward.astype(np.float32)
         next_blue = obs[:, BLUE_ROWS]
         out = []
         for i in range(n):
+            m = self.offset + i
             if resetting[i]:  # next-step autoreset: match i's next episode starts here
                 self.opponent.restart(i, self.seeds.next(i))
-                trainer.begin_episode(next_blue[i], match=i)
+                trainer.begin_episode(next_blue[i], match=m)
                 continue
             done = bool(terminated[i] or truncated[i])
-            extras = trainer.extras(next_blue[i], done, demo=False, match=i)
-            out.append(Transition(i, blue[i], actions[i], reward[i], next_blue[i],
-                                  bool(terminated[i]), done, goals[i], noise, extras))  # fmt: skip
+            extras = trainer.extras(next_blue[i], done, demo=False, match=m)
+            # a goal is terminal for the TD target (in match mode play goes on after it)
+            terminal = bool(terminated[i]) or goals[i] is not None
+            out.append(Transition(m, blue[i], actions[i], reward[i], next_blue[i], terminal,
+                                  done, goals[i], noise, extras))  # fmt: skip
         self.resetting = terminated | truncated
         self.obs = obs
         return out

@@ -32,11 +32,11 @@ MIXED = ("scripted", "random")  # the teams of the "mixed" opponent, in the orde
 SIDE: Side = "yellow"  # the trainers' opponent drives yellow
 
 
-def mixed_pick(seed: int | None) -> tuple[int, int]:
-    """The "mixed" opponent's episode: which of `MIXED` plays it (even odds) and that team's
-    seed, both from the episode's opponent seed."""
+def mixed_pick(seed: int | None, teams: int = len(MIXED)) -> tuple[int, int]:
+    """The "mixed" opponent's episode: which of `MIXED` (or of a pool of `teams` teams) plays
+    it (even odds) and that team's seed, both from the episode's opponent seed."""
     rng = np.random.default_rng(seed)
-    return int(rng.integers(len(MIXED))), int(rng.integers(2**31))
+    return int(rng.integers(teams)), int(rng.integers(2**31))
 
 
 class MixedOpponent:
@@ -139,22 +139,30 @@ class VectorOpponent:
     """`make_opponent(name)` driving yellow in n lockstep matches (module docstring).
 
     `start(seeds)` begins every match's first episode, `restart(i, seed)` a new episode of
-    match i alone; `act(obs, states)` gives the (n, 3, 2) actions, in yellow's frame, for
-    yellow's (n, 3, 40) observations and the matches' (world-frame) states.
+    match i alone; `act(obs, states)` gives the (n, 3, 2) actions, in the team's frame, for
+    the team's (n, 3, 40) observations and the matches' (world-frame) states.
+
+    `name` is an opponent of `OPPONENTS` or a bundle path; or, with `pool`, the teams (built-in
+    names or bundle paths) of which one, drawn at even odds from each episode's seed as
+    "mixed" draws, plays each episode. `side` is the colour the team drives (yellow, the
+    trainers' opponent; blue for an expert driving or labelling the learning team's robots).
     """
 
-    def __init__(self, name: str, n: int) -> None:
-        if name in OPPONENTS:
+    def __init__(self, name: str, n: int, *, pool: Sequence[str] = (), side: Side = SIDE) -> None:
+        if pool:
+            names: tuple[str, ...] = tuple(pool)
+        elif name in OPPONENTS:
             names = MIXED if name == "mixed" else (name,)
-            self.groups = [_group(lambda team=team: make_builtin(team), n) for team in names]
         else:  # a bundle
-            self.groups = [_group(lambda: make_team(name), n)]
-        self.mixed = name == "mixed"
+            names = (name,)
+        self.groups = [_group(lambda team=team: make_team(team), n) for team in names]
+        self.mixed = len(names) > 1
+        self.side = side
         self.n = n
         self.playing = np.zeros(n, dtype=np.int64)  # the group that plays each match
 
     def _pick(self, seed: int) -> tuple[int, int]:
-        return mixed_pick(seed) if self.mixed else (0, seed)
+        return mixed_pick(seed, len(self.groups)) if self.mixed else (0, seed)
 
     def start(self, seeds: Sequence[int]) -> None:
         """The first episode of every match, with these opponent seeds."""
@@ -177,14 +185,16 @@ class VectorOpponent:
         """(n, 3, 2) float32 actions for yellow's (n, 3, 40) observations."""
         frames: dict[int, WorldState] = {}
 
+        side = self.side
+
         def observe(i: int, privileged: bool) -> TeamObservation:
             state = states[i]
             seen = None
             if privileged:
                 seen = frames.get(i)
                 if seen is None:
-                    seen = frames[i] = state.in_frame(SIDE)
-            return TeamObservation(side=SIDE, step=state.step, obs=obs[i], state=seen)
+                    seen = frames[i] = state.in_frame(side)
+            return TeamObservation(side=side, step=state.step, obs=obs[i], state=seen)
 
         out = np.zeros((self.n, *ACTION_SHAPE), dtype=np.float32)
         for g, group in enumerate(self.groups):

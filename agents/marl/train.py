@@ -40,21 +40,20 @@ from agents.kinds import MlpTeam
 from agents.marl.algo import AlgoConfig, Learner
 from agents.marl.buffer import ReplayBuffer
 from agents.marl.collect import Transition, exploration_noise, goal_of, vector_transitions
+from agents.marl.evaluation import EVAL_FIELDS, EVAL_OPPONENTS, evaluate, selection_score
 from agents.marl.opponents import OPPONENTS, make_opponent
 from agents.marl.opponents import MixedOpponent as MixedOpponent  # re-exported: its old home
-from agents.play import Fixture, play_matches
-from agents.registry import make_builtin
+from agents.registry import make_builtin, make_team
 from arena.config import ArenaConfig, Mode
 from arena.env import VsssParallelEnv
 from arena.rewards import RewardTerm
 from arena.state import WorldState
+from arena.variation import profile
 
 BLUE = ("blue_0", "blue_1", "blue_2")
 METRICS = ("step", "episodes", "return", "goals_for", "goals_against", "noise", "critic_loss",
            "actor_loss", "bc_loss", "updates", "steps_per_s")  # fmt: skip
-EVAL_FIELDS = ("step", "opponent", "matches", "wins", "draws", "losses", "goals_for",
-               "goals_against")  # fmt: skip
-EVAL_OPPONENTS = ("scripted", "random")
+ARENAS = ("rsoccer", "match")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -80,8 +79,24 @@ class TrainConfig:
     demo_batch: int = 256
     demo_noise: float = 0.1  # Gaussian noise on the demonstrated wheel commands
     envs: int = 1  # matches collected at once: 1 the single env, more the vector env
+    # the game trained in: "rsoccer" (the paper's: random placements, a goal ends the
+    # episode), or "match" (the evaluated game: kickoffs, the standard opening variation,
+    # 2000 steps, play going on after a goal, whose transition is still terminal for the TD
+    # target), with `rsoccer_share` of the `envs` matches playing rsoccer episodes beside it
+    arena: str = "rsoccer"
+    rsoccer_share: float = 0.25
+    # start from a clone (`vsss train clone`'s bundle directory): its actors are the
+    # learner's first actors, and its labelled data (training/data.npz) the demonstrations
+    init: str = ""
+    critic_warmup: int = 0  # critic-only updates before the actors move
 
     def __post_init__(self) -> None:
+        if self.arena not in ARENAS:
+            raise ValueError(f"unknown arena {self.arena!r}: expected one of {', '.join(ARENAS)}")
+        if not 0.0 <= self.rsoccer_share <= 1.0:
+            raise ValueError("rsoccer_share must be in [0, 1]")
+        if self.init and not (Path(self.init) / "agent.toml").is_file():
+            raise ValueError(f"--init {self.init}: not a bundle directory (no agent.toml)")
         if self.opponent not in OPPONENTS and not Path(self.opponent).exists():
             raise ValueError(
                 f"unknown opponent {self.opponent!r}: expected one of {', '.join(OPPONENTS)} "
@@ -95,7 +110,7 @@ class TrainConfig:
         if self.demo_steps and self.demo_batch < 1:
             raise ValueError("demo_batch must be at least 1 when demo_steps is set")
         for name in ("warmup_steps", "eval_every", "eval_matches", "checkpoint_every", "seed",
-                     "demo_steps"):  # fmt: skip
+                     "demo_steps", "critic_warmup"):  # fmt: skip
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must not be negative")
 
@@ -106,37 +121,24 @@ class TrainConfig:
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         return cls(**{**data, "algo": AlgoConfig(**data["algo"])})
 
+    def rsoccer_envs(self) -> int:
+        """How many of the `envs` matches play rsoccer episodes."""
+        if self.arena == "rsoccer":
+            return self.envs
+        return int(round(self.envs * self.rsoccer_share)) if self.envs > 1 else 0
+
 
 # TrainConfig / AlgoConfig fields that are `vsss train` options, by option name
 _RUN_FLAGS = {"update_every": "update-every", "warmup_steps": "warmup", "threads": "threads",
               "demo_steps": "demo-steps", "demo_batch": "demo-batch",
-              "demo_noise": "demo-noise", "envs": "envs"}  # fmt: skip
+              "demo_noise": "demo-noise", "envs": "envs", "arena": "arena",
+              "rsoccer_share": "rsoccer-share", "init": "init",
+              "critic_warmup": "critic-warmup", "eval_every": "eval-every",
+              "eval_matches": "eval-matches"}  # fmt: skip
 _ALGO_FLAGS = {"actor_hidden": "actor-hidden", "bc_weight": "bc-weight",
-               "q_filter": "q-filter"}  # fmt: skip
+               "q_filter": "q-filter", "td3bc_alpha": "td3bc-alpha", "gamma": "gamma"}  # fmt: skip
 
 ProgressCallback = Callable[[dict[str, float]], None]
-
-
-def evaluate(team: Team, *, matches: int, opponent: str = "scripted") -> dict[str, int]:
-    """`matches` 2000-step `match`-mode games of `team` against a built-in team, colours
-    alternating, on fixed seeds (so evaluations along a run are comparable)."""
-    fixtures = [Fixture(i % 2, 1 - i % 2, 10_000 + i // 2) for i in range(matches)]
-    reports = play_matches([team, make_builtin(opponent)], fixtures, cfg=ArenaConfig())
-    out = dict.fromkeys(EVAL_FIELDS[2:], 0)
-    for f, r in zip(fixtures, reports, strict=True):
-        ours = 0 if f.blue == 0 else 1
-        gf, ga = r.score[ours], r.score[1 - ours]
-        out["matches"] += 1
-        out["goals_for"] += gf
-        out["goals_against"] += ga
-        winner = r.winner
-        key = (
-            "draws"
-            if winner is None
-            else ("wins" if winner == ("blue", "yellow")[ours] else "losses")
-        )
-        out[key] += 1
-    return out
 
 
 class Trainer:
@@ -149,10 +151,15 @@ class Trainer:
         self.progress = progress
         self.rng = np.random.default_rng(cfg.seed)
         self.learner = Learner(cfg.algo, seed=cfg.seed)
+        if cfg.init:
+            self.learner.load_actor(init_layers(cfg.init))
+        if cfg.init and cfg.demo_steps and clone_data(cfg.init) is not None:
+            raise ValueError("--init brings its clone's data as demonstrations: drop --demo-steps")
         self.buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps), extra=self.buffer_extras())
         self.demos: ReplayBuffer | None = None
+        self.best: tuple | None = None  # the best evaluation's selection score so far
         self.env = VsssParallelEnv(
-            cfg=self.train_arena,
+            cfg=self.arena_cfg(rsoccer=cfg.arena == "rsoccer"),
             controlled=BLUE,
             opponent=make_opponent(cfg.opponent),
             reward_terms=self.reward_terms(),
@@ -173,9 +180,13 @@ class Trainer:
 
     # --- what a trainer built on this one changes (P-HRL's coach) ---------------------------
     metric_fields: tuple[str, ...] = METRICS
-    # the arena the run trains in, single env and vector env alike (the paper's rsoccer mode;
-    # tests shorten its episodes)
+    # the arenas the run trains in, single env and vector env alike: the paper's rsoccer
+    # mode, and the evaluated game (`--arena match`); tests shorten their episodes
     train_arena: ArenaConfig = ArenaConfig(mode=Mode.RSOCCER)
+    match_arena: ArenaConfig = ArenaConfig(variation=profile("standard"))
+
+    def arena_cfg(self, *, rsoccer: bool) -> ArenaConfig:
+        return self.train_arena if rsoccer else self.match_arena
 
     @property
     def method(self) -> str:
@@ -210,11 +221,12 @@ class Trainer:
         return self.learner.act_batch(obs, noise=noise, rng=self.rng)
 
     def vector_rewards(
-        self, rewards: np.ndarray, states: list[WorldState], shaped: np.ndarray
+        self, rewards: np.ndarray, states: list[WorldState], shaped: np.ndarray, offset: int = 0
     ) -> np.ndarray:
         """The (n, 3) rewards of a vector step: the env's `rewards`, plus what a trainer adds
         per match, where `shaped` (n,) says the reward is a sum of terms (the match was
-        stepped and nobody scored); `states` are the matches' states after the step."""
+        stepped and nobody scored); `states` are the matches' states after the step, row i
+        the trainer's match `offset + i`."""
         return rewards
 
     def extras(
@@ -224,20 +236,21 @@ class Trainer:
         buffer_extras)."""
         return {}
 
-    def update(self, demo: dict[str, Any] | None) -> dict[str, float]:
-        """One learning step."""
-        return self.learner.update(self.buffer.sample(self.cfg.algo.batch_size, self.rng), demo)
+    def update(self, demo: dict[str, Any] | None, *, actor: bool = True) -> dict[str, float]:
+        """One learning step (the critic's alone with `actor=False`)."""
+        batch = self.buffer.sample(self.cfg.algo.batch_size, self.rng)
+        return self.learner.update(batch, demo, actor=actor)
 
     def eval_team(self) -> Team:
         """The current policy as a team, for the periodic evaluation."""
         return MlpTeam("learner", self.learner.actor.numpy_layers(), "relu", shared=False)
 
-    def export(self, training: dict[str, Any]) -> None:
-        """Write the bundle of the current policy into `out`."""
+    def export(self, training: dict[str, Any], out: Path | None = None) -> None:
+        """Write the bundle of the current policy into `out` (default: the run's)."""
         actors = [self.learner.actor.sequential(k) for k in range(3)]
         export_mlp_bundle(
             actors,
-            self.out,
+            out or self.out,
             name=self.name,
             version=self.version,
             author="vsss-league",
@@ -292,6 +305,10 @@ class Trainer:
             "demo_noise": self.cfg.demo_noise,
             "envs": self.cfg.envs,
             "seed": self.cfg.seed,
+            "arena": self.cfg.arena,
+            "rsoccer_share": self.cfg.rsoccer_share,
+            "init": self.cfg.init,
+            "critic_warmup": self.cfg.critic_warmup,
         }
         self.export(training)
         tensors, meta = self.learner.state()
@@ -306,6 +323,7 @@ class Trainer:
             "rng": self.rng.bit_generator.state,
             "name": self.name,
             "stages": self.stages,
+            "best": None if self.best is None else list(self.best),
         }
         save_file(tensors, self.records / "state.safetensors")
         (self.records / "state.json").write_text(json.dumps(meta))
@@ -380,6 +398,7 @@ class Trainer:
         trainer.stages = stages
         trainer.wall_s = float(meta["wall_s"])
         trainer.rng.bit_generator.state = meta["rng"]
+        trainer.best = None if meta.get("best") is None else tuple(meta["best"])
         return trainer
 
     # --- the loop ----------------------------------------------------------------------------
@@ -390,25 +409,37 @@ class Trainer:
         # a resumed run refills its replay buffer (not stored) with the policy's own actions
         # and learns again once it holds one batch (a fine-tuning stage may be short)
         refill_until = self.step + cfg.algo.batch_size if self.step else cfg.warmup_steps
-        if cfg.demo_steps and self.demos is None:
-            self.demos = self._collect_demos()
+        if self.demos is None:
+            data = clone_data(cfg.init) if cfg.init else None
+            if data is not None:
+                self.demos = ReplayBuffer(len(data["obs"]), extra={"labels": (3, 2)})
+                self.demos.extend(
+                    data["obs"], data["actions"], data["rewards"], data["next_obs"],
+                    data["terminal"], labels=data["labels"],
+                )  # fmt: skip
+            elif cfg.demo_steps:
+                self.demos = self._collect_demos()
         transitions = self._transitions() if cfg.envs == 1 else vector_transitions(self)
         ep_returns = [0.0] * cfg.envs  # each match's episode so far
+        ep_goals = np.zeros((cfg.envs, 2), dtype=np.int64)  # and its goals (blue, yellow)
         started, last_log = time.perf_counter(), self.step
         log_clock = started
         for t in transitions:
             self.buffer.add(t.obs, t.actions, t.rewards, t.next_obs, t.terminal, **t.extras)
             ep_returns[t.match] += float(t.rewards.mean())
             self.step += 1
+            if t.goal is not None:
+                ep_goals[t.match, 0 if t.goal == "blue" else 1] += 1
             if t.done:
                 self.episodes += 1
                 self._returns.append(ep_returns[t.match])
-                self._goals.append((int(t.goal == "blue"), int(t.goal == "yellow")))
+                self._goals.append((int(ep_goals[t.match, 0]), int(ep_goals[t.match, 1])))
                 ep_returns[t.match] = 0.0
+                ep_goals[t.match] = 0
             learning = self.step >= refill_until and len(self.buffer) >= cfg.algo.batch_size
             if learning and self.step % cfg.update_every == 0:
                 demo = None if self.demos is None else self.demos.sample(cfg.demo_batch, self.rng)
-                self._losses = self.update(demo)
+                self._losses = self.update(demo, actor=self.learner.updates >= cfg.critic_warmup)
             if self.step % cfg.log_every == 0 or self.step == cfg.steps:
                 now = time.perf_counter()
                 self.wall_s += now - log_clock
@@ -480,9 +511,10 @@ class Trainer:
         )
         next_obs = np.stack([observations[a] for a in BLUE])
         reward = np.array([rewards[a] for a in BLUE], dtype=np.float32)
-        terminal = bool(terminations[BLUE[0]])
-        done = terminal or bool(truncations[BLUE[0]])
         goal = goal_of(infos[BLUE[0]].get("events", ()))
+        done = bool(terminations[BLUE[0]]) or bool(truncations[BLUE[0]])
+        # a goal is terminal for the TD target; in match mode play goes on from the kickoff
+        terminal = bool(terminations[BLUE[0]]) or goal is not None
         return next_obs, reward, done, terminal, goal
 
     def _log(self, noise: float, rate: float) -> None:
@@ -506,15 +538,53 @@ class Trainer:
             self.progress(row)
 
     def _evaluate(self) -> None:
+        """`eval_matches` perturbed games against each of EVAL_OPPONENTS, into eval.csv; the
+        policy is written to training/best/ (a bundle) when it is the best so far."""
         if not self.cfg.eval_matches:
             return
+        results = {}
         for opponent in EVAL_OPPONENTS:
-            result = evaluate(self.eval_team(), matches=self.cfg.eval_matches, opponent=opponent)
+            result = evaluate(self.eval_team(), matches=self.cfg.eval_matches, opponent=opponent,
+                              match_steps=self.match_arena.match_steps)  # fmt: skip
+            results[opponent] = result
             row = {"step": self.step, "opponent": opponent, **result}
             self._append("eval.csv", EVAL_FIELDS, row)
             if self.progress is not None:
                 self.progress({"step": self.step, "eval_opponent": opponent,
                                **{f"eval_{k}": v for k, v in result.items()}})  # fmt: skip
+        score = selection_score(results, EVAL_OPPONENTS)
+        if self.best is None or score > self.best:
+            self.best = score
+            self.export_best(results)
+
+    def export_best(self, results: dict[str, dict[str, int]]) -> None:
+        """The current policy as the run's best bundle, training/best/."""
+        training = {"method": self.method, "env_steps": self.step, "selected_step": self.step,
+                    "command": self.stages[0]["command"], "stages": self.stages,
+                    "evaluation": results, "seed": self.cfg.seed}  # fmt: skip
+        self.export(training, self.records / "best")
+
+
+def init_layers(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The actor layers of the `mlp` bundle at `path` (a clone to start from), as
+    (weights (n, in, out), biases (n, 1, out)) with n = 3 robots (a shared net repeated)."""
+    team = make_team(str(path))
+    if not isinstance(team, MlpTeam):
+        raise ValueError(f"--init {path}: an mlp bundle is needed, got a {type(team).__name__}")
+    if team.activation != "relu":
+        raise ValueError(f"--init {path}: the learner's actors use relu, not {team.activation}")
+    layers = team.layers
+    if len(layers[0][0]) == 1:
+        layers = [(np.repeat(w, 3, axis=0), np.repeat(b, 3, axis=0)) for w, b in layers]
+    return layers
+
+
+def clone_data(path: str | Path) -> dict[str, np.ndarray] | None:
+    """The labelled data a clone run left in its bundle directory, or None if it left none."""
+    from agents.marl.imitate import load_data
+
+    data = Path(path) / "training" / "data.npz"
+    return load_data(data) if data.is_file() else None
 
 
 def upgrade_record_header(path: Path, fields: tuple[str, ...]) -> None:

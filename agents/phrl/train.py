@@ -78,6 +78,11 @@ class PhrlTrainer(Trainer):
     ) -> None:
         if cfg.algo.algo != "maddpg":
             raise ValueError("P-HRL's controllers are MADDPG (paper II.D)")
+        if cfg.arena != "rsoccer":
+            # its D2 pairs would span match mode's kickoffs and free-ball re-placements
+            raise ValueError("P-HRL trains in the rsoccer arena only: pass --arena rsoccer")
+        if cfg.init:
+            raise ValueError("P-HRL's controllers take a subtask input: --init cannot start them")
         cfg = dataclasses.replace(cfg, algo=dataclasses.replace(cfg.algo, cond_dim=COND_DIM))
         self.phrl = phrl or PhrlConfig()
         self.subtask_term = SubtaskReward(team="blue", weight=self.phrl.subtask_weight)
@@ -143,13 +148,13 @@ class PhrlTrainer(Trainer):
         return self.learner.act_batch(obs, noise=noise, rng=self.rng, cond=cond)
 
     def vector_rewards(
-        self, rewards: np.ndarray, states: list[WorldState], shaped: np.ndarray
+        self, rewards: np.ndarray, states: list[WorldState], shaped: np.ndarray, offset: int = 0
     ) -> np.ndarray:
         # Eq. 4's r + r^g, with each match's targets of the step just taken (the term adds
         # r^g after the default terms in the single env: the same sum, in the same order)
         out = np.array(rewards, dtype=np.float64)
         for i in np.flatnonzero(shaped).tolist():
-            out[i] += self.subtask_term.value(states[i], self._decision(i).targets)
+            out[i] += self.subtask_term.value(states[i], self._decision(offset + i).targets)
         return out
 
     def extras(
@@ -165,8 +170,8 @@ class PhrlTrainer(Trainer):
             self._pending[match] = np.array(next_obs[0], dtype=np.float32)
         return {"cond": cond, "next_cond": nxt.cond}
 
-    def update(self, demo: dict[str, Any] | None) -> dict[str, float]:
-        losses = super().update(demo)
+    def update(self, demo: dict[str, Any] | None, *, actor: bool = True) -> dict[str, float]:
+        losses = super().update(demo, actor=actor)
         if len(self.d2) >= self.phrl.sppn_batch:
             obs, labels = self.d2.sample(self.phrl.sppn_batch, self.rng)
             self._sppn_loss = cross_entropy_step(self.sppn, self.sppn_opt, obs, labels)
@@ -186,10 +191,10 @@ class PhrlTrainer(Trainer):
                         predictor_state=sppn_state(self.sppn), epsilon_m=self.phrl.epsilon_m,
                         t_p=self.phrl.t_p)  # fmt: skip
 
-    def export(self, training: dict[str, Any]) -> None:
+    def export(self, training: dict[str, Any], out: Path | None = None) -> None:
         training = {**training, "coach": "sppn", **dataclasses.asdict(self.phrl)}
         export_phrl_bundle(
-            self.out,
+            out or self.out,
             self.learner.actor.numpy_layers(),
             coach="sppn",
             predictor_state=sppn_state(self.sppn),

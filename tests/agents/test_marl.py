@@ -206,12 +206,16 @@ def test_a_short_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_path):
     metrics = (out / "training" / "metrics.csv").read_text().splitlines()
     assert metrics[0].startswith("step,") and len(metrics) == 1 + 6
     evals = (out / "training" / "eval.csv").read_text().splitlines()
-    # two evaluations (at 300 and at the end), each against scripted and against random
+    # two evaluations (at 300 and at the end), each against scripted, chase and random
     assert evals[0].startswith("step,opponent,matches,")
     assert [row.split(",")[:3] for row in evals[1:]] == [
-        ["300", "scripted", "2"], ["300", "random", "2"],
-        ["600", "scripted", "2"], ["600", "random", "2"],
+        ["300", "scripted", "2"], ["300", "chase", "2"], ["300", "random", "2"],
+        ["600", "scripted", "2"], ["600", "chase", "2"], ["600", "random", "2"],
     ]  # fmt: skip
+    # the best evaluated policy is a bundle of its own, with the evaluation that chose it
+    best = validate_bundle(out / "training" / "best").manifest.training
+    assert best["selected_step"] in (300, 600) and best["env_steps"] == best["selected_step"]
+    assert set(best["evaluation"]) == {"scripted", "chase", "random"}
     resumed = Trainer.resume(out, steps=800, opponent="random")
     assert resumed.step == 600 and resumed.learner.updates > 0
     resumed.run()
@@ -222,7 +226,8 @@ def test_a_short_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_path):
     stages = [(s["from_step"], s["to_step"], s["opponent"]) for s in training["stages"]]
     assert stages == [(0, 600, "mixed"), (600, 800, "random")]
     assert training["stages"][1]["command"] == (
-        "vsss train matd3 --steps 800 --seed 0 --opponent random --warmup 200 --out smoke --resume"
+        "vsss train matd3 --steps 800 --seed 0 --opponent random --warmup 200 --eval-every 300 "
+        "--eval-matches 2 --out smoke --resume"
     )
     assert training["command"] == training["stages"][0]["command"]
     assert "--resume" not in training["command"]

@@ -155,7 +155,8 @@ def test_a_vector_run_checkpoints_resumes_and_exports_a_valid_bundle(tmp_path):
     training = validate_bundle(out).manifest.training
     assert training["env_steps"] == 600 and training["envs"] == 4
     assert training["command"] == (
-        "vsss train matd3 --steps 600 --seed 0 --opponent mixed --warmup 200 --envs 4 --out vec"
+        "vsss train matd3 --steps 600 --seed 0 --opponent mixed --warmup 200 --envs 4 "
+        "--eval-every 0 --out vec"
     )
     resumed = Trainer.resume(out, steps=800)
     assert resumed.cfg == dataclasses.replace(cfg, steps=800) and resumed.step == 600
@@ -166,7 +167,7 @@ def test_a_vector_run_checkpoints_resumes_and_exports_a_valid_bundle(tmp_path):
     assert training["env_steps"] == 900 and training["envs"] == 2
     stages = [(s["from_step"], s["to_step"], s["envs"]) for s in training["stages"]]
     assert stages == [(0, 600, 4), (600, 800, 4), (800, 900, 2)]
-    assert training["stages"][2]["command"].endswith("--envs 2 --out vec --resume")
+    assert training["stages"][2]["command"].endswith("--envs 2 --eval-every 0 --out vec --resume")
 
 
 @pytest.mark.slow

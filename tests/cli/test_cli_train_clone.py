@@ -1,0 +1,51 @@
+"""`vsss train clone` and `vsss train matd3 --init`: bad input is a clear error, exit 2."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from cli import app
+
+
+def vsss(*args: str):
+    return CliRunner().invoke(app, list(args))
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--expert", "champion"], "neither a built-in team"),
+        (["--opponents", "scripted,nobody"], "nobody"),
+        (["--iterations", "0"], "iterations must be at least 1"),
+        (["--beta", "2"], "beta must be in [0, 1]"),
+        (["--variation", "wild"], "unknown variation profile"),
+        (["--opponents", " , "], "at least one opponent"),
+    ],
+)
+def test_clone_refuses_bad_options(tmp_path, args, message):
+    result = vsss("train", "clone", "--out", str(tmp_path / "c"), *args)
+    assert result.exit_code == 2, result.output
+    assert message in " ".join(result.output.split())
+    assert not (tmp_path / "c").exists()
+
+
+def test_clone_refuses_a_used_directory(tmp_path):
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "keep.txt").write_text("mine")
+    result = vsss("train", "clone", "--out", str(tmp_path / "c"))
+    assert result.exit_code == 2 and "not empty" in result.output
+    assert (tmp_path / "c" / "keep.txt").read_text() == "mine"
+
+
+def test_init_must_be_an_mlp_bundle(tmp_path):
+    result = vsss("train", "matd3", "--init", str(tmp_path), "--out", str(tmp_path / "o"))
+    assert result.exit_code == 2 and "no agent.toml" in " ".join(result.output.split())
+    # a bundle of another kind: the scripted bundle that ships
+    from agents.registry import SHIPPED_DIR
+
+    result = vsss("train", "matd3", "--init", str(SHIPPED_DIR / "scripted-v1"),
+                  "--out", str(tmp_path / "p"))  # fmt: skip
+    assert result.exit_code == 2 and "an mlp bundle is needed" in " ".join(result.output.split())
+    result = vsss("train", "phrl", "--arena", "match", "--out", str(tmp_path / "q"))
+    assert result.exit_code == 2 and "rsoccer arena only" in " ".join(result.output.split())
