@@ -16,10 +16,12 @@ perturbed matches against each evaluation opponent (`agents.marl.evaluation`); t
 `out` is the best iteration's student (by goal difference against the first evaluation
 opponent), and `out/training/clone.csv` the whole curve.
 
-`out/training/` also keeps, for the reinforcement-learning stage that starts from the clone
-(`vsss train matd3 --init OUT`): `data.npz`, every labelled transition (observation, the
-commands applied, the expert's label, the default rewards, the next observation and whether
-a goal ended it), and `clone.json`, the run's configuration and results.
+For the reinforcement-learning stage that starts from the clone (`vsss train matd3 --init
+OUT`), the run keeps every labelled transition (observation, the commands applied, the
+expert's label, the default rewards, the next observation and whether a goal ended it) in
+`data_path(out)`, `OUT.data.npz` beside the bundle directory: hundreds of MB, far past what a
+bundle may hold, so outside it. `out/training/clone.json` has the run's configuration and
+results.
 """
 
 from __future__ import annotations
@@ -119,6 +121,12 @@ class Dataset:
         np.savez(path, **self.arrays)
 
 
+def data_path(out: str | Path) -> Path:
+    """Where the clone run writing the bundle `out` keeps its data: OUT.data.npz beside it."""
+    out = Path(out)
+    return out.with_name(f"{out.name}.data.npz")
+
+
 def load_data(path: Path) -> dict[str, np.ndarray]:
     """A clone run's data.npz, checked to hold every key with matching lengths."""
     try:
@@ -190,7 +198,7 @@ class Cloner:
             if self.best is None or score > self.best:  # the first iteration, or a better one
                 self.best = score
                 self.export(iteration, results)
-        self.data.save(self.records / "data.npz")
+        self.data.save(data_path(self.out))
         self._write_summary()
         return self.out
 
@@ -315,5 +323,6 @@ class Cloner:
     def _write_summary(self) -> None:
         summary = {"config": self.cfg.to_dict(), "command": self.command(),
                    "wall_s": round(self.wall_s, 1), "samples": len(self.data),
+                   "data": str(data_path(self.out).resolve()),
                    "iterations": self.results}  # fmt: skip
         (self.records / "clone.json").write_text(json.dumps(summary, indent=1))

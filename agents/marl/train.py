@@ -86,7 +86,7 @@ class TrainConfig:
     arena: str = "rsoccer"
     rsoccer_share: float = 0.25
     # start from a clone (`vsss train clone`'s bundle directory): its actors are the
-    # learner's first actors, and its labelled data (training/data.npz) the demonstrations
+    # learner's first actors, and its labelled data (INIT.data.npz) the demonstrations
     init: str = ""
     critic_warmup: int = 0  # critic-only updates before the actors move
 
@@ -580,10 +580,10 @@ def init_layers(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def clone_data(path: str | Path) -> dict[str, np.ndarray] | None:
-    """The labelled data a clone run left in its bundle directory, or None if it left none."""
-    from agents.marl.imitate import load_data
+    """The labelled data a clone run left beside its bundle directory, or None if none."""
+    from agents.marl.imitate import data_path, load_data
 
-    data = Path(path) / "training" / "data.npz"
+    data = data_path(path)
     return load_data(data) if data.is_file() else None
 
 

@@ -12,7 +12,7 @@ import torch
 
 from agents.bundle import validate_bundle
 from agents.marl.algo import AlgoConfig, Learner
-from agents.marl.imitate import DATA_KEYS, CloneConfig, Cloner, load_data
+from agents.marl.imitate import DATA_KEYS, CloneConfig, Cloner, data_path, load_data
 from agents.marl.opponents import VectorOpponent
 from agents.marl.train import TrainConfig, Trainer, init_layers
 from agents.registry import make_team
@@ -46,7 +46,8 @@ def test_a_clone_run_writes_a_valid_bundle_its_curve_and_its_data(clone):
     assert [r["driver"] for r in rows[::3]] == ["expert", "student"]
     assert rows[0]["holdout_mse"] == "nan" and float(rows[3]["holdout_mse"]) >= 0
     # two rounds of 2 matches x 120 steps, every transition kept
-    data = load_data(out / "training" / "data.npz")
+    data = load_data(data_path(out))
+    assert data_path(out) == out.parent / "tiny.data.npz"
     assert set(data) == set(DATA_KEYS) and len(data["obs"]) == 2 * 2 * 120 == len(cloner.data)
     assert data["obs"].shape[1:] == (3, 40) and data["labels"].shape[1:] == (3, 2)
 
