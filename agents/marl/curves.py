@@ -34,6 +34,17 @@ def _read_evals(path: Path) -> dict[str, dict[str, list[float]]]:
     return out
 
 
+def _arena(records: Path) -> str:
+    """The game the run trained in, from its resumable state (rsoccer before the option)."""
+    import json
+
+    try:
+        config = json.loads((records / "state.json").read_text())["config"]
+    except (OSError, ValueError, KeyError):
+        return "rsoccer mode"
+    return f"{config.get('arena', 'rsoccer')} arena"
+
+
 def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
     """Draw the run's curves into a PNG (default: RUN/training/curve.png) and return its path.
 
@@ -63,8 +74,8 @@ def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
     goals.set_ylabel("goals per episode")
     lines = top.get_lines() + goals.get_lines()
     top.legend(lines, [line.get_label() for line in lines], loc="lower right", fontsize=8)
-    top.set_title(f"{Path(run).name}: training (rsoccer mode)")
-    colours = {"scripted": "tab:purple", "random": "tab:orange"}
+    top.set_title(f"{Path(run).name}: training ({_arena(records)})")
+    colours = {"scripted": "tab:purple", "random": "tab:orange", "chase": "tab:brown"}
     for opponent, series in evals.items():
         n = series["matches"]
         colour = colours.get(opponent, "tab:gray")
@@ -76,7 +87,8 @@ def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
         bottom.set_ylabel("share of eval matches")
         bottom.set_ylim(-0.02, 1.02)
         bottom.legend(fontsize=8)
-        bottom.set_title("evaluation: 2000-step matches in match mode", fontsize=10)
+        bottom.set_title("evaluation: 2000-step match-mode games (perturbed openings since "
+                         "2026-12-17)", fontsize=10)  # fmt: skip
     if coach:
         acc = axes[2]
         for key, label in (("sppn_top1", "top-1"), ("sppn_top2", "top-2")):

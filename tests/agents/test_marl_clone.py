@@ -192,3 +192,20 @@ def test_the_critic_alone_learns_in_the_warm_up_and_labels_steer_the_cloning():
     for _ in range(30):
         learner.update(batch(8), demo)
     assert learner.actor(obs).mean().item() > start + 0.05
+
+
+def test_the_training_curve_draws_every_evaluation_opponent(tmp_path):
+    from agents.marl.curves import plot_training
+    from agents.marl.evaluation import EVAL_FIELDS
+
+    records = tmp_path / "run" / "training"
+    records.mkdir(parents=True)
+    (records / "metrics.csv").write_text(
+        "step,episodes,return,goals_for,goals_against\n100,1,-1.0,0,1\n200,2,0.5,1,0\n"
+    )
+    rows = [",".join(EVAL_FIELDS)] + [f"{s},{o},4,1,2,1,3,2" for s in (100, 200)
+                                      for o in ("scripted", "chase", "random")]  # fmt: skip
+    (records / "eval.csv").write_text("\n".join(rows) + "\n")
+    (records / "state.json").write_text('{"config": {"arena": "match"}}')
+    path = plot_training(tmp_path / "run")
+    assert path == records / "curve.png" and path.stat().st_size > 10_000
