@@ -1,5 +1,6 @@
 """The P-HRL coach's zone predictors at play time, without torch: the networks' layout, the
-numpy forward passes of SPPN and NN on a bundle's weights, the RN ablation, and zone labels.
+numpy forward passes of SPPN and NN on a bundle's weights, the RN ablation, zone labels, and
+the physics baselines a predictor is judged against (`baseline_accuracies`).
 
 The layout (Eq. 2, section III; see `agents.phrl.sppn` for the torch models and the choices
 the paper leaves open) lives here once, for the torch models, the numpy passes and the bundle
@@ -11,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from arena.config import ArenaConfig
-from arena.observe import OBS_SIZE, POS_NORM_M
-from arena.zones import N_ZONES, ZONES_X, ZONES_Y, zone_index
+from arena.observe import DEFAULT_MAX_SPEED_MPS, OBS_SIZE, POS_NORM_M
+from arena.zones import N_ZONES, ZONES_X, ZONES_Y, zone_centroid, zone_index
 
 BALL = slice(0, 4)
 
@@ -86,6 +87,68 @@ def adjacent_zones(index: int) -> np.ndarray:
         if (c, r) != (col, row)
     ]
     return np.array(out, dtype=np.int64)
+
+
+def ball_extrapolation(obs: np.ndarray, cfg: ArenaConfig, *, t_p: int) -> np.ndarray:
+    """Team-frame ball (x, y) in metres `t_p` steps after observations (..., 40), under the
+    arena's ball model: a rolling ball slows at a constant `ball_decel_mps2` along its
+    velocity and stops (the match zeroes it) once below `ball_stop_speed_mps`; the point is
+    clamped to the field. Walls, robots and a struck ball's short slide before it rolls are
+    left out, and the velocity is the observation's, clipped at 1.2 x 1.198 m/s per axis: a
+    finite difference over the last step, half a step's deceleration above the ball's own,
+    which puts a rolling ball about 1.3 mm too far after 30 steps."""
+    arr = np.asarray(obs, dtype=np.float64)
+    if arr.shape[-1:] != (OBS_SIZE,) or t_p < 0:
+        raise ValueError(f"expected obs (..., {OBS_SIZE}) and t_p >= 0, got {arr.shape}, {t_p}")
+    xy = arr[..., 0:2] * POS_NORM_M
+    v = arr[..., 2:4] * DEFAULT_MAX_SPEED_MPS  # the normaliser `observations` uses
+    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    decel = cfg.ball_decel_mps2
+    # time it rolls before the stop: until t_p steps are up or its speed is down to the stop's
+    rolling_s = np.minimum(t_p * cfg.dt_s, np.maximum(speed - cfg.ball_stop_speed_mps, 0) / decel)
+    travel_m = speed * rolling_s - 0.5 * decel * rolling_s**2
+    heading = np.divide(v, speed, out=np.zeros_like(v), where=speed > 0)
+    end = xy + heading * travel_m
+    half = np.array([cfg.half_length_m, cfg.half_width_m])
+    return np.clip(end, -half, half)
+
+
+def nearest_zones(xy: np.ndarray, cfg: ArenaConfig) -> np.ndarray:
+    """The two zones nearest team-frame points (..., 2): the point's own, then the other zone
+    whose rectangle is closest to it (ties to the lower index); shape (..., 2)."""
+    xy = np.asarray(xy, dtype=np.float64)
+    own = zone_index(xy[..., 0], xy[..., 1], cfg)
+    half_zone = np.array([cfg.field_length_m / ZONES_X, cfg.field_width_m / ZONES_Y]) / 2
+    # distance from each point to each zone's rectangle: (..., 36)
+    gap = np.abs(xy[..., None, :] - zone_centroid(np.arange(N_ZONES), cfg)) - half_zone
+    dist = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
+    np.put_along_axis(dist, own[..., None], np.inf, axis=-1)
+    return np.stack([own, dist.argmin(axis=-1)], axis=-1)
+
+
+def baseline_accuracies(
+    obs: np.ndarray, labels: np.ndarray, *, cfg: ArenaConfig, t_p: int
+) -> dict[str, float]:
+    """Top-1 and top-2 accuracy of the two baselines a zone predictor must beat, on D2 pairs
+    (observations (N, 40), labels (N,)): persistence (the ball stays where it is) and
+    constant deceleration (`ball_extrapolation` over `t_p` steps). Each ranks the zone of its
+    point first and then the zone nearest that point (`nearest_zones`): the zone across the
+    closest border, where a small error in the travel puts the ball, and defined for a ball
+    at rest, unlike the next zone along the motion."""
+    obs, labels = np.asarray(obs, dtype=np.float64), np.asarray(labels)
+    if obs.shape[1:] != (OBS_SIZE,) or labels.shape != obs.shape[:1] or len(labels) == 0:
+        raise ValueError(f"expected obs (N, {OBS_SIZE}) and labels (N,), N > 0, "
+                         f"got {obs.shape} and {labels.shape}")  # fmt: skip
+    points = {
+        "persistence": obs[:, 0:2] * POS_NORM_M,
+        "decel": ball_extrapolation(obs, cfg, t_p=t_p),
+    }
+    out = {}
+    for name, xy in points.items():
+        hit = nearest_zones(xy, cfg) == labels[:, None]
+        out[f"{name}_top1"] = float(hit[:, 0].mean())
+        out[f"{name}_top2"] = float(hit.any(axis=1).mean())
+    return out
 
 
 class RandomNearest:

@@ -112,21 +112,31 @@ class NNPredictor(_Predictor):
 
 
 class PredictionBuffer:
-    """Replay buffer D2 of (observation, zone label) pairs, with a held-out split.
+    """Replay buffer D2 of (observation, zone label) pairs, with a held-out split by episode.
 
-    Of the pairs added, every `holdout_every`-th (the 10th, 20th, ... by default) goes to
-    the held-out part and the rest to the training part, so the split depends only on the
-    order of additions. The training part holds `capacity` pairs and the held-out part
-    `max(1, capacity // holdout_every)`; each overwrites its oldest pair when full.
+    Pairs from one episode are correlated (each one's label is the next one's ball), so the
+    split is by whole episodes: episode e is held out when (e + 1) % `holdout_every` == 0
+    (the 10th, 20th, ... episode by default) and the rest train. A caller names a pair's
+    episode with `add(..., episode=e)` (when episodes interleave, as matches played in
+    lockstep do) or starts one with `new_episode()`, which the pairs added after it without
+    `episode=` belong to. A pair added before the first `new_episode()` and without
+    `episode=` counts as an episode of its own, numbered by its order of addition: a caller
+    that never marks episodes gets a split by pairs, which is optimistic (see above).
+
+    The training part holds `capacity` pairs and the held-out part `held_capacity` (default
+    `max(1, capacity // holdout_every)`); each overwrites its oldest pair when full.
     """
 
-    def __init__(self, capacity: int, *, holdout_every: int = 10) -> None:
-        if capacity < 1 or holdout_every < 2:
-            raise ValueError("capacity must be >= 1 and holdout_every >= 2")
+    def __init__(
+        self, capacity: int, *, holdout_every: int = 10, held_capacity: int | None = None
+    ) -> None:
+        if capacity < 1 or holdout_every < 2 or (held_capacity is not None and held_capacity < 1):
+            raise ValueError("capacity and held_capacity must be >= 1 and holdout_every >= 2")
         self.holdout_every = holdout_every
         self.n_added = 0
+        self.current_episode: int | None = None  # the one `new_episode` started last
         self._train = _Ring(capacity)
-        self._held = _Ring(max(1, capacity // holdout_every))
+        self._held = _Ring(held_capacity or max(1, capacity // holdout_every))
 
     def __len__(self) -> int:
         """Training pairs stored."""
@@ -136,8 +146,20 @@ class PredictionBuffer:
     def n_held_out(self) -> int:
         return self._held.size
 
-    def add(self, obs: np.ndarray, label: int | np.ndarray) -> None:
-        """Store one pair (obs (40,), label) or a batch (obs (B, 40), labels (B,))."""
+    def new_episode(self) -> int:
+        """Start the next episode (0, 1, ...): the pairs added from now on without `episode=`
+        belong to it. Returns its id."""
+        last = self.current_episode
+        self.current_episode = 0 if last is None else last + 1
+        return self.current_episode
+
+    def holds_out(self, episode: int) -> bool:
+        """Whether the pairs of `episode` go to the held-out part."""
+        return (episode + 1) % self.holdout_every == 0
+
+    def add(self, obs: np.ndarray, label: int | np.ndarray, *, episode: int | None = None) -> None:
+        """Store one pair (obs (40,), label) or a batch (obs (B, 40), labels (B,)), all of
+        episode `episode` (default: the current one, see the class docstring)."""
         obs = np.asarray(obs, dtype=np.float32)
         labels = np.asarray(label)
         if obs.ndim == 1:
@@ -148,10 +170,17 @@ class PredictionBuffer:
             )
         if labels.dtype.kind not in "iu" or np.any((labels < 0) | (labels >= N_ZONES)):
             raise ValueError(f"labels must be integer zone indices 0..{N_ZONES - 1}")
-        order = self.n_added + np.arange(len(obs))
-        held = (order + 1) % self.holdout_every == 0
-        self._train.extend(obs[~held], labels[~held])
-        self._held.extend(obs[held], labels[held])
+        if episode is not None and (not isinstance(episode, int | np.integer) or episode < 0):
+            raise ValueError(f"episode must be an integer >= 0, got {episode!r}")
+        episode = self.current_episode if episode is None else int(episode)
+        if episode is None:  # unmarked pairs: each its own episode, by order of addition
+            split_ids = self.n_added + np.arange(len(obs))
+            ids = np.full(len(obs), -1)
+        else:
+            split_ids = ids = np.full(len(obs), episode)
+        held = (split_ids + 1) % self.holdout_every == 0  # `holds_out`, for each pair
+        self._train.extend(obs[~held], labels[~held], ids[~held])
+        self._held.extend(obs[held], labels[held], ids[held])
         self.n_added += len(obs)
 
     def sample(self, batch: int, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
@@ -172,6 +201,12 @@ class PredictionBuffer:
         n = self._train.size
         return torch.tensor(self._train.obs[:n]), torch.tensor(self._train.labels[:n])
 
+    def episodes(self, *, held_out: bool = False) -> np.ndarray:
+        """The episode id of each training (or held-out) pair, in the slot order of
+        `training()` (or `held_out()`); -1 for a pair added outside any episode."""
+        part = self._held if held_out else self._train
+        return part.episodes[: part.size].copy()
+
     def all_pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """Every pair stored, training and held-out together, as numpy arrays."""
         obs, labels = zip(self.training(), self.held_out(), strict=True)
@@ -179,15 +214,16 @@ class PredictionBuffer:
 
 
 class _Ring:
-    """Preallocated (obs, label) arrays written round-robin."""
+    """Preallocated (obs, label, episode id) arrays written round-robin."""
 
     def __init__(self, capacity: int) -> None:
         self.obs = np.zeros((capacity, OBS_SIZE), dtype=np.float32)
         self.labels = np.zeros(capacity, dtype=np.int64)
+        self.episodes = np.zeros(capacity, dtype=np.int64)
         self.next = 0
         self.size = 0
 
-    def extend(self, obs: np.ndarray, labels: np.ndarray) -> None:
+    def extend(self, obs: np.ndarray, labels: np.ndarray, episodes: np.ndarray) -> None:
         cap = len(self.labels)
         n = len(obs)
         # only the last `cap` of a long batch survive; drop the rest so no slot is written twice
@@ -195,6 +231,7 @@ class _Ring:
         idx = (self.next + skip + np.arange(n - skip)) % cap
         self.obs[idx] = obs[skip:]
         self.labels[idx] = labels[skip:]
+        self.episodes[idx] = episodes[skip:]
         self.next = (self.next + n) % cap
         self.size = min(self.size + n, cap)
 

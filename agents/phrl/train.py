@@ -10,8 +10,9 @@ its hooks, so the loop, records, evaluation, checkpoints and resume are the same
   the next step's g' with each transition.
 - Every T_p steps of an episode the observation goes to D2 (`PredictionBuffer`), labelled
   with the zone the ball is in T_p steps later; with every controller update the SPPN takes
-  one cross-entropy step on a D2 minibatch. Every tenth pair is held out; the metrics record
-  the SPPN's loss and top-1 / top-2 accuracy on them.
+  one cross-entropy step on a D2 minibatch. Every tenth episode is held out whole (pairs of
+  one episode are correlated, so holding out single pairs flattered the accuracy); the
+  metrics record the SPPN's loss and top-1 / top-2 accuracy on them.
 
 With `--envs N` (the vector env) each match has its own coach, decisions and D2 chain, and
 r^g is added by the trainer (`vector_rewards`, the same formula as the term's) rather than by
@@ -97,6 +98,7 @@ class PhrlTrainer(Trainer):
         self._episode_t = [0] * cfg.envs
         # each match's last D2 observation awaiting its label
         self._pending: list[np.ndarray | None] = [None] * cfg.envs
+        self._d2_episode = [0] * cfg.envs  # each match's current episode id in D2
         super().__init__(cfg, out, name=name, progress=progress)
 
     def _coach(self) -> Coach:
@@ -123,6 +125,8 @@ class PhrlTrainer(Trainer):
         return DEFAULT_TERMS  # r^g: `vector_rewards`
 
     def begin_episode(self, obs: np.ndarray, *, match: int = 0) -> None:
+        # D2 holds out whole episodes: each match's pairs carry the id of its episode
+        self._d2_episode[match] = self.d2.new_episode()
         self.coaches[match].reset()
         self._decide(obs, match)
         self._episode_t[match] = 0
@@ -166,7 +170,8 @@ class PhrlTrainer(Trainer):
         if not demo and self._episode_t[match] % self.phrl.t_p == 0:
             pending = self._pending[match]
             if pending is not None:  # label: the ball's zone T_p steps after it
-                self.d2.add(pending, int(zone_label(next_obs[0], self.arena)))
+                label = int(zone_label(next_obs[0], self.arena))
+                self.d2.add(pending, label, episode=self._d2_episode[match])
             self._pending[match] = np.array(next_obs[0], dtype=np.float32)
         return {"cond": cond, "next_cond": nxt.cond}
 

@@ -30,7 +30,9 @@ def test_pairs_are_every_t_p_steps_labelled_with_the_next_ball_zone(phrl_bundle)
     # 300 steps: observations at steps 0, 30, ..., 300, i.e. 10 labelled pairs per match
     # (fewer only if a goal cut a window)
     total = len(data) + data.n_held_out
-    assert 14 <= total <= 20 and data.n_held_out == total // 10
+    # one of the two matches is held out whole (an episode-level hold-out)
+    assert 14 <= total <= 20 and len(set(data.episodes(held_out=True).tolist())) == 1
+    assert set(data.episodes(held_out=True).tolist()).isdisjoint(data.episodes().tolist())
     obs, labels = data.sample(64, np.random.default_rng(0))
     assert obs.shape == (64, 40) and int(labels.min()) >= 0 and int(labels.max()) < 36
     # the stored observations are real ones: not all the ball in one zone

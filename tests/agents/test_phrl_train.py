@@ -22,7 +22,10 @@ def test_d2_pairs_are_labelled_with_the_ball_zone_t_p_steps_later(tmp_path):
     trainer = PhrlTrainer(cfg, tmp_path / "p", name="p", phrl=PhrlConfig(t_p=10))
     added: list[tuple[np.ndarray, int]] = []
     real_add = trainer.d2.add
-    trainer.d2.add = lambda obs, label: (added.append((obs.copy(), label)), real_add(obs, label))
+    trainer.d2.add = lambda obs, label, episode=None: (
+        added.append((obs.copy(), label)),
+        real_add(obs, label, episode=episode),
+    )
     trainer.run()
     assert len(added) >= 30  # about one pair per 10 steps, less one per episode
     cfg_arena = ArenaConfig()
@@ -30,7 +33,11 @@ def test_d2_pairs_are_labelled_with_the_ball_zone_t_p_steps_later(tmp_path):
     chained = [(a, b) for a, b in zip(added[:-1], added[1:], strict=True)]
     matches = [la == int(zone_label(ob, cfg_arena)) for (_, la), (ob, _) in chained]
     assert np.mean(matches) > 0.9  # all but the pairs that straddle an episode end
-    assert trainer.d2.n_held_out == len(added) // 10
+    # whole episodes are held out: no episode has pairs on both sides
+    held = set(trainer.d2.episodes(held_out=True).tolist())
+    train = set(trainer.d2.episodes().tolist())
+    assert held.isdisjoint(train) and all(trainer.d2.holds_out(e) for e in held)
+    assert not any(trainer.d2.holds_out(e) for e in train)
     # D1 carries g and g' with every transition
     cond = trainer.buffer.extra["cond"][: len(trainer.buffer)]
     assert cond.shape[1:] == (3, COND_DIM) and set(np.unique(cond[:, :, :2].sum(-1))) == {1.0}

@@ -85,10 +85,10 @@ def test_train_phrl_then_adapt_its_coach(league_env, tmp_path):
     assert result.exit_code == 0, result.output
     assert validate_bundle(out).manifest.kind == "phrl"
     adapted = tmp_path / "phrl-nn"
-    flags = ["--matches", "1", "--coach", "nn", "--epochs", "1", "--out", str(adapted)]
+    flags = ["--matches", "2", "--coach", "nn", "--epochs", "1", "--out", str(adapted)]
     result = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "scripted", *flags)
     assert result.exit_code == 0, result.output
-    assert "nn coach, 1 matches, held-out top-1" in result.output
+    assert "nn coach, 2 matches, held-out top-1" in result.output
     assert validate_bundle(adapted).manifest.architecture["coach"] == "nn"
     again = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "scripted",
                  "--out", str(adapted))  # fmt: skip
