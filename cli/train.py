@@ -330,10 +330,10 @@ def clone_command(
         raise typer.Exit(2) from None
 
     def show(row: dict) -> None:
-        scores = "  ".join(f"{k} {r['goals_for']}:{r['goals_against']}"
+        scores = ", ".join(f"{k} {r['goals_for']}:{r['goals_against']}"
                            for k, r in row["results"].items())  # fmt: skip
         console.print(f"iteration {row['iteration']}: {row['samples']} samples, "
-                      f"mse {row['fit_mse']:.4f}  {scores}", markup=False)  # fmt: skip
+                      f"mse {row['fit_mse']:.3f}; {scores}", markup=False)  # fmt: skip
 
     cloner.progress = show
     path = cloner.run()
