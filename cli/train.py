@@ -373,7 +373,11 @@ def phrl_adapt(
             help="coach kind (default the source's; nn and rn are the paper's ablations)"
         ),  # fmt: skip
     ] = None,
-    epochs: Annotated[int, typer.Option(help="passes over the collected pairs")] = 30,
+    epochs: Annotated[int, typer.Option(help="most passes over the collected pairs")] = 30,
+    patience: Annotated[
+        int, typer.Option(help="stop after this many epochs without a better held-out loss")
+    ] = 5,
+    weight_decay: Annotated[float, typer.Option(help="Adam weight decay")] = 1e-4,
     seed: Annotated[int, typer.Option(help="seed of the matches and the training")] = 0,
     name: Annotated[str | None, typer.Option(help="bundle name (default: --out's)")] = None,
 ) -> None:
@@ -390,7 +394,8 @@ def phrl_adapt(
         path, record = adapt_coach(
             source, target, opponents=opponents, matches=matches,
             coach=None if coach is None else coach.value, name=name,
-            adapt=AdaptConfig(epochs=epochs, seed=seed),
+            adapt=AdaptConfig(epochs=epochs, seed=seed, patience=patience,
+                              weight_decay=weight_decay),
         )  # fmt: skip
     except (ValueError, BundleError, OSError) as err:
         console.print(str(err), style="red", soft_wrap=True, markup=False)
@@ -401,6 +406,14 @@ def phrl_adapt(
                 f"top-2 {record['before_top2']:.2f} -> {record['after_top2']:.2f}")  # fmt: skip
     console.print(f"bundle written: {path} ({record['coach']} coach, {matches} matches{held})",
                   soft_wrap=True, markup=False)  # fmt: skip
+    if "decel_top1" in record:
+        console.print(
+            f"baselines on the same pairs: persistence top-1 {record['persistence_top1']:.2f}, "
+            f"top-2 {record['persistence_top2']:.2f}; constant deceleration top-1 "
+            f"{record['decel_top1']:.2f}, top-2 {record['decel_top2']:.2f} (epochs run "
+            f"{record['epochs_run']:.0f}, best {record['best_epoch']:.0f})",
+            soft_wrap=True, markup=False,
+        )  # fmt: skip
 
 
 class TableFormat(enum.StrEnum):

@@ -89,6 +89,7 @@ def test_train_phrl_then_adapt_its_coach(league_env, tmp_path):
     result = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "scripted", *flags)
     assert result.exit_code == 0, result.output
     assert "nn coach, 2 matches, held-out top-1" in result.output
+    assert "baselines on the same pairs: persistence top-1" in " ".join(result.output.split())
     assert validate_bundle(adapted).manifest.architecture["coach"] == "nn"
     again = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "scripted",
                  "--out", str(adapted))  # fmt: skip

@@ -49,3 +49,16 @@ def test_init_must_be_an_mlp_bundle(tmp_path):
     assert result.exit_code == 2 and "an mlp bundle is needed" in " ".join(result.output.split())
     result = vsss("train", "phrl", "--arena", "match", "--out", str(tmp_path / "q"))
     assert result.exit_code == 2 and "rsoccer arena only" in " ".join(result.output.split())
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [("--patience", "0", "patience must be an integer >= 1"),
+     ("--weight-decay", "-1", "weight_decay must be finite and >= 0")],
+)  # fmt: skip
+def test_phrl_adapt_refuses_bad_fitting_options(tmp_path, flag, value, message):
+    from agents.registry import SHIPPED_DIR
+
+    result = vsss("train", "phrl-adapt", "--from", str(SHIPPED_DIR / "phrl-v1"), "--opponent",
+                  "random", flag, value, "--out", str(tmp_path / "a"))  # fmt: skip
+    assert result.exit_code == 2 and message in " ".join(result.output.split())
