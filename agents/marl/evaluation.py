@@ -69,6 +69,11 @@ def goal_difference(result: dict[str, int]) -> float:
 
 
 def selection_score(results: dict[str, dict[str, int]], order: Sequence[str]) -> tuple:
-    """What the best checkpoint maximises: the goal difference against each opponent in
-    `order` (the first, the strongest, decides; the others break ties)."""
-    return tuple(goal_difference(results[name]) for name in order if name in results)
+    """What the best checkpoint maximises: the mean over the opponents in `order` of the
+    goal difference a match, then the goal difference against each in `order` (ties).
+
+    The mean, not the first opponent alone: over 40 matches a goal difference has a standard
+    error of about 0.2, and a run of MATD3 fine-tuning (agents/bundles/README.md) had one
+    checkpoint 0.05 better against scripted than the next and 0.55 worse against chase."""
+    diffs = [goal_difference(results[name]) for name in order if name in results]
+    return (sum(diffs) / len(diffs) if diffs else 0.0, *diffs)

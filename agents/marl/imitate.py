@@ -13,8 +13,8 @@ against a pool of opponents (one drawn per match); `matches` of them a round, pl
 lockstep on `arena.vector.VsssVectorEnv`. The expert is any team (built-in or bundle) and
 may be privileged: it only labels. After each iteration the student plays `eval_matches`
 perturbed matches against each evaluation opponent (`agents.marl.evaluation`); the bundle in
-`out` is the best iteration's student (by goal difference against the first evaluation
-opponent), and `out/training/clone.csv` the whole curve.
+`out` is the best iteration's student (`agents.marl.evaluation.selection_score`: the mean
+goal difference over the evaluation opponents), and `out/training/clone.csv` the whole curve.
 
 For the reinforcement-learning stage that starts from the clone (`vsss train matd3 --init
 OUT`), the run keeps every labelled transition (observation, the commands applied, the

@@ -209,3 +209,18 @@ def test_the_training_curve_draws_every_evaluation_opponent(tmp_path):
     (records / "state.json").write_text('{"config": {"arena": "match"}}')
     path = plot_training(tmp_path / "run")
     assert path == records / "curve.png" and path.stat().st_size > 10_000
+
+
+def test_the_best_checkpoint_is_the_best_on_average_over_the_opponents():
+    from agents.marl.evaluation import selection_score
+
+    def result(gf, ga):
+        return {"matches": 40, "goals_for": gf, "goals_against": ga}
+
+    order = ("scripted", "chase", "random")
+    # the 50k and 75k evaluations of a fine-tuning run (agents/bundles/README.md)
+    at_50k = {"scripted": result(1, 76), "chase": result(8, 44), "random": result(37, 1)}
+    at_75k = {"scripted": result(3, 80), "chase": result(9, 23), "random": result(48, 4)}
+    assert selection_score(at_75k, order) > selection_score(at_50k, order)
+    assert selection_score(at_50k, order)[1] > selection_score(at_75k, order)[1]  # scripted
+    assert selection_score(at_50k, order)[0] == pytest.approx((-75 - 36 + 36) / 3 / 40)
