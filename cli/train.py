@@ -434,7 +434,7 @@ def evaluate_command(
     W/D/L and goal difference against each opponent, with 95 % intervals."""
     from analytics.matchups import matchup_table
     from cli.tournaments import play_tournament, schedule_or_fail
-    from league.models import Agent, TournamentEntry
+    from league.models import Agent, Match, TournamentEntry
     from league.queries import games_frame
 
     refs = [agent, *(a for a in against.split(",") if a.strip())]
@@ -449,8 +449,17 @@ def evaluate_command(
     with db.session() as session:
         first = session.query(TournamentEntry).filter_by(tournament_id=tid, seat=0).one()
         label = session.get(Agent, first.agent_id).label
-        table = matchup_table(games_frame(session, tournament_id=tid), label)
+        games = games_frame(session, tournament_id=tid)
+        failed = session.query(Match).filter_by(tournament_id=tid, status="failed")
+        failure = failed.order_by(Match.ordinal).first()
+        n_failed = failed.count()
     db.dispose()
+    if games.empty:  # every match failed (a bundle changed on disk, a broken team, ...)
+        reason = failure.error if failure is not None else "none was played"
+        console.print(f"evaluation: no match finished ({n_failed} failed); the first: {reason}",
+                      style="red", soft_wrap=True, markup=False)  # fmt: skip
+        raise typer.Exit(1)
+    table = matchup_table(games, label)
     if format is TableFormat.CSV:
         typer.echo(table.to_csv(index=False), nl=False)
         return

@@ -62,3 +62,28 @@ def test_phrl_adapt_refuses_bad_fitting_options(tmp_path, flag, value, message):
     result = vsss("train", "phrl-adapt", "--from", str(SHIPPED_DIR / "phrl-v1"), "--opponent",
                   "random", flag, value, "--out", str(tmp_path / "a"))  # fmt: skip
     assert result.exit_code == 2 and message in " ".join(result.output.split())
+
+
+def test_evaluate_says_why_when_no_match_finished(league_env, tmp_path, monkeypatch):
+    """A bundle changed on disk after it was registered (a curve drawn into its training/
+    folder, say): every match fails, and the command says so instead of a traceback."""
+    import shutil
+
+    import cli.tournaments as tournaments
+    from agents.registry import SHIPPED_DIR
+
+    bundle = tmp_path / "mine"
+    shutil.copytree(SHIPPED_DIR / "scripted-v1", bundle)
+    real = tournaments.play_tournament
+
+    def touch_then_play(tid, **kwargs):
+        (bundle / "notes.txt").write_text("changed after registering")
+        return real(tid, **kwargs)
+
+    monkeypatch.setattr(tournaments, "play_tournament", touch_then_play)
+    result = vsss("evaluate", str(bundle), "--against", "random", "--matches", "2",
+                  "--steps", "50", "--workers", "1")  # fmt: skip
+    text = " ".join(result.output.split())
+    assert result.exit_code == 1, result.output
+    assert "no match finished (2 failed)" in text and "changed since it was registered" in text
+    assert "Traceback" not in result.output
