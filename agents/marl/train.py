@@ -1,9 +1,14 @@
 """Training MADDPG / MATD3 teams on the arena's PettingZoo env, or on N matches at once.
 
-The three blue robots learn in `rsoccer` mode (the paper's setting: an episode ends at a goal
-or after 1200 steps) against a built-in opponent driving yellow (scripted by default; random
-is the easier start). Each env step: actors plus Gaussian noise act, the transition goes to
-the replay buffer, and every `update_every` transitions the learner does one batched update.
+The three blue robots learn against a built-in opponent driving yellow (scripted by default;
+random is the easier start), in one of two games (`arena`): `rsoccer` mode (the paper's
+setting: random placements, an episode ends at a goal or after 1200 steps), or `match`, the
+game a league evaluates (kickoffs under the `standard` opening variation, 2000 steps, play
+going on after a goal, whose transition is terminal for the TD target), with a share of the
+matches playing rsoccer episodes beside it. Each env step: actors plus Gaussian noise act,
+the transition goes to the replay buffer, and every `update_every` transitions the learner
+does one batched update. A run may start from a clone (`init`, `agents.marl.imitate`): its
+actors, and its labelled transitions as the demonstrations.
 
 `envs` (`--envs N`) is how many matches collect: 1 (the default) is the single env
 (`VsssParallelEnv`, the opponent inside it), exactly as before the option existed; N > 1 is
@@ -14,9 +19,10 @@ transitions one by one, so `steps`, `update_every`, `log_every`, `eval_every` an
 
 `--out PATH` is always a valid `mlp` bundle (written at every checkpoint and at the end), with
 the run's records beside the weights in PATH/training/: metrics.csv (training), eval.csv
-(periodic evaluation: `eval_matches` matches of 2000 steps in `match` mode against the
-scripted team), and state.safetensors + state.json, from which `resume` continues the run
-(learner, optimizers, step, noise and RNG states; the replay buffer is refilled, not stored).
+(periodic evaluation, `agents.marl.evaluation`: `eval_matches` perturbed match-mode games
+against each of scripted, chase and random), best/ (the best evaluated policy, a bundle), and
+state.safetensors + state.json, from which `resume` continues the run (learner, optimizers,
+step, noise and RNG states; the replay buffer is refilled, not stored).
 """
 
 from __future__ import annotations
