@@ -15,8 +15,13 @@ from pathlib import Path
 import httpx2
 import pytest
 
+from agents.registry import BUILTINS, shipped_bundles
+
 FIRST_PAGE_S = 30.0  # the bound: a page within 30 s of `make demo` starting
-LEAGUE_S = 300.0  # 45 short matches on a busy 2-core machine
+LEAGUE_S = 300.0  # 55 short matches on a busy 2-core machine
+# the demo's round robin: every built-in team and every shipped bundle, one match a pair
+ENTRIES = len(BUILTINS) + len(shipped_bundles())
+PAIRS = ENTRIES * (ENTRIES - 1) // 2
 ARGS = ("--matches-per-pair", "1", "--steps", "40", "--no-viewer", "--workers", "1")
 
 
@@ -77,13 +82,13 @@ def test_demo_serve_answers_at_once_and_prints_the_board_when_the_league_ends(tm
         page = httpx2.get(f"{url}/tournaments/1", timeout=10.0)
         assert page.status_code == 200 and "demo league" in page.text
         status = httpx2.get(f"{url}/api/tournaments/1", timeout=10.0).json()
-        assert status["progress"]["planned"] == 45 and len(status["entries"]) == 10
+        assert status["progress"]["planned"] == PAIRS and len(status["entries"]) == ENTRIES
         assert "demo league: finished" not in log.read_text()  # the page came first
         wait_for(lambda: "demo league: finished" in log.read_text(), LEAGUE_S, "board", log)
         text = wait_for(lambda: "Ctrl-C stops the service" in (t := log.read_text()) and t,
                         30, "board", log)  # fmt: skip
         board = text[text.index("demo league: finished") :]
-        assert "45/45 matches" in board and "W/D/L" in board and "points" in board
+        assert f"{PAIRS}/{PAIRS} matches" in board and "W/D/L" in board and "points" in board
         assert all(len(line) <= 80 for line in board.splitlines()), board
         assert "\u2026" not in board
     finally:
@@ -96,7 +101,7 @@ def test_demo_serve_answers_at_once_and_prints_the_board_when_the_league_ends(tm
         wait_for(lambda: "Ctrl-C stops the service" in log2.read_text(), 60, "board", log2)
         text = log2.read_text()
         assert "demo league: tournament 1," in text and "tournament 2" not in text
-        assert "45/45 matches" in text
+        assert f"{PAIRS}/{PAIRS} matches" in text
     finally:
         assert stop(process) == 0, log2.read_text()
 
