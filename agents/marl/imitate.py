@@ -195,7 +195,8 @@ class Cloner:
             self.wall_s += time.perf_counter() - started
             self._record(iteration, driver, fit, holdout, results)
             score = selection_score(results, self.cfg.eval_opponents)
-            if self.best is None or score > self.best:  # the first iteration, or a better one
+            # without evaluations the latest student; else the first, or a better one
+            if not results or self.best is None or score > self.best:
                 self.best = score
                 self.export(iteration, results)
         self.data.save(data_path(self.out))

@@ -224,3 +224,9 @@ def test_the_best_checkpoint_is_the_best_on_average_over_the_opponents():
     assert selection_score(at_75k, order) > selection_score(at_50k, order)
     assert selection_score(at_50k, order)[1] > selection_score(at_75k, order)[1]  # scripted
     assert selection_score(at_50k, order)[0] == pytest.approx((-75 - 36 + 36) / 3 / 40)
+
+
+def test_without_evaluations_the_bundle_is_the_latest_student(tmp_path):
+    cfg = dataclasses.replace(TINY, eval_matches=0)
+    Cloner(cfg, tmp_path / "c", name="c").run()
+    assert validate_bundle(tmp_path / "c").manifest.training["iteration"] == 1
