@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.features import input_size
 from agents.kind_registry import get_handler
 from agents.kinds import MLP_WEIGHTS, ONNX_MODEL  # importing it registers mlp and onnx
 from agents.manifest import MANIFEST_NAME, Manifest
@@ -100,14 +101,16 @@ def _flatten(module: Any) -> list[Any]:
     return [module]
 
 
-def _parse_actor(actor: Any) -> tuple[list[int], str, list[tuple[np.ndarray, np.ndarray]]]:
+def _parse_actor(
+    actor: Any, in_size: int = OBS_SIZE
+) -> tuple[list[int], str, list[tuple[np.ndarray, np.ndarray]]]:
     """(hidden sizes, activation, [(weight (out, in), bias (out,)) per Linear]) of a
-    Sequential Linear, act, ..., Linear(..., 2), Tanh."""
+    Sequential Linear(in_size, ...), act, ..., Linear(..., 2), Tanh."""
     import torch
 
     expected = (
         "a torch.nn.Sequential of Linear layers with ReLU or Tanh between them, starting at "
-        f"Linear({OBS_SIZE}, ...) and ending in Linear(..., {N_ACTIONS}) + Tanh"
+        f"Linear({in_size}, ...) and ending in Linear(..., {N_ACTIONS}) + Tanh"
     )
     if not isinstance(actor, torch.nn.Sequential):
         raise ValueError(f"the actor must be {expected}, got {type(actor).__name__}")
@@ -128,9 +131,9 @@ def _parse_actor(actor: Any) -> tuple[list[int], str, list[tuple[np.ndarray, np.
             f"the actor must be {expected} (one activation throughout), got {structure}"
         )
     sizes = [linears[0].in_features] + [m.out_features for m in linears]
-    if sizes[0] != OBS_SIZE or sizes[-1] != N_ACTIONS:
+    if sizes[0] != in_size or sizes[-1] != N_ACTIONS:
         raise ValueError(
-            f"the actor must map {OBS_SIZE} observations to {N_ACTIONS} actions, "
+            f"the actor must map {in_size} input features to {N_ACTIONS} actions, "
             f"got {sizes[0]} -> {sizes[-1]}"
         )
     if any(a.out_features != b.in_features for a, b in zip(linears[:-1], linears[1:], strict=True)):
@@ -158,6 +161,7 @@ def export_mlp_bundle(
     description: str = "",
     training: Mapping[str, Any] | None = None,
     overwrite: bool = False,
+    features: str = "rsoccer",
 ) -> Path:
     """Write an `mlp` bundle (actor.safetensors + agent.toml) from a torch actor.
 
@@ -169,6 +173,8 @@ def export_mlp_bundle(
             `overwrite` (then only the bundle's own files are replaced).
         name, version, author, description: The manifest's fields.
         training: Training provenance for agent.toml (a TOML-serialisable table).
+        features: What the first layer takes (`agents.features`): the 40-float observation
+            row (`rsoccer`), or that row and the robot's egocentric view (`egocentric`).
 
     Returns:
         The bundle directory.
@@ -188,7 +194,8 @@ def export_mlp_bundle(
         actors, shared = list(actor), False
         if len(actors) != N_ROBOTS:
             raise ValueError(f"per-robot export needs {N_ROBOTS} actors, got {len(actors)}")
-    parsed = [_parse_actor(a) for a in actors]
+    in_size = input_size(features)
+    parsed = [_parse_actor(a, in_size) for a in actors]
     hidden, activation, _ = parsed[0]
     if any((h, act) != (hidden, activation) for h, act, _ in parsed):
         found = ", ".join(f"{h} {act}" for h, act, _ in parsed)
@@ -199,7 +206,7 @@ def export_mlp_bundle(
         for i, (w, b) in enumerate(layers):
             tensors[f"{prefix}layers.{i}.weight"] = w
             tensors[f"{prefix}layers.{i}.bias"] = b
-        expected = mlp_tensor_shapes(hidden, prefix)
+        expected = mlp_tensor_shapes(hidden, prefix, in_size)
         assert all(tensors[n].shape == s for n, s in expected.items())
     architecture = {
         "hidden": hidden,
@@ -207,6 +214,8 @@ def export_mlp_bundle(
         "shared": shared,
         "weights": MLP_WEIGHTS,
     }
+    if features != "rsoccer":  # bundles from before `features` existed read as rsoccer
+        architecture["features"] = features
     manifest = build_manifest(
         "mlp",
         architecture,

@@ -17,6 +17,8 @@ import numpy as np
 
 from agents.base import BaseTeam, Team, TeamObservation
 from agents.builtin_teams import BUILTINS, make_builtin
+from agents.features import FEATURES, input_size, transform
+from agents.features import check as check_features
 from agents.kind_registry import register_kind
 from agents.manifest import Manifest, ManifestError, OnnxModelError, WeightsError
 from agents.nets import load_tensors, mlp_forward, mlp_tensor_shapes
@@ -104,10 +106,12 @@ class MlpTeam(BaseTeam):
         layers: Sequence[tuple[np.ndarray, np.ndarray]],
         activation: str,
         shared: bool,
+        features: str = "rsoccer",
     ) -> None:
         self.name = name
         self.activation = activation
         self.shared = shared
+        self.features = check_features(features)
         self._layers = list(layers)
 
     @property
@@ -129,8 +133,10 @@ class MlpTeam(BaseTeam):
     def _forward(self, obs: np.ndarray) -> np.ndarray:
         """(n, 3, 40) -> (n, 3, 2) in one batched pass."""
         n = obs.shape[0]
+        obs = transform(obs, self.features)
         if self.shared:
-            out = mlp_forward(obs.reshape(1, n * N_ROBOTS, OBS_SIZE), self._layers, self.activation)
+            flat = obs.reshape(1, n * N_ROBOTS, obs.shape[-1])
+            out = mlp_forward(flat, self._layers, self.activation)
             return out.reshape(n, N_ROBOTS, N_ACTIONS).astype(np.float32)
         out = mlp_forward(obs.transpose(1, 0, 2), self._layers, self.activation)
         return np.ascontiguousarray(out.transpose(1, 0, 2), dtype=np.float32)
@@ -150,8 +156,8 @@ def check_hidden(hidden: Any, what: str = "") -> list[int]:
     return hidden
 
 
-def _mlp_arch(manifest: Manifest) -> tuple[list[int], str, bool, str]:
-    arch = checked_architecture(manifest, ("hidden", "activation", "shared", "weights"))
+def _mlp_arch(manifest: Manifest) -> tuple[list[int], str, bool, str, str]:
+    arch = checked_architecture(manifest, ("hidden", "activation", "shared", "weights", "features"))
     if "hidden" not in arch:
         raise ManifestError(
             "architecture.hidden is required for kind 'mlp': the hidden layer sizes, "
@@ -166,11 +172,17 @@ def _mlp_arch(manifest: Manifest) -> tuple[list[int], str, bool, str]:
     shared = arch.get("shared", True)
     if not isinstance(shared, bool):
         raise ManifestError(f"architecture.shared must be true or false, got {shared!r}")
-    return hidden, activation, shared, _file_name(arch, "weights", MLP_WEIGHTS)
+    features = arch.get("features", "rsoccer")
+    if features not in FEATURES:
+        raise ManifestError(
+            f"architecture.features must be one of {', '.join(FEATURES)}, got {features!r}"
+        )
+    return hidden, activation, shared, _file_name(arch, "weights", MLP_WEIGHTS), features
 
 
 class MlpHandler:
-    """kind = "mlp": the MADDPG/MATD3 actor form, obs (40) -> hidden -> 2 with tanh."""
+    """kind = "mlp": the MADDPG/MATD3 actor form, obs (40) -> hidden -> 2 with tanh, the
+    observation first widened by `architecture.features` (`agents.features`) when given."""
 
     kind = "mlp"
 
@@ -181,11 +193,11 @@ class MlpHandler:
         return self._load(manifest, files)
 
     def _load(self, manifest: Manifest, files: Mapping[str, bytes]) -> MlpTeam:
-        hidden, activation, shared, weights = _mlp_arch(manifest)
+        hidden, activation, shared, weights, features = _mlp_arch(manifest)
         prefixes = [""] if shared else [f"robot{k}." for k in range(N_ROBOTS)]
         expected: dict[str, tuple[int, ...]] = {}
         for prefix in prefixes:
-            expected |= mlp_tensor_shapes(hidden, prefix)
+            expected |= mlp_tensor_shapes(hidden, prefix, input_size(features))
         data = bundle_file(files, weights, error=WeightsError, what="weights")
         arrays = checked_tensors(data, weights, expected)
         layers = []
@@ -193,7 +205,7 @@ class MlpHandler:
             wt = np.stack([arrays[f"{p}layers.{i}.weight"].T for p in prefixes])
             b = np.stack([arrays[f"{p}layers.{i}.bias"][None] for p in prefixes])
             layers.append((np.ascontiguousarray(wt, dtype=np.float64), b.astype(np.float64)))
-        return MlpTeam(manifest.name, layers, activation, shared)
+        return MlpTeam(manifest.name, layers, activation, shared, features)
 
 
 # --- onnx ----------------------------------------------------------------------------------

@@ -66,12 +66,15 @@ def _train(
         else:
             if out.exists() and any(out.iterdir()):
                 raise ValueError(f"{out} is not empty: pass --resume to continue its run")
-            if init is not None and not actor_hidden:
-                actor_hidden = _init_width(init)
+            features = "rsoccer"
+            if init is not None:  # the learner's actors take the clone's shape and inputs
+                width, features = _init_actor(init)
+                actor_hidden = actor_hidden or width
             cfg = TrainConfig(
                 algo=AlgoConfig(
                     algo="maddpg" if algo == "phrl" else algo,
                     actor_hidden=actor_hidden,
+                    features=features,
                     bc_weight=bc_weight,
                     q_filter=q_filter,
                     td3bc_alpha=td3bc_alpha,
@@ -140,13 +143,15 @@ def _train(
     console.print(f"bundle written: {path} ({trainer.step} steps, {trainer.wall_s:.0f} s)")
 
 
-def _init_width(init: Path) -> int:
-    """The hidden width of the clone `--init` names (the learner's actors must match it)."""
+def _init_actor(init: Path) -> tuple[int, str]:
+    """The hidden width and input features of the clone `--init` names (the learner's actors
+    must match them)."""
     from agents.manifest import BundleError
-    from agents.marl.train import init_layers
+    from agents.marl.train import init_team
 
     try:
-        return int(init_layers(init)[0][0].shape[2])
+        team = init_team(init)
+        return int(team.layers[0][0].shape[2]), team.features
     except BundleError as err:
         raise ValueError(f"--init: {err}") from None
 
@@ -299,6 +304,9 @@ def clone_command(
     matches: Annotated[int, typer.Option(help="2000-step matches collected per iteration")] = 16,
     variation: Annotated[str, typer.Option(help="opening variation of every game")] = "standard",
     hidden: Annotated[int, typer.Option(help="actor hidden size")] = 256,
+    features: Annotated[
+        str, typer.Option(help="actor inputs: egocentric (row + robot's view) or rsoccer")
+    ] = "egocentric",
     epochs: Annotated[float, typer.Option(help="passes over the data per iteration")] = 3.0,
     noise: Annotated[float, typer.Option(help="noise std on the driver's wheel commands")] = 0.1,
     beta: Annotated[float, typer.Option(help="expert-driving probability: beta ** iteration")] = (
@@ -321,7 +329,8 @@ def clone_command(
         for team in (expert, *teams):
             _check_team(team)
         cfg = CloneConfig(expert=expert, opponents=teams, iterations=iterations,
-                          matches=matches, variation=variation, hidden=hidden, epochs=epochs,
+                          matches=matches, variation=variation, hidden=hidden,
+                          features=features, epochs=epochs,
                           noise=noise, beta=beta, weight_decay=weight_decay,
                           eval_matches=eval_matches, seed=seed, threads=threads)  # fmt: skip
         cloner = Cloner(cfg, out, name=name or out.name)

@@ -11,7 +11,10 @@ pairs of 2000-step `match`-mode games), read back through `league.queries` and s
   matches, each evaluated over `matches` games: the goal-difference distribution.
 - RQ3 (Table II): the SPPN, NN and RN coaches on the same controllers against MATD3: score
   and the coach's top-1 / top-2 accuracy on the zone the ball is in T_p steps later,
-  measured on a separate set of matches against MATD3 (one pass of `collect_pairs` per coach).
+  measured on a separate set of matches against MATD3 (one pass of `collect_pairs` per coach),
+  beside two physics baselines on the same pairs (persistence and constant deceleration,
+  `agents.phrl.predict.baseline_accuracies`), each with an interval from a bootstrap over
+  whole matches (`accuracy_ci`).
 """
 
 from __future__ import annotations
@@ -20,18 +23,21 @@ import dataclasses
 import json
 import shutil
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from agents.phrl.predict import baseline_hits
 from analytics.kpis import bootstrap_mean
 from analytics.matchups import matchup_table
-from analytics.repeats import distinct_count
+from analytics.repeats import clustered_bootstrap_mean, distinct_count
 from analytics.stats import wilson_interval
 
 BUNDLES = Path(__file__).resolve().parent.parent / "agents" / "bundles"
 RQ2_CHECKPOINTS = (0, 5, 10)
+# the zone predictors of RQ3: the coach, then the baselines of `baseline_accuracies`
+PREDICTORS = ("coach", "persistence", "decel")
+ACCURACY_SEED = 0  # one seed for every accuracy: each predictor resampled over the same matches
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -109,6 +115,64 @@ def mean_ci(values: np.ndarray | pd.Series, seed: int = 0) -> tuple[float, float
     return bootstrap_mean(np.asarray(values, dtype=np.float64), rng=np.random.default_rng(seed))
 
 
+def accuracy_ci(
+    hits: np.ndarray, episodes: np.ndarray, *, seed: int = ACCURACY_SEED, n_boot: int = 1000
+) -> tuple[float, float, float]:
+    """(accuracy, low, high): the mean of per-pair hits (or of any per-pair values, such as
+    the difference of two predictors' hits) with its 95 % percentile interval from a bootstrap
+    over whole matches, `episodes` naming each pair's match. The pairs of one match are
+    correlated (each label is the next pair's ball), so a Wilson interval, or a bootstrap that
+    draws pairs one by one, would count them as independent and come out too narrow."""
+    values = np.asarray(hits, dtype=np.float64)
+    return clustered_bootstrap_mean(values, np.asarray(episodes), n_boot=n_boot,
+                                    rng=np.random.default_rng(seed))  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True, slots=True, eq=False)
+class CoachPredictions:
+    """One coach in RQ3: its games against MATD3 and, for each D2 pair of the further matches
+    (an observation every `t_p` steps, labelled with the ball's zone `t_p` steps later), the
+    match it came from (`episodes`) and whether each predictor has the label in its top 1 and
+    top 2: the coach (`top1`, `top2`) and the two baselines (`baseline_hits`)."""
+
+    games: Gauntlet
+    episodes: np.ndarray
+    t_p: int
+    top1: np.ndarray
+    top2: np.ndarray
+    persistence_top1: np.ndarray
+    persistence_top2: np.ndarray
+    decel_top1: np.ndarray
+    decel_top2: np.ndarray
+
+    def __post_init__(self) -> None:
+        for k in (1, 2):
+            for predictor in PREDICTORS:
+                if np.shape(self.hits(predictor, k)) != np.shape(self.episodes):
+                    raise ValueError(f"{predictor} top-{k} hits must have one entry per pair")
+
+    @property
+    def pairs(self) -> int:
+        return len(self.episodes)
+
+    @property
+    def matches(self) -> int:
+        """The matches the pairs came from."""
+        return int(np.unique(self.episodes).size)
+
+    def hits(self, predictor: str, k: int) -> np.ndarray:
+        """Per pair, whether `predictor` (one of `PREDICTORS`) has the label in its top `k`
+        (1 or 2)."""
+        if predictor not in PREDICTORS or k not in (1, 2):
+            raise ValueError(f"expected a predictor of {PREDICTORS} and k 1 or 2, got "
+                             f"{predictor!r}, {k!r}")  # fmt: skip
+        return getattr(self, f"top{k}" if predictor == "coach" else f"{predictor}_top{k}")
+
+    def accuracy(self, predictor: str, k: int) -> tuple[float, float, float]:
+        """`predictor`'s top-`k` accuracy with its interval over matches (`accuracy_ci`)."""
+        return accuracy_ci(self.hits(predictor, k), self.episodes)
+
+
 def rq1(setup: PaperSetup) -> Gauntlet:
     return gauntlet(setup.phrl, setup.matd3, setup, "paper RQ1: P-HRL vs MATD3")
 
@@ -157,32 +221,33 @@ def _rename(bundle: Path, name: str) -> None:
     toml.write_text("\n".join(lines) + "\n")
 
 
-def rq3(setup: PaperSetup) -> dict[str, dict[str, Any]]:
-    """Table II: each coach's games against MATD3 and its prediction accuracy."""
+def rq3(setup: PaperSetup) -> dict[str, CoachPredictions]:
+    """Table II: each coach's games against MATD3, and its predictions and the baselines' on
+    the pairs of `setup.matches` further matches against MATD3."""
     from agents.phrl.adapt import collect_pairs
-    from agents.phrl.predict import RandomNearest, numpy_probs, zone_label
+    from agents.phrl.predict import RandomNearest, numpy_probs
     from agents.registry import make_team
-    from arena.config import ArenaConfig
 
+    cfg = setup.arena
     out = {}
     for coach, bundle in (("SPPN", setup.phrl), ("NN", setup.phrl_nn), ("RN", setup.phrl_rn)):
         games = gauntlet(bundle, setup.matd3, setup, f"paper RQ3: {coach} coach vs MATD3")
         data = collect_pairs(bundle, [str(setup.matd3)], setup.matches, seed=setup.seed + 7,
-                             cfg=setup.arena)  # fmt: skip
+                             cfg=cfg)  # fmt: skip
         obs, labels = data.all_pairs()
         team = make_team(bundle)
+        t_p = team.coach.machine.t_p
         if coach == "RN":
-            rn, rng = RandomNearest(ArenaConfig()), np.random.default_rng(setup.seed)
+            rn, rng = RandomNearest(cfg), np.random.default_rng(setup.seed)
             ranked = np.stack([rn.ranked(o, rng)[:2] for o in obs])
         else:
             probs = numpy_probs(team.predictor_state, obs, coach.lower())
             ranked = np.argsort(-probs, axis=1)[:, :2]
-        top1 = ranked[:, 0] == labels
-        top2 = (ranked == labels[:, None]).any(axis=1)
-        # the baseline any predictor must beat: the ball is still in its zone T_p steps later
-        stay = zone_label(obs, setup.arena) == labels
-        out[coach] = {"games": games, "top1": top1, "top2": top2, "pairs": len(labels),
-                      "stay": stay}  # fmt: skip
+        out[coach] = CoachPredictions(
+            games=games, episodes=data.all_episodes(), t_p=t_p, top1=ranked[:, 0] == labels,
+            top2=(ranked == labels[:, None]).any(axis=1),
+            **baseline_hits(obs, labels, cfg=cfg, t_p=t_p),
+        )  # fmt: skip
     return out
 
 

@@ -12,8 +12,16 @@ from typing import Any
 
 import numpy as np
 
-from analytics.stats import wilson_interval
-from league.experiments import RQ2_CHECKPOINTS, Gauntlet, PaperSetup, mean_ci, wdl_cells
+from league.experiments import (
+    PREDICTORS,
+    RQ2_CHECKPOINTS,
+    CoachPredictions,
+    Gauntlet,
+    PaperSetup,
+    accuracy_ci,
+    mean_ci,
+    wdl_cells,
+)
 
 PAPER_RQ1 = {"wdl": "26 / 11 / 13 (52 % / 22 % / 26 %)", "possession": ("70.25 %", "17.14 %"),
              "passes": ("14.32", "not given"), "interceptions": ("no significant difference",) * 2,
@@ -28,10 +36,65 @@ def _ci(values: Any, fmt: str = "{:.2f}", scale: float = 1.0) -> str:
     return f"{fmt.format(mean)} [{fmt.format(lo)}, {fmt.format(hi)}]"
 
 
-def _rate(hits: np.ndarray) -> str:
-    n = len(hits)
-    lo, hi = wilson_interval(float(hits.sum()), n)
-    return f"{hits.mean():.2f} [{lo:.2f}, {hi:.2f}]"
+# the column of each of `league.experiments.PREDICTORS` in the RQ3 table
+PREDICTOR_NAMES = {"coach": "coach (ours)", "persistence": "persistence",
+                   "decel": "constant deceleration"}  # fmt: skip
+
+
+def _interval(stats: tuple[float, float, float], fmt: str = "{:.2f}") -> str:
+    mean, lo, hi = (fmt.format(v) for v in stats)
+    return f"{mean} [{lo}, {hi}]"
+
+
+def _rq3_lines(rq3: dict[str, CoachPredictions], n: int) -> list[str]:
+    """The RQ3 section: the score table, the accuracy table (each coach beside the baselines
+    on its own pairs, with intervals over matches) and what the accuracies say."""
+    t_p = " / ".join(str(t) for t in sorted({r.t_p for r in rq3.values()}))
+    lines = ["## RQ3 (Table II): the coach's contribution, against MATD3", "",
+             "Score: goals per match, mean ± standard deviation.", "",
+             "| coach | score : opponent (ours) | score : opponent (paper) |",
+             "| --- | --- | --- |"]  # fmt: skip
+    for coach, r in rq3.items():
+        ours, theirs = r.games.kpis["goals"], r.games.opponent_kpis["goals"]
+        lines.append(f"| {coach} | {ours.mean():.2f} ± {ours.std():.2f} : {theirs.mean():.2f} "
+                     f"± {theirs.std():.2f} | {PAPER_RQ3[coach][0]} |")  # fmt: skip
+    lines += ["", f"Accuracy: the prediction of the zone (6 x 6) the ball is in T_p = {t_p} steps "
+              f"later, made every T_p steps of {n} further games per coach against MATD3 "
+              "(matches: those the pairs came from), beside two baselines on the same pairs: "
+              "persistence (the ball stays in its zone) and constant deceleration (the ball "
+              "rolls on along its velocity, slowing as the arena's ball does); each ranks its "
+              "point's zone first and the zone nearest that point second. Intervals: 95 %, "
+              "percentile bootstrap over whole matches (the pairs of one match are correlated), "
+              "the same resampled matches for every predictor.",
+              "", "| coach | matches | pairs | accuracy | "
+              + " | ".join(PREDICTOR_NAMES[p] for p in PREDICTORS) + " | coach (paper) |",
+              "| --- | ---: | ---: | --- |" + " --- |" * (len(PREDICTORS) + 1)]  # fmt: skip
+    for coach, r in rq3.items():
+        for k in (1, 2):
+            cells = " | ".join(_interval(r.accuracy(p, k)) for p in PREDICTORS)
+            lines.append(f"| {coach} | {r.matches} | {r.pairs} | top-{k} | {cells} | "
+                         f"{PAPER_RQ3[coach][k]} |")  # fmt: skip
+    lines += ["", "The coach against the better baseline on its pairs (by point estimate), as the "
+              "difference of their accuracies with its interval over the same resampled "
+              "matches:", ""]  # fmt: skip
+    lines += [_versus_baseline(coach, r, k) for coach, r in rq3.items() for k in (1, 2)]
+    return lines
+
+
+def _versus_baseline(coach: str, r: CoachPredictions, k: int) -> str:
+    """One line: the coach's top-k accuracy minus the better baseline's, and what it says."""
+    best = max(PREDICTORS[1:], key=lambda p: r.accuracy(p, k)[0])
+    own, base = r.accuracy("coach", k)[0], r.accuracy(best, k)[0]
+    diff = r.hits("coach", k).astype(np.float64) - r.hits(best, k)
+    stats = accuracy_ci(diff, r.episodes)
+    if stats[1] > 0:
+        verdict = "the coach predicts better"
+    elif stats[2] < 0:
+        verdict = "the baseline predicts better"
+    else:
+        verdict = "no clear difference (the interval holds 0)"
+    return (f"- {coach}, top-{k}: {own:.2f} against {base:.2f} for {PREDICTOR_NAMES[best]}, "
+            f"{_interval(stats, '{:+.2f}')}: {verdict}.")  # fmt: skip
 
 
 def _plot_rq1(g: Gauntlet, path: Path) -> None:
@@ -75,7 +138,7 @@ def write_report(
     setup: PaperSetup,
     rq1: Gauntlet,
     rq2: dict[str, dict[int, Gauntlet]],
-    rq3: dict[str, dict[str, Any]],
+    rq3: dict[str, CoachPredictions],
     out: Path,
     *,
     notes: str = "",
@@ -87,7 +150,7 @@ def write_report(
     _plot_rq2(rq2, figures / "rq2-goal-difference.png")
     n = setup.matches
     every = [rq1, *(g for by_n in rq2.values() for g in by_n.values()),
-             *(r["games"] for r in rq3.values())]  # fmt: skip
+             *(r.games for r in rq3.values())]  # fmt: skip
     counts = sorted({g.distinct for g in every})
     distinct = (f"all {n} in every one" if counts == [n] else
                 f"from {counts[0]} to {counts[-1]} of {n}: where games repeat, the intervals "
@@ -99,8 +162,9 @@ def write_report(
         f"{setup.variation}` on {dt.date.today().isoformat()}. Every comparison is a gauntlet "
         f"tournament in the league database ({n} games of {setup.arena.steps_per_match} steps "
         f"in `match` mode under the `{setup.variation}` variation profile, colours swapped in "
-        "pairs); intervals are 95 %: Wilson for rates, bootstrap for means. The paper's "
-        "figures are from its section III.",
+        "pairs); intervals are 95 %: Wilson for W / D / L rates, bootstrap for means, and for "
+        "the coaches' prediction accuracies a bootstrap over whole matches. The paper's figures "
+        "are from its section III.",
         "",
         f"Distinct games (different trajectories) per comparison: {distinct}.",
         "",
@@ -136,24 +200,7 @@ def write_report(
     lines += ["", "![RQ2 goal difference CDFs](results/rq2-goal-difference.png)", "",
               "The paper (Fig. 3a): P-HRL scores more than MATD3 and improves slightly across the "
               "checkpoints; its adapted SPPN reaches 66.17 % top-1 and 82.35 % top-2.", "",
-              "## RQ3 (Table II): the coach's contribution, against MATD3", "",
-              "Score: goals per match, mean ± standard deviation. Accuracy: the coach's "
-              "prediction of the zone (6 x 6) the ball is in T_p = 30 steps later, every 30 "
-              f"steps of {n} further games against MATD3, with a Wilson interval.", "",
-              "| coach | score : opponent (ours) | top-1 (ours) | top-2 (ours) | pairs | "
-              "score (paper) | top-1 (paper) | top-2 (paper) |",
-              "| --- | --- | --- | --- | ---: | --- | --- | --- |"]  # fmt: skip
-    for coach, r in rq3.items():
-        g: Gauntlet = r["games"]
-        ours, theirs = g.kpis["goals"], g.opponent_kpis["goals"]
-        score = (f"{ours.mean():.2f} ± {ours.std():.2f} : "
-                 f"{theirs.mean():.2f} ± {theirs.std():.2f}")  # fmt: skip
-        paper = PAPER_RQ3[coach]
-        lines.append(f"| {coach} | {score} | {_rate(r['top1'])} | {_rate(r['top2'])} | "
-                     f"{r['pairs']} | {paper[0]} | {paper[1]} | {paper[2]} |")  # fmt: skip
-    stay = np.concatenate([r["stay"] for r in rq3.values()])
-    lines += ["", f"For scale: on the same pairs, predicting that the ball is still in its current "
-              f"zone 30 steps later is right {_rate(stay)} of the time (top-1)."]  # fmt: skip
+              *_rq3_lines(rq3, n)]  # fmt: skip
     if notes:
         lines += ["", "## Where our arena differs, and why we think it does", "", notes.strip()]
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from agents.features import FEATURES, input_size
 from agents.marl.buffer import N_ACTIONS, N_ROBOTS, OBS_SIZE
 from agents.marl.networks import BatchedMLP
 
@@ -57,6 +58,9 @@ class AlgoConfig:
     target_noise_clip: float = 0.5
     cond_dim: int = 0  # per-robot conditioning inputs (P-HRL's subtask); 0 for none
     actor_hidden: int = 0  # actor hidden size where it differs from the critic's (0: `hidden`)
+    # what the actors' first layer takes (`agents.features`): the observation row, or that
+    # row and the robot's egocentric view of it (the critics always take the rows)
+    features: str = "rsoccer"
     # learning from demonstrations (Nair et al. 2018, "Overcoming exploration in RL with
     # demonstrations"): the weight of a behaviour-cloning term on the demonstration samples of
     # each update, 0 for none (the paper's setting); with `q_filter`, a demonstrated action is
@@ -84,6 +88,12 @@ class AlgoConfig:
             raise ValueError(f"{', '.join(bad)} must be positive")
         if self.actor_hidden < 0 or self.bc_weight < 0 or self.cond_dim < 0:
             raise ValueError("actor_hidden, bc_weight and cond_dim must not be negative")
+        if self.features not in FEATURES:
+            raise ValueError(
+                f"features must be one of {', '.join(FEATURES)}, got {self.features!r}"
+            )
+        if self.features != "rsoccer" and self.cond_dim:
+            raise ValueError("a conditioned actor (P-HRL's) takes the observation rows only")
         if not (self.td3bc_alpha >= 0 and np.isfinite(self.td3bc_alpha)):
             raise ValueError("td3bc_alpha must be finite and not negative")
         if not (0 < self.gamma <= 1 and 0 < self.tau <= 1):
@@ -173,8 +183,9 @@ class Learner:
         h, ha, obs_in = cfg.hidden, cfg.actor_width, OBS_SIZE + cfg.cond_dim
         critic_in = N_ROBOTS * (obs_in + N_ACTIONS)
         self.n_critics = N_ROBOTS * (2 if cfg.twin else 1)
-        self.actor = BatchedMLP(N_ROBOTS, [obs_in, ha, ha, N_ACTIONS], tanh_out=True,
-                                generator=self.generator)  # fmt: skip
+        actor_in = obs_in + input_size(cfg.features) - OBS_SIZE
+        self.actor = BatchedMLP(N_ROBOTS, [actor_in, ha, ha, N_ACTIONS], tanh_out=True,
+                                generator=self.generator, features=cfg.features)  # fmt: skip
         self.critic = BatchedMLP(self.n_critics, [critic_in, h, h, 1], tanh_out=False,
                                  generator=self.generator)  # fmt: skip
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)

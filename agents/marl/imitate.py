@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from agents.export import export_mlp_bundle
+from agents.features import FEATURES, input_size
 from agents.kinds import MlpTeam
 from agents.marl.collect import goal_of
 from agents.marl.evaluation import EVAL_OPPONENTS, eval_arena, evaluate, selection_score
@@ -53,12 +54,18 @@ CURVE_FIELDS = ("iteration", "samples", "driver", "fit_mse", "holdout_mse", "opp
                 "wins", "draws", "losses", "goals_for", "goals_against", "wall_s")  # fmt: skip
 DATA_KEYS = ("obs", "actions", "labels", "rewards", "next_obs", "terminal")
 
+# the CloneConfig fields `vsss train clone` has an option for, beside --expert and --seed
+CLI_FIELDS = ("opponents", "iterations", "matches", "variation", "hidden", "features", "epochs",
+              "noise", "beta", "weight_decay", "eval_matches", "threads")  # fmt: skip
+
 ProgressCallback = Callable[[dict[str, Any]], None]
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class CloneConfig:
-    """A DAgger run; every field is a `vsss train clone` option."""
+    """A DAgger run: `expert`, `seed` and the CLI_FIELDS are `vsss train clone` options, the
+    rest (the fitting's lr and batch, the evaluation opponents, the match length) are set
+    from Python."""
 
     expert: str = "scripted"  # a built-in team or a bundle path
     opponents: tuple[str, ...] = ("scripted", "chase", "random")  # one drawn per match
@@ -66,6 +73,7 @@ class CloneConfig:
     matches: int = 16  # matches collected per iteration, in lockstep
     variation: str = "standard"
     hidden: int = 256  # the actors' two hidden layers
+    features: str = "egocentric"  # what the actors' first layer takes (agents.features)
     lr: float = 1e-3
     weight_decay: float = 0.0
     batch_size: int = 1024
@@ -93,6 +101,10 @@ class CloneConfig:
             raise ValueError("beta must be in [0, 1]")
         if not self.opponents:
             raise ValueError("give at least one opponent")
+        if self.features not in FEATURES:
+            raise ValueError(
+                f"features must be one of {', '.join(FEATURES)}, got {self.features!r}"
+            )
         eval_arena(self.variation)  # an unknown profile fails here, not after the first round
 
     def arena(self) -> ArenaConfig:
@@ -118,7 +130,10 @@ class Dataset:
         return len(self.arrays["obs"]) if self.arrays else 0
 
     def save(self, path: Path) -> None:
-        np.savez(path, **self.arrays)
+        """Into `path` whole: written beside it, then moved over it."""
+        partial = path.with_name(f"{path.name}.partial.npz")
+        np.savez(partial, **self.arrays)
+        partial.replace(path)
 
 
 def data_path(out: str | Path) -> Path:
@@ -152,8 +167,9 @@ class Cloner:
         self.progress = progress
         self.rng = np.random.default_rng(cfg.seed)
         generator = torch.Generator().manual_seed(cfg.seed)
-        sizes = [OBS_SIZE, cfg.hidden, cfg.hidden, 2]
-        self.actor = BatchedMLP(N_ROBOTS, sizes, tanh_out=True, generator=generator)
+        sizes = [input_size(cfg.features), cfg.hidden, cfg.hidden, 2]
+        self.actor = BatchedMLP(N_ROBOTS, sizes, tanh_out=True, generator=generator,
+                                features=cfg.features)  # fmt: skip
         self.opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr,
                                     weight_decay=cfg.weight_decay)  # fmt: skip
         self.data = Dataset()
@@ -169,10 +185,13 @@ class Cloner:
         return self.out / "training"
 
     def command(self) -> str:
+        """The `vsss train clone` command of this run: its options that differ from the
+        defaults (fields with no option, set from Python, are in the manifest's training
+        table, not here)."""
         c, base = self.cfg, CloneConfig()
         extra = ""
         for field in dataclasses.fields(c):
-            if field.name in ("expert", "seed", "match_steps"):
+            if field.name not in CLI_FIELDS:
                 continue
             value = getattr(c, field.name)
             if value != getattr(base, field.name):
@@ -199,8 +218,9 @@ class Cloner:
             if not results or self.best is None or score > self.best:
                 self.best = score
                 self.export(iteration, results)
-        self.data.save(data_path(self.out))
-        self._write_summary()
+            # every round, so that a run stopped midway still leaves `--init` its data
+            self.data.save(data_path(self.out))
+            self._write_summary()
         return self.out
 
     def collect(self, beta: float) -> tuple[dict[str, np.ndarray], str]:
@@ -283,7 +303,8 @@ class Cloner:
                 for name in cfg.eval_opponents}  # fmt: skip
 
     def team(self) -> MlpTeam:
-        return MlpTeam("student", self.actor.numpy_layers(), "relu", shared=False)
+        return MlpTeam("student", self.actor.numpy_layers(), "relu", shared=False,
+                       features=self.cfg.features)  # fmt: skip
 
     # --- records ------------------------------------------------------------------------------
     def _record(self, iteration: int, driver: str, fit: float, holdout: float,
@@ -319,7 +340,7 @@ class Cloner:
         description = f"DAgger clone of {self.cfg.expert}: `{self.command()}`"
         export_mlp_bundle(actors, self.out, name=self.name, version=f"1.{iteration}.0",
                           author="vsss-league", overwrite=True, training=training,
-                          description=description)  # fmt: skip
+                          description=description, features=self.cfg.features)  # fmt: skip
 
     def _write_summary(self) -> None:
         summary = {"config": self.cfg.to_dict(), "command": self.command(),

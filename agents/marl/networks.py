@@ -15,16 +15,29 @@ import numpy as np
 import torch
 from torch import nn
 
+from agents.features import transform
+
 
 class BatchedMLP(nn.Module):
-    """`n` MLPs in -> hidden... -> out with ReLU between layers and an optional tanh on top."""
+    """`n` MLPs in -> hidden... -> out with ReLU between layers and an optional tanh on top.
+
+    With `features` other than `rsoccer` (an actor's, `agents.features`), the input is the
+    observation rows and the nets widen them first: sizes[0] is then the widened size.
+    """
 
     def __init__(
-        self, n: int, sizes: Sequence[int], *, tanh_out: bool, generator: torch.Generator
+        self,
+        n: int,
+        sizes: Sequence[int],
+        *,
+        tanh_out: bool,
+        generator: torch.Generator,
+        features: str = "rsoccer",
     ) -> None:
         super().__init__()
         self.n = n
         self.sizes = list(sizes)
+        self.features = features
         self.tanh_out = tanh_out
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -44,6 +57,7 @@ class BatchedMLP(nn.Module):
     def pre_activation(self, x: torch.Tensor) -> torch.Tensor:
         """The last layer's output before the tanh (what the actor regulariser penalises)."""
         last = len(self.weights) - 1
+        x = transform(x, self.features)
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = torch.baddbmm(b, x, w)
             if i < last:

@@ -158,7 +158,7 @@ class Trainer:
         self.rng = np.random.default_rng(cfg.seed)
         self.learner = Learner(cfg.algo, seed=cfg.seed)
         if cfg.init:
-            self.learner.load_actor(init_layers(cfg.init))
+            self.learner.load_actor(init_layers(cfg.init, cfg.algo.features))
         if cfg.init and cfg.demo_steps and clone_data(cfg.init) is not None:
             raise ValueError("--init brings its clone's data as demonstrations: drop --demo-steps")
         self.buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps), extra=self.buffer_extras())
@@ -249,7 +249,8 @@ class Trainer:
 
     def eval_team(self) -> Team:
         """The current policy as a team, for the periodic evaluation."""
-        return MlpTeam("learner", self.learner.actor.numpy_layers(), "relu", shared=False)
+        return MlpTeam("learner", self.learner.actor.numpy_layers(), "relu", shared=False,
+                       features=self.cfg.algo.features)  # fmt: skip
 
     def export(self, training: dict[str, Any], out: Path | None = None) -> None:
         """Write the bundle of the current policy into `out` (default: the run's)."""
@@ -263,6 +264,7 @@ class Trainer:
             description=f"{self.method.upper()} team trained with `{self.stages[0]['command']}`",
             training=training,
             overwrite=True,
+            features=self.cfg.algo.features,
         )
 
     def extra_state(self) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -571,14 +573,25 @@ class Trainer:
         self.export(training, self.records / "best")
 
 
-def init_layers(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The actor layers of the `mlp` bundle at `path` (a clone to start from), as
-    (weights (n, in, out), biases (n, 1, out)) with n = 3 robots (a shared net repeated)."""
+def init_team(path: str | Path) -> MlpTeam:
+    """The `mlp` bundle at `path` (a clone to start from), checked to be one the learner's
+    actors can start from."""
     team = make_team(str(path))
     if not isinstance(team, MlpTeam):
         raise ValueError(f"--init {path}: an mlp bundle is needed, got a {type(team).__name__}")
     if team.activation != "relu":
         raise ValueError(f"--init {path}: the learner's actors use relu, not {team.activation}")
+    return team
+
+
+def init_layers(path: str | Path, features: str = "rsoccer") -> list[tuple[np.ndarray, np.ndarray]]:
+    """The actor layers of the clone at `path`, as (weights (n, in, out), biases (n, 1, out))
+    with n = 3 robots (a shared net repeated); `features` must be the clone's."""
+    team = init_team(path)
+    if team.features != features:
+        raise ValueError(
+            f"--init {path}: its actors take {team.features} features, the learner's {features}"
+        )
     layers = team.layers
     if len(layers[0][0]) == 1:
         layers = [(np.repeat(w, 3, axis=0), np.repeat(b, 3, axis=0)) for w, b in layers]

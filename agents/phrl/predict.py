@@ -126,11 +126,12 @@ def nearest_zones(xy: np.ndarray, cfg: ArenaConfig) -> np.ndarray:
     return np.stack([own, dist.argmin(axis=-1)], axis=-1)
 
 
-def baseline_accuracies(
+def baseline_hits(
     obs: np.ndarray, labels: np.ndarray, *, cfg: ArenaConfig, t_p: int
-) -> dict[str, float]:
-    """Top-1 and top-2 accuracy of the two baselines a zone predictor must beat, on D2 pairs
-    (observations (N, 40), labels (N,)): persistence (the ball stays where it is) and
+) -> dict[str, np.ndarray]:
+    """Per D2 pair (observations (N, 40), labels (N,)), whether each of the two baselines a
+    zone predictor must beat has the label in its top 1 and top 2 (keys persistence_top1,
+    persistence_top2, decel_top1, decel_top2): persistence (the ball stays where it is) and
     constant deceleration (`ball_extrapolation` over `t_p` steps). Each ranks the zone of its
     point first and then the zone nearest that point (`nearest_zones`): the zone across the
     closest border, where a small error in the travel puts the ball, and defined for a ball
@@ -146,9 +147,15 @@ def baseline_accuracies(
     out = {}
     for name, xy in points.items():
         hit = nearest_zones(xy, cfg) == labels[:, None]
-        out[f"{name}_top1"] = float(hit[:, 0].mean())
-        out[f"{name}_top2"] = float(hit.any(axis=1).mean())
+        out[f"{name}_top1"], out[f"{name}_top2"] = hit[:, 0], hit.any(axis=1)
     return out
+
+
+def baseline_accuracies(
+    obs: np.ndarray, labels: np.ndarray, *, cfg: ArenaConfig, t_p: int
+) -> dict[str, float]:
+    """Top-1 and top-2 accuracy of the two baselines on D2 pairs: `baseline_hits`' means."""
+    return {k: float(v.mean()) for k, v in baseline_hits(obs, labels, cfg=cfg, t_p=t_p).items()}
 
 
 class RandomNearest:

@@ -212,6 +212,10 @@ class PredictionBuffer:
         obs, labels = zip(self.training(), self.held_out(), strict=True)
         return torch.cat(obs).numpy(), torch.cat(labels).numpy()
 
+    def all_episodes(self) -> np.ndarray:
+        """The episode id of each pair of `all_pairs()`, in its order."""
+        return np.concatenate([self.episodes(), self.episodes(held_out=True)])
+
 
 class _Ring:
     """Preallocated (obs, label, episode id) arrays written round-robin."""

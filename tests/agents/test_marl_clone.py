@@ -65,9 +65,18 @@ def test_the_expert_drives_the_first_round_and_the_student_the_next(clone):
     assert np.abs(data["labels"]).max() <= 1.0 and np.abs(data["labels"]).mean() > 0.3
 
 
+def test_the_command_names_only_options_the_cli_has(tmp_path):
+    cfg = dataclasses.replace(TINY, lr=3e-4, batch_size=64, eval_opponents=("random",))
+    command = Cloner(cfg, tmp_path / "c", name="c").command()
+    assert command == (
+        "vsss train clone --expert chase --seed 0 --opponents random,still --iterations 2 "
+        "--matches 2 --hidden 16 --epochs 1.0 --eval-matches 2 --out c"
+    )
+
+
 def test_clone_config_refuses_bad_values():
     for bad in ({"iterations": 0}, {"beta": 1.5}, {"epochs": 0.0}, {"noise": -1.0},
-                {"opponents": ()}, {"variation": "wild"}):  # fmt: skip
+                {"opponents": ()}, {"variation": "wild"}, {"features": "polar"}):  # fmt: skip
         with pytest.raises(ValueError):
             CloneConfig(**bad)
 
@@ -97,13 +106,15 @@ def test_vector_opponent_plays_a_pool_and_either_side():
 def test_init_starts_the_learner_from_the_clone_and_its_data_are_the_demonstrations(clone):
     out, cloner = clone
     cfg = TrainConfig(algo=AlgoConfig(algo="matd3", batch_size=64, actor_hidden=16,
-                                      bc_weight=1.0, q_filter=False, td3bc_alpha=2.5),
+                                      features="egocentric", bc_weight=1.0, q_filter=False,
+                                      td3bc_alpha=2.5),
                       steps=300, warmup_steps=0, eval_every=0, opponent="random",
                       init=str(out), critic_warmup=20, envs=2, arena="match",
                       update_every=1)  # fmt: skip
     trainer = ShortMatchTrainer(cfg, out.parent / "ft", name="ft")
-    layers = init_layers(out)
+    layers = init_layers(out, "egocentric")
     actor = trainer.learner.actor
+    assert actor.features == "egocentric" and layers[0][0].shape[1] == 40 + 23
     for (w, b), pw, pb in zip(layers, actor.weights, actor.biases, strict=True):
         np.testing.assert_array_equal(pw.detach().numpy(), w.astype(np.float32))
         np.testing.assert_array_equal(pb.detach().numpy(), b.astype(np.float32))
@@ -126,11 +137,15 @@ def test_init_refuses_what_it_cannot_start_from(tmp_path, clone):
     out, _ = clone
     with pytest.raises(ValueError, match="not a bundle directory"):
         TrainConfig(init=str(tmp_path))
+    ego = AlgoConfig(features="egocentric")
     with pytest.raises(ValueError, match="16"):  # a 64-wide learner for 16-wide actors
-        Trainer(TrainConfig(init=str(out)), tmp_path / "x", name="x")
+        Trainer(TrainConfig(algo=ego, init=str(out)), tmp_path / "x", name="x")
+    with pytest.raises(ValueError, match="egocentric features, the learner's rsoccer"):
+        Trainer(TrainConfig(algo=AlgoConfig(actor_hidden=16), init=str(out)), tmp_path / "z",
+                name="z")  # fmt: skip
     with pytest.raises(ValueError, match="drop --demo-steps"):
-        Trainer(TrainConfig(algo=AlgoConfig(actor_hidden=16), init=str(out), demo_steps=10),
-                tmp_path / "y", name="y")  # fmt: skip
+        Trainer(TrainConfig(algo=dataclasses.replace(ego, actor_hidden=16), init=str(out),
+                            demo_steps=10), tmp_path / "y", name="y")  # fmt: skip
     with pytest.raises(ValueError, match="arena"):
         TrainConfig(arena="moon")
 

@@ -6,23 +6,11 @@ import numpy as np
 import pytest
 
 from agents.bundle import load_bundle, validate_bundle
-from agents.marl.algo import AlgoConfig, Learner
 from agents.phrl.adapt import AdaptConfig, adapt_coach, collect_pairs
-from agents.phrl.bundle import export_phrl_bundle
-from agents.phrl.coach import COND_DIM
 from agents.phrl.predict import zone_label
-from agents.phrl.sppn import SPPN, predictor_state
 from arena.config import ArenaConfig
 
 SHORT = ArenaConfig(match_steps=300)
-
-
-@pytest.fixture
-def phrl_bundle(tmp_path):
-    layers = Learner(AlgoConfig(hidden=16, cond_dim=COND_DIM), seed=2).actor.numpy_layers()
-    return export_phrl_bundle(tmp_path / "src", layers, coach="sppn",
-                              predictor_state=predictor_state(SPPN(4)), name="src",
-                              version="1.0.0", description="test")  # fmt: skip
 
 
 def test_pairs_are_every_t_p_steps_labelled_with_the_next_ball_zone(phrl_bundle):

@@ -9,7 +9,6 @@ import pytest
 import torch
 from torch import nn
 
-from agents.marl.algo import AlgoConfig, Learner
 from agents.phrl.adapt import (
     AdaptConfig,
     adapt_coach,
@@ -18,15 +17,11 @@ from agents.phrl.adapt import (
     predictor_optimizer,
     train_predictor,
 )
-from agents.phrl.bundle import export_phrl_bundle
-from agents.phrl.coach import COND_DIM
 from agents.phrl.predict import ball_extrapolation, baseline_accuracies, zone_label
 from agents.phrl.sppn import (
-    SPPN,
     NNPredictor,
     PredictionBuffer,
     evaluate_predictor,
-    predictor_state,
 )
 from arena.config import ArenaConfig
 from arena.observe import DEFAULT_MAX_SPEED_MPS, POS_NORM_M
@@ -87,6 +82,9 @@ def test_interleaved_episodes_are_never_split():
         assert set(train).isdisjoint(held) and sum(train.values()) == sum(LENGTHS) - 12
         # each pair is filed under the episode it came from
         np.testing.assert_array_equal(buf.training()[0][:, 0].numpy(), buf.episodes())
+        # and all_pairs (training, then held out) lines up with all_episodes
+        obs, _ = buf.all_pairs()
+        np.testing.assert_array_equal(obs[:, 0], buf.all_episodes())
 
 
 def test_unmarked_pairs_and_bad_episodes():
@@ -97,14 +95,6 @@ def test_unmarked_pairs_and_bad_episodes():
         buf.add(_rows(1, 0.0)[0], 0, episode=-1)
     with pytest.raises(ValueError, match="held_capacity"):
         PredictionBuffer(10, held_capacity=0)
-
-
-@pytest.fixture
-def phrl_bundle(tmp_path):
-    layers = Learner(AlgoConfig(hidden=16, cond_dim=COND_DIM), seed=2).actor.numpy_layers()
-    return export_phrl_bundle(tmp_path / "src", layers, coach="sppn",
-                              predictor_state=predictor_state(SPPN(4)), name="src",
-                              version="1.0.0", description="test")  # fmt: skip
 
 
 def test_collected_matches_are_held_out_whole(phrl_bundle):

@@ -21,6 +21,7 @@ def vsss(*args: str):
         (["--beta", "2"], "beta must be in [0, 1]"),
         (["--variation", "wild"], "unknown variation profile"),
         (["--opponents", " , "], "at least one opponent"),
+        (["--features", "polar"], "features must be one of rsoccer, egocentric"),
     ],
 )
 def test_clone_refuses_bad_options(tmp_path, args, message):
