@@ -21,6 +21,7 @@ import dataclasses
 import datetime as dt
 import os
 import socket
+import time
 import uuid
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,6 +36,8 @@ from league.jobs import AgentSpec, MatchJob, MatchOutcome
 from league.models import Agent, Event, Match, RobotKpi, TeamKpi, Tournament, TournamentEntry
 from league.schedule import LADDER, PlannedMatch, TournamentConfig, plan
 
+# how long a claimer waits for another runner's claim under way (its rows locked) to commit
+LOCKED_RETRY_S = 0.01
 _COMMON_EVENT_FIELDS = ("kind", "step", "sim_time_s", "team", "robot", "x", "y")
 # runners of this process whose run has ended: their pid is alive (it is ours), but their
 # claims are dead. Process-local knowledge, so a process-level set.
@@ -262,7 +265,7 @@ def claim_batch(session: Session, tournament_id: int, runner_id: str, *, size: i
         ids = _pending_batch(session, tournament_id, size=size)
         if ids is None:
             return []
-        if not ids:  # the pair's last pending matches were claimed between the two reads
+        if not ids:  # claimed between the two reads, or locked by a claim under way
             continue
         session.execute(
             update(Match)
@@ -296,7 +299,13 @@ def _pending_batch(session: Session, tournament_id: int, *, size: int) -> list[i
         .with_for_update(skip_locked=True)
     ).first()
     if first is None:
-        return None
+        # SKIP LOCKED also hides the pending rows another runner's claim has locked and not
+        # yet committed: wait for that claim (a few ms) rather than report nothing pending
+        # (seen on PostgreSQL with two claimers on two busy cores)
+        if session.execute(select(Match.id).where(*pending).limit(1)).first() is None:
+            return None
+        time.sleep(LOCKED_RETRY_S)
+        return []
     a, b = first
     return list(
         session.scalars(

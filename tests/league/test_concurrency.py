@@ -7,6 +7,7 @@ import multiprocessing
 import os
 import subprocess
 import sys
+import threading
 from collections import Counter
 from pathlib import Path
 
@@ -126,6 +127,36 @@ def test_two_processes_claiming_in_a_loop_never_share_a_match(database_url, tmp_
     by_runner = assert_played_exactly_once(database_url, tid, 36)
     assert by_runner == dict(zip(runners, recorded, strict=True))
     assert all(n > 0 for n in recorded)  # both claimed some
+
+
+def test_a_claim_waits_for_the_claim_under_way_rather_than_report_nothing_pending(postgres_url):
+    """On PostgreSQL the claim's reads skip rows another claim has locked (SKIP LOCKED). When
+    that claim holds every pending match, claim_batch must wait for it to commit, not return
+    empty (which means "nothing is pending") while matches are still pending."""
+    tid = create(postgres_url, matches_per_pair=2, match_steps=20)
+    db = open_database(postgres_url, migrate_schema=False)
+    result: list = []
+    with db.session() as holder:
+        pending = (Match.tournament_id == tid, Match.status == "pending")
+        rows = holder.scalars(select(Match).where(*pending).with_for_update()).all()
+        assert len(rows) == 6
+        for row in rows:
+            row.status, row.claimed_by = "running", "elsewhere:1:holder"
+        holder.flush()  # locked and changed, not committed
+
+        def claim() -> None:
+            with db.session() as session:
+                result.append(claim_batch(session, tid, "elsewhere:2:second", size=3))
+
+        waiter = threading.Thread(target=claim)
+        waiter.start()
+        waiter.join(timeout=0.5)
+        assert waiter.is_alive() and not result  # waiting for the holder, not "none pending"
+    waiter.join(timeout=30)  # the holder committed: now nothing is pending
+    assert result == [[]]
+    with db.session() as session:
+        assert count_matches(session, tid)["pending"] == 0
+    db.dispose()
 
 
 class InlineExecutor:
