@@ -25,7 +25,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.features import FEATURES, input_size
+from agents.features import check as check_features
+from agents.features import input_size
 from agents.marl.buffer import N_ACTIONS, N_ROBOTS, OBS_SIZE
 from agents.marl.networks import BatchedMLP
 
@@ -88,10 +89,7 @@ class AlgoConfig:
             raise ValueError(f"{', '.join(bad)} must be positive")
         if self.actor_hidden < 0 or self.bc_weight < 0 or self.cond_dim < 0:
             raise ValueError("actor_hidden, bc_weight and cond_dim must not be negative")
-        if self.features not in FEATURES:
-            raise ValueError(
-                f"features must be one of {', '.join(FEATURES)}, got {self.features!r}"
-            )
+        check_features(self.features)
         if self.features != "rsoccer" and self.cond_dim:
             raise ValueError("a conditioned actor (P-HRL's) takes the observation rows only")
         if not (self.td3bc_alpha >= 0 and np.isfinite(self.td3bc_alpha)):

@@ -38,7 +38,8 @@ import numpy as np
 import torch
 
 from agents.export import export_mlp_bundle
-from agents.features import FEATURES, input_size
+from agents.features import check as check_features
+from agents.features import input_size
 from agents.kinds import MlpTeam
 from agents.marl.collect import goal_of
 from agents.marl.evaluation import EVAL_OPPONENTS, eval_arena, evaluate, selection_score
@@ -101,10 +102,7 @@ class CloneConfig:
             raise ValueError("beta must be in [0, 1]")
         if not self.opponents:
             raise ValueError("give at least one opponent")
-        if self.features not in FEATURES:
-            raise ValueError(
-                f"features must be one of {', '.join(FEATURES)}, got {self.features!r}"
-            )
+        check_features(self.features)
         eval_arena(self.variation)  # an unknown profile fails here, not after the first round
 
     def arena(self) -> ArenaConfig:
