@@ -110,3 +110,49 @@ def clustered_bootstrap_mean(
     tail = (1.0 - confidence) / 2.0
     low, high = np.quantile(means, [tail, 1.0 - tail])
     return mean, float(low), float(high)
+
+
+def nested_bootstrap_mean(
+    values: np.ndarray,
+    outer: np.ndarray,
+    inner: np.ndarray,
+    *,
+    rng: np.random.Generator,
+    n_boot: int = 1000,
+    confidence: float = 0.95,
+) -> tuple[float, float, float]:
+    """(mean, low, high) of values nested in two levels, such as the games of several training
+    seeds: each replicate draws the outer clusters (the seeds) with replacement, then within
+    each cluster drawn its inner units (colour-swapped pairs, `resampling_units`) with
+    replacement, so the interval carries the variation between seeds as well as between the
+    games of one seed. With one outer cluster it is `clustered_bootstrap_mean` over `inner`.
+    With few clusters (three seeds) the interval is a rough one, and says so by its width."""
+    data, outer, inner = (np.asarray(a) for a in (values, outer, inner))
+    data = data.astype(np.float64)
+    if data.ndim != 1 or outer.shape != data.shape or inner.shape != data.shape:
+        raise ValueError(f"need 1-d values and outer and inner ids of one length, got "
+                         f"{data.shape}, {outer.shape}, {inner.shape}")  # fmt: skip
+    outer_ids = pd.factorize(outer)[0]
+    inner_keys = pd.Series(list(zip(outer_ids.tolist(), inner.tolist(), strict=True)))
+    if data.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    inner_ids = pd.factorize(inner_keys)[0]
+    sums = np.bincount(inner_ids, weights=data)
+    sizes = np.bincount(inner_ids).astype(np.float64)
+    owner = np.zeros(len(sums), dtype=np.int64)  # each inner unit's outer cluster
+    owner[inner_ids] = outer_ids
+    clusters = [np.flatnonzero(owner == c) for c in range(int(outer_ids.max()) + 1)]
+    mean = float(data.mean())
+    if len(clusters) == 1 and len(clusters[0]) == 1:
+        return mean, mean, mean
+    means = np.empty(n_boot)
+    for b in range(n_boot):
+        total, count = 0.0, 0.0
+        for c in rng.integers(0, len(clusters), size=len(clusters)):
+            units = clusters[c][rng.integers(0, len(clusters[c]), size=len(clusters[c]))]
+            total += sums[units].sum()
+            count += sizes[units].sum()
+        means[b] = total / count
+    tail = (1.0 - confidence) / 2.0
+    low, high = np.quantile(means, [tail, 1.0 - tail])
+    return mean, float(low), float(high)

@@ -47,7 +47,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from arena.config import ArenaConfig, Mode
-from arena.events import FreeBall, GoalKick, HalfTime, Kickoff, Penalty
+from arena.events import restarted
 from arena.match import Match, StepResult
 from arena.observe import ACTION_SHAPE, NORM_BOUND, OBS_SIZE
 from arena.opponent import Opponent, OUOpponent
@@ -59,10 +59,6 @@ from arena.vector import VsssVectorEnv as VsssVectorEnv  # re-exported: N matche
 ENV_NAME = "vsss_3v3_v0"
 TEAM_ENV_ID = "vsss/VsssTeam-v0"
 RENDER_FPS = 40  # 1 / ArenaConfig().dt_s: one frame per step
-
-# events whose restart re-placed the bodies during the step: the reward terms then get no
-# previous state (on a goal step the ±10 replaces the terms anyway)
-_RESTARTS = (FreeBall, Penalty, GoalKick, HalfTime, Kickoff)
 
 
 class _Runner:
@@ -119,7 +115,9 @@ class _Runner:
             acts[t, rows] = out[rows]
         new = self.match.step(acts[0], acts[1])
         prev: WorldState | None = result.state
-        if self._fresh or (new.events and any(isinstance(e, _RESTARTS) for e in new.events)):
+        # after a restart the reward terms get no previous state (on a goal step the ±10 replaces
+        # the terms anyway)
+        if self._fresh or restarted(new.events):
             prev = None
         self._fresh = False
         self.result = new

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -193,6 +194,16 @@ EVENT_TYPES: dict[str, type[Event]] = {
         Forfeit,
     )
 }
+
+
+# the events whose restart re-placed the bodies during their step
+RESTARTS: tuple[type[Event], ...] = (FreeBall, Penalty, GoalKick, HalfTime, Kickoff)
+
+
+def restarted(events: Sequence[Event]) -> bool:
+    """Whether a step with these events re-placed the bodies (a kickoff after a goal, a free
+    ball, a penalty, a goal kick, half time): its state does not follow from the one before."""
+    return any(isinstance(e, RESTARTS) for e in events)
 
 
 def robot_label(index: int) -> tuple[Side, int]:

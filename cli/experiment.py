@@ -28,9 +28,24 @@ def paper_command(
     variation: Annotated[
         str, typer.Option(help="variation profile: deterministic, standard or noisy")
     ] = "standard",
+    phrl: Annotated[
+        str | None, typer.Option(help="P-HRL bundles, one per training seed, comma-separated")
+    ] = None,
+    matd3: Annotated[
+        str | None,
+        typer.Option(help="MATD3 bundles, one per seed, paired with --phrl's in order"),
+    ] = None,
+    phrl_nn: Annotated[
+        Path | None, typer.Option(help="RQ3's NN coach on the first --phrl's controllers")
+    ] = None,
+    phrl_rn: Annotated[
+        Path | None, typer.Option(help="RQ3's RN coach on the first --phrl's controllers")
+    ] = None,
+    maddpg: Annotated[Path | None, typer.Option(help="RQ2's new opponent")] = None,
 ) -> None:
     """RQ1 (P-HRL vs MATD3), RQ2 (adapting to MADDPG after 0, 5, 10 matches) and RQ3 (the
-    SPPN, NN and RN coaches), each as league tournaments, written with figures to OUT."""
+    SPPN, NN and RN coaches), each as league tournaments, written with figures to OUT; RQ1 and
+    RQ2 for every training seed (--phrl and --matd3 give one bundle per seed)."""
     from agents.manifest import BundleError
     from league.db import DatabaseError
     from league.experiments import PaperSetup, rq1, rq2, rq3
@@ -48,10 +63,16 @@ def paper_command(
         console.print(f"unknown variation profile {variation!r}: expected one of "
                       f"{', '.join(PROFILES)}", style="red", markup=False)  # fmt: skip
         raise typer.Exit(2)
-    setup = PaperSetup(matches=matches, seed=seed, workers=workers, match_steps=steps,
-                       variation=variation)  # fmt: skip
-    missing = [p for p in (setup.phrl, setup.phrl_nn, setup.phrl_rn, setup.matd3, setup.maddpg)
-               if not p.exists()]  # fmt: skip
+    given = {"phrl": _paths(phrl), "matd3": _paths(matd3), "phrl_nn": phrl_nn,
+             "phrl_rn": phrl_rn, "maddpg": maddpg}  # fmt: skip
+    try:
+        setup = PaperSetup(matches=matches, seed=seed, workers=workers, match_steps=steps,
+                           variation=variation,
+                           **{k: v for k, v in given.items() if v is not None})  # fmt: skip
+    except ValueError as err:
+        console.print(f"{err} (--phrl and --matd3)", style="red", markup=False)
+        raise typer.Exit(2) from None
+    missing = [p for p in setup.bundles if not p.exists()]
     if missing:
         console.print(f"missing bundle(s): {', '.join(map(str, missing))}", style="red",
                       markup=False)  # fmt: skip
@@ -70,3 +91,10 @@ def paper_command(
         raise fail(str(err)) from None
     path = write_report(setup, first, second, third, out, notes=text)
     console.print(f"results written: {path}", markup=False)
+
+
+def _paths(text: str | None) -> tuple[Path, ...] | None:
+    """A comma-separated list of bundle paths (None: the option was not given)."""
+    if text is None:
+        return None
+    return tuple(Path(p.strip()) for p in text.split(",") if p.strip())

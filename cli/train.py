@@ -194,8 +194,6 @@ class TrainArena(enum.StrEnum):
 
 
 def _command(algo: str):
-    # P-HRL trains in rsoccer mode until its D2 pairs learn to skip match-mode restarts
-    default_arena = TrainArena.RSOCCER if algo == "phrl" else TrainArena.MATCH
 
     def command(
         steps: Annotated[int, typer.Option(help="env steps in all")] = 1_000_000,
@@ -248,7 +246,7 @@ def _command(algo: str):
                 help="the game: match (kickoffs, perturbed openings) or rsoccer "
                 "(the paper's: random placements, a goal ends the episode)"
             ),
-        ] = default_arena,
+        ] = TrainArena.MATCH,
         rsoccer_share: Annotated[
             float, typer.Option(help="with --arena match: the share of --envs playing rsoccer")
         ] = 0.25,
@@ -279,7 +277,8 @@ def _command(algo: str):
     if algo == "phrl":
         command.__doc__ = (
             "Train a P-HRL team (paper Algorithm 1): the SPPN coach and the subtask-conditioned "
-            "MADDPG controllers of the three blue robots in parallel, rsoccer mode."
+            "MADDPG controllers of the three blue robots in parallel, by default in the evaluated "
+            "game (--arena match); --arena rsoccer is the paper's setting."
         )
     return command
 

@@ -4,17 +4,24 @@ Each comparison is a gauntlet tournament recorded in the league database (colour
 pairs of 2000-step `match`-mode games), read back through `league.queries` and summarised by
 `analytics`: W/D/L with Wilson intervals, per-match means with bootstrap intervals.
 
-- RQ1: P-HRL against MATD3: W/D/L, goals, possession, passes, interceptions.
-- RQ2: adaptation to a new opponent, MADDPG: P-HRL trains only its coach
+Training seeds: `PaperSetup.phrl` and `PaperSetup.matd3` hold one bundle per training seed,
+paired by position (P-HRL seed i plays MATD3 seed i). Figures pooled over seeds come with an
+interval from a bootstrap nested in two levels (`analytics.repeats.nested_bootstrap_mean`):
+the seeds, and within each seed its colour-swapped pairs, so the spread between training
+runs is in the interval rather than hidden by the number of games.
+
+- RQ1: P-HRL against MATD3, per seed pair and pooled: W/D/L, goals, possession, passes,
+  interceptions.
+- RQ2: adaptation to a new opponent, MADDPG, for every seed: P-HRL trains only its coach
   (`agents.phrl.adapt`) and MATD3 its whole network (its training run resumed against the
-  MADDPG bundle, a match's length of env steps per match), checkpoints after 0, 5 and 10
-  matches, each evaluated over `matches` games: the goal-difference distribution.
-- RQ3 (Table II): the SPPN, NN and RN coaches on the same controllers against MATD3: score
-  and the coach's top-1 / top-2 accuracy on the zone the ball is in T_p steps later,
-  measured on a separate set of matches against MATD3 (one pass of `collect_pairs` per coach),
-  beside two physics baselines on the same pairs (persistence and constant deceleration,
-  `agents.phrl.predict.baseline_accuracies`), each with an interval from a bootstrap over
-  whole matches (`accuracy_ci`).
+  MADDPG bundle, a match's length of env steps per match, the replay buffer refilled),
+  checkpoints after 0, 5 and 10 matches, each evaluated over `matches` games.
+- RQ3 (Table II): the SPPN, NN and RN coaches on the same controllers (the first P-HRL seed's)
+  against the first MATD3 seed: score and the coach's top-1 / top-2 accuracy on the zone the
+  ball is in T_p steps later, measured on a separate set of matches (one pass of
+  `collect_pairs` per coach), beside two physics baselines on the same pairs (persistence and
+  constant deceleration, `agents.phrl.predict.baseline_hits`), each with an interval from a
+  bootstrap over whole matches (`accuracy_ci`).
 """
 
 from __future__ import annotations
@@ -28,13 +35,18 @@ import numpy as np
 import pandas as pd
 
 from agents.phrl.predict import baseline_hits
-from analytics.kpis import bootstrap_mean
 from analytics.matchups import matchup_table
-from analytics.repeats import clustered_bootstrap_mean, distinct_count
+from analytics.repeats import (
+    clustered_bootstrap_mean,
+    distinct_count,
+    nested_bootstrap_mean,
+    resampling_units,
+)
 from analytics.stats import wilson_interval
 
 BUNDLES = Path(__file__).resolve().parent.parent / "agents" / "bundles"
 RQ2_CHECKPOINTS = (0, 5, 10)
+RQ2_METHODS = ("P-HRL (coach adapted)", "MATD3 (fine-tuned)")
 # the zone predictors of RQ3: the coach, then the baselines of `baseline_accuracies`
 PREDICTORS = ("coach", "persistence", "decel")
 ACCURACY_SEED = 0  # one seed for every accuracy: each predictor resampled over the same matches
@@ -44,16 +56,37 @@ ACCURACY_SEED = 0  # one seed for every accuracy: each predictor resampled over 
 class PaperSetup:
     """Which bundles play which part, and how many matches."""
 
-    phrl: Path = BUNDLES / "phrl-v1"
+    # one bundle per training seed, P-HRL's i-th paired with MATD3's i-th (RQ1, RQ2); RQ3's
+    # NN and RN coaches share the first P-HRL seed's controllers
+    phrl: tuple[Path, ...] = (BUNDLES / "phrl-v1",)
     phrl_nn: Path = BUNDLES / "phrl-nn-v1"
     phrl_rn: Path = BUNDLES / "phrl-rn-v1"
-    matd3: Path = BUNDLES / "matd3-v3"
+    matd3: tuple[Path, ...] = (BUNDLES / "matd3-v3",)
     maddpg: Path = BUNDLES / "maddpg-v3"
     matches: int = 50
     seed: int = 1
     workers: int | None = None
     match_steps: int | None = None  # None: the mode's 2000
     variation: str = "standard"  # the arena.variation profile of every game, played or collected
+
+    def __post_init__(self) -> None:
+        for name in ("phrl", "matd3"):  # one path or several: always a tuple of paths
+            value = getattr(self, name)
+            paths = (value,) if isinstance(value, str | Path) else tuple(value)
+            object.__setattr__(self, name, tuple(Path(p) for p in paths))
+        if not self.phrl or len(self.phrl) != len(self.matd3):
+            raise ValueError(f"P-HRL and MATD3 need one bundle per training seed each, as many "
+                             f"of one as of the other: got {len(self.phrl)} and "
+                             f"{len(self.matd3)}")  # fmt: skip
+
+    @property
+    def bundles(self) -> tuple[Path, ...]:
+        """Every bundle the experiments play."""
+        return (*self.phrl, self.phrl_nn, self.phrl_rn, *self.matd3, self.maddpg)
+
+    @property
+    def seeds(self) -> int:
+        return len(self.phrl)
 
     @property
     def arena(self):
@@ -74,6 +107,21 @@ class Gauntlet:
     opponent_kpis: pd.DataFrame
     goal_diff: np.ndarray  # per match, the agent's goals minus the opponent's
     distinct: int  # distinct trajectories among the games (analytics.repeats)
+    # per match (in the order of goal_diff and of the KPI rows): its resampling unit, the
+    # colour-swapped pair it belongs to (`analytics.repeats.resampling_units`)
+    units: np.ndarray | None = None
+
+    def per_match(self, key: str) -> np.ndarray:
+        """Per match: "goal_diff", "win", "draw", "loss", or a KPI of the agent ("goals",
+        "possession", ...) or of its opponent ("opponent_goals", ...)."""
+        outcomes = {"goal_diff": self.goal_diff, "win": self.goal_diff > 0,
+                    "draw": self.goal_diff == 0, "loss": self.goal_diff < 0}  # fmt: skip
+        if key in outcomes:
+            return np.asarray(outcomes[key], dtype=np.float64)
+        frame = self.kpis
+        if key.startswith("opponent_"):
+            frame, key = self.opponent_kpis, key[len("opponent_") :]
+        return frame[key].to_numpy(dtype=np.float64)
 
 
 def gauntlet(agent: Path | str, opponent: Path | str, setup: PaperSetup, name: str) -> Gauntlet:
@@ -106,13 +154,28 @@ def gauntlet(agent: Path | str, opponent: Path | str, setup: PaperSetup, name: s
     blue = games["blue"] == me
     diff = np.where(blue, games["goals_blue"] - games["goals_yellow"],
                     games["goals_yellow"] - games["goals_blue"])  # fmt: skip
-    return Gauntlet(me, them, table, kpis[kpis["agent"] == me], kpis[kpis["agent"] == them],
-                    diff.astype(np.float64), distinct_count(games))  # fmt: skip
+    order = games["match_id"].to_numpy()
+
+    def side(label: str) -> pd.DataFrame:  # one KPI row per game, in the games' order
+        rows = kpis[kpis["agent"] == label].set_index("match_id")
+        return rows.loc[order].reset_index()
+
+    return Gauntlet(me, them, table, side(me), side(them), diff.astype(np.float64),
+                    distinct_count(games), resampling_units(games))  # fmt: skip
 
 
-def mean_ci(values: np.ndarray | pd.Series, seed: int = 0) -> tuple[float, float, float]:
-    """Mean with its 95 % bootstrap interval."""
-    return bootstrap_mean(np.asarray(values, dtype=np.float64), rng=np.random.default_rng(seed))
+def pooled(gauntlets: list[Gauntlet], key: str, *, seed: int = 0) -> tuple[float, float, float]:
+    """(mean, low, high) of `key` (`Gauntlet.per_match`) over the games of several training
+    seeds, one gauntlet each: a bootstrap over the seeds and, within each, over its
+    colour-swapped pairs (`nested_bootstrap_mean`)."""
+    values = np.concatenate([g.per_match(key) for g in gauntlets])
+    outer = np.concatenate([np.full(len(g.goal_diff), i) for i, g in enumerate(gauntlets)])
+    inner = np.concatenate([_units(g) for g in gauntlets])
+    return nested_bootstrap_mean(values, outer, inner, rng=np.random.default_rng(seed))
+
+
+def _units(g: Gauntlet) -> np.ndarray:
+    return np.arange(len(g.goal_diff)) if g.units is None else np.asarray(g.units)
 
 
 def accuracy_ci(
@@ -173,31 +236,47 @@ class CoachPredictions:
         return accuracy_ci(self.hits(predictor, k), self.episodes)
 
 
-def rq1(setup: PaperSetup) -> Gauntlet:
-    return gauntlet(setup.phrl, setup.matd3, setup, "paper RQ1: P-HRL vs MATD3")
+def rq1(setup: PaperSetup) -> list[Gauntlet]:
+    """P-HRL against MATD3, one gauntlet per training seed pair."""
+    pairs = enumerate(zip(setup.phrl, setup.matd3, strict=True))
+    return [gauntlet(phrl, matd3, setup, f"paper RQ1: P-HRL vs MATD3, seed pair {i}")
+            for i, (phrl, matd3) in pairs]  # fmt: skip
 
 
-def rq2(setup: PaperSetup, workdir: Path) -> dict[str, dict[int, Gauntlet]]:
-    """Both methods' checkpoints after 0, 5 and 10 matches against MADDPG, each evaluated."""
+def rq2(setup: PaperSetup, workdir: Path) -> dict[str, dict[int, list[Gauntlet]]]:
+    """Both methods' checkpoints after 0, 5 and 10 matches against MADDPG, for every training
+    seed, each evaluated: by method, by checkpoint, one gauntlet per seed."""
+    out: dict[str, dict[int, list[Gauntlet]]] = {
+        method: {n: [] for n in RQ2_CHECKPOINTS} for method in RQ2_METHODS
+    }
+    for i, (phrl, matd3) in enumerate(zip(setup.phrl, setup.matd3, strict=True)):
+        for method, by_n in _rq2_seed(setup, phrl, matd3, workdir / f"seed-{i}", i).items():
+            for n, g in by_n.items():
+                out[method][n].append(g)
+    return out
+
+
+def _rq2_seed(
+    setup: PaperSetup, phrl_source: Path, matd3_source: Path, workdir: Path, index: int
+) -> dict[str, dict[int, Gauntlet]]:
+    """RQ2 for one training seed (`index`) of each method."""
     from agents.marl.train import Trainer
     from agents.phrl.adapt import AdaptConfig, adapt_coach
 
     workdir.mkdir(parents=True, exist_ok=True)
-    out: dict[str, dict[int, Gauntlet]] = {"P-HRL (coach adapted)": {},
-                                            "MATD3 (fine-tuned)": {}}  # fmt: skip
+    out: dict[str, dict[int, Gauntlet]] = {method: {} for method in RQ2_METHODS}
     run = workdir / "matd3-finetune"
     shutil.rmtree(run, ignore_errors=True)
-    shutil.copytree(setup.matd3, run)
+    shutil.copytree(matd3_source, run)
     # where the run stands, read from its state rather than by building a whole trainer
     start = int(json.loads((run / "training" / "state.json").read_text())["step"])
     for n in RQ2_CHECKPOINTS:
-        phrl = setup.phrl
-        matd3 = setup.matd3
+        phrl, matd3 = phrl_source, matd3_source
         if n:
             phrl, _ = adapt_coach(
-                setup.phrl, workdir / f"phrl-adapted-{n}", opponents=[str(setup.maddpg)],
-                matches=n, name=f"phrl-adapted-{n}", adapt=AdaptConfig(seed=setup.seed),
-                cfg=setup.arena,
+                phrl_source, workdir / f"phrl-adapted-{n}", opponents=[str(setup.maddpg)],
+                matches=n, name=f"phrl-adapted-{n}-s{index}",
+                adapt=AdaptConfig(seed=setup.seed), cfg=setup.arena,
             )  # fmt: skip
             per_match = setup.arena.steps_per_match
             trainer = Trainer.resume(run, steps=start + n * per_match,
@@ -206,9 +285,9 @@ def rq2(setup: PaperSetup, workdir: Path) -> dict[str, dict[int, Gauntlet]]:
             matd3 = workdir / f"matd3-finetuned-{n}"
             shutil.rmtree(matd3, ignore_errors=True)
             shutil.copytree(run, matd3, ignore=shutil.ignore_patterns("state.*"))
-            _rename(matd3, f"matd3-finetuned-{n}")
-        for method, bundle in (("P-HRL (coach adapted)", phrl), ("MATD3 (fine-tuned)", matd3)):
-            title = f"paper RQ2: {method.split()[0]} after {n} matches"
+            _rename(matd3, f"matd3-finetuned-{n}-s{index}")
+        for method, bundle in zip(RQ2_METHODS, (phrl, matd3), strict=True):
+            title = f"paper RQ2: {method.split()[0]} seed {index} after {n} matches"
             out[method][n] = gauntlet(bundle, setup.maddpg, setup, title)
     return out
 
@@ -222,17 +301,18 @@ def _rename(bundle: Path, name: str) -> None:
 
 
 def rq3(setup: PaperSetup) -> dict[str, CoachPredictions]:
-    """Table II: each coach's games against MATD3, and its predictions and the baselines' on
-    the pairs of `setup.matches` further matches against MATD3."""
+    """Table II: each coach's games against the first MATD3 seed, and its predictions and the
+    baselines' on the pairs of `setup.matches` further matches against it."""
     from agents.phrl.adapt import collect_pairs
     from agents.phrl.predict import RandomNearest, numpy_probs
     from agents.registry import make_team
 
     cfg = setup.arena
     out = {}
-    for coach, bundle in (("SPPN", setup.phrl), ("NN", setup.phrl_nn), ("RN", setup.phrl_rn)):
-        games = gauntlet(bundle, setup.matd3, setup, f"paper RQ3: {coach} coach vs MATD3")
-        data = collect_pairs(bundle, [str(setup.matd3)], setup.matches, seed=setup.seed + 7,
+    matd3 = setup.matd3[0]
+    for coach, bundle in (("SPPN", setup.phrl[0]), ("NN", setup.phrl_nn), ("RN", setup.phrl_rn)):
+        games = gauntlet(bundle, matd3, setup, f"paper RQ3: {coach} coach vs MATD3")
+        data = collect_pairs(bundle, [str(matd3)], setup.matches, seed=setup.seed + 7,
                              cfg=cfg)  # fmt: skip
         obs, labels = data.all_pairs()
         team = make_team(bundle)

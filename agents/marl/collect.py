@@ -28,7 +28,7 @@ import numpy as np
 from agents.marl.algo import noise_std
 from agents.marl.opponents import EpisodeSeeds, VectorOpponent
 from arena.config import ArenaConfig
-from arena.events import Event
+from arena.events import Event, restarted
 from arena.state import ROBOTS_PER_TEAM, Side
 from arena.vector import VsssVectorEnv
 
@@ -47,7 +47,13 @@ class Trainer(Protocol):
     ) -> np.ndarray: ...
     def begin_episode(self, obs: np.ndarray, *, match: int = 0) -> None: ...
     def extras(
-        self, next_obs: np.ndarray, done: bool, *, demo: bool, match: int = 0
+        self,
+        next_obs: np.ndarray,
+        done: bool,
+        *,
+        demo: bool,
+        match: int = 0,
+        restart: bool = False,
     ) -> dict[str, np.ndarray]: ...
     def policy_batch(self, obs: np.ndarray, noise: float) -> np.ndarray: ...
 
@@ -162,7 +168,8 @@ class VectorCollector:
                 trainer.begin_episode(next_blue[i], match=m)
                 continue
             done = bool(terminated[i] or truncated[i])
-            extras = trainer.extras(next_blue[i], done, demo=False, match=m)
+            restart = restarted(infos["events"][i]) or goals[i] is not None
+            extras = trainer.extras(next_blue[i], done, demo=False, match=m, restart=restart)
             # a goal is terminal for the TD target (in match mode play goes on after it)
             terminal = bool(terminated[i]) or goals[i] is not None
             out.append(Transition(m, blue[i], actions[i], reward[i], next_blue[i], terminal,

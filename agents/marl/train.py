@@ -52,6 +52,7 @@ from agents.marl.opponents import MixedOpponent as MixedOpponent  # re-exported:
 from agents.registry import make_builtin, make_team
 from arena.config import ArenaConfig, Mode
 from arena.env import VsssParallelEnv
+from arena.events import restarted
 from arena.rewards import RewardTerm
 from arena.state import WorldState
 from arena.variation import profile
@@ -236,10 +237,18 @@ class Trainer:
         return rewards
 
     def extras(
-        self, next_obs: np.ndarray, done: bool, *, demo: bool, match: int = 0
+        self,
+        next_obs: np.ndarray,
+        done: bool,
+        *,
+        demo: bool,
+        match: int = 0,
+        restart: bool = False,
     ) -> dict[str, np.ndarray]:
         """The extras of match `match`'s transition that just ended in `next_obs` (see
-        buffer_extras)."""
+        buffer_extras); `restart` when its step re-placed the bodies (`arena.events.restarted`:
+        a kickoff after a goal, a free ball), so `next_obs` does not follow from the play
+        before it."""
         return {}
 
     def update(self, demo: dict[str, Any] | None, *, actor: bool = True) -> dict[str, float]:
@@ -474,8 +483,8 @@ class Trainer:
                 actions = self.rng.uniform(-1.0, 1.0, size=(3, 2)).astype(np.float32)
             else:
                 actions = self.policy(obs, noise)
-            next_obs, rewards, done, terminal, goal = self._env_step(actions)
-            extras = self.extras(next_obs, done, demo=False)
+            next_obs, rewards, done, terminal, goal, restart = self._env_step(actions)
+            extras = self.extras(next_obs, done, demo=False, restart=restart)
             transition = Transition(0, obs, actions, rewards, next_obs, terminal, done, goal,
                                     noise, extras)  # fmt: skip
             obs = self._reset() if done else next_obs
@@ -499,8 +508,8 @@ class Trainer:
                 if cfg.demo_noise > 0:
                     actions = actions + rng.normal(0.0, cfg.demo_noise, actions.shape)
                 actions = np.clip(actions, -1.0, 1.0).astype(np.float32)
-                next_obs, rewards, done, terminal, _ = self._env_step(actions)
-                extras = self.extras(next_obs, done, demo=True)
+                next_obs, rewards, done, terminal, _, restart = self._env_step(actions)
+                extras = self.extras(next_obs, done, demo=True, restart=restart)
                 buffer.add(obs, actions, rewards, next_obs, terminal, **extras)
                 obs = next_obs
         return buffer
@@ -513,17 +522,20 @@ class Trainer:
 
     def _env_step(
         self, actions: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, bool, bool, str | None]:
+    ) -> tuple[np.ndarray, np.ndarray, bool, bool, str | None, bool]:
+        """(next_obs, rewards, done, terminal, the team that scored, restarted) of a step."""
         observations, rewards, terminations, truncations, infos = self.env.step(
             {a: actions[i] for i, a in enumerate(BLUE)}
         )
         next_obs = np.stack([observations[a] for a in BLUE])
         reward = np.array([rewards[a] for a in BLUE], dtype=np.float32)
-        goal = goal_of(infos[BLUE[0]].get("events", ()))
+        events = infos[BLUE[0]].get("events", ())
+        goal = goal_of(events)
         done = bool(terminations[BLUE[0]]) or bool(truncations[BLUE[0]])
         # a goal is terminal for the TD target; in match mode play goes on from the kickoff
         terminal = bool(terminations[BLUE[0]]) or goal is not None
-        return next_obs, reward, done, terminal, goal
+        # a goal's kickoff re-places the bodies, as a free ball does
+        return next_obs, reward, done, terminal, goal, restarted(events) or goal is not None
 
     def _log(self, noise: float, rate: float) -> None:
         goals = np.array(self._goals) if self._goals else np.zeros((1, 2))

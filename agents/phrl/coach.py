@@ -133,12 +133,12 @@ def subtask_reward(pos_m: np.ndarray, vel_mps: np.ndarray, target_m: np.ndarray)
     r_i^g = (pos_g - pos_i) / ||pos_g - pos_i|| . v_i in m/s; 0 for a robot on its target.
 
     Args:
-        pos_m, vel_mps, target_m: (3, 2) positions, velocities and targets in one frame.
+        pos_m, vel_mps, target_m: (..., 3, 2) positions, velocities and targets in one frame.
     """
     d = np.asarray(target_m, dtype=np.float64) - pos_m
-    dist = np.hypot(d[:, 0], d[:, 1])
-    along = d[:, 0] * vel_mps[:, 0] + d[:, 1] * vel_mps[:, 1]
-    return np.divide(along, dist, out=np.zeros(len(dist)), where=dist > 0.0)
+    dist = np.hypot(d[..., 0], d[..., 1])
+    along = d[..., 0] * vel_mps[..., 0] + d[..., 1] * vel_mps[..., 1]
+    return np.divide(along, dist, out=np.zeros(dist.shape), where=dist > 0.0)
 
 
 def condition(
@@ -228,3 +228,68 @@ class SubtaskReward:
         sign = state.attack_sign(self.team)  # team frame -> world: x negated if mirrored
         goal = targets * np.array([sign, 1.0])
         return self.weight * subtask_reward(robots[:, 0:2], robots[:, 3:5], goal)
+
+
+def fresh_decisions(
+    obs: np.ndarray, probs: np.ndarray, *, epsilon_m: float = EPSILON_M, cfg: ArenaConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """What the coach decides at each of B team observations `obs` (B, 3, 40) if a subtask
+    starts there, with zone probabilities `probs` (B, 36) from its predictor: the controllers'
+    inputs (B, 3, COND_DIM) float32 and the targets (B, 3, 2) metres, team frame. A coach
+    that is running holds an offensive subtask's prediction for up to T_p steps; this is the
+    decision it would make afresh, which is what a stored transition can be relabelled with
+    (`relabel_demonstrations`)."""
+    obs = np.asarray(obs, dtype=np.float64)
+    d = (obs[:, :, 4:6] - obs[:, :, 0:2]) * POS_NORM_M
+    possessed = np.hypot(d[..., 0], d[..., 1]) < epsilon_m  # (B, 3) f_bp
+    offense = possessed.any(axis=1)
+    pos = obs[:, :, 4:6] * POS_NORM_M
+    ball = obs[:, 0, 0:2] * POS_NORM_M
+    goal = np.repeat(ball[:, None, :], ROBOTS_PER_TEAM, axis=1)
+    zone_xy = zone_centroid(np.argmax(probs, axis=1), cfg)  # (B, 2)
+    to_zone = offense[:, None] & ~possessed
+    goal[to_zone] = np.repeat(zone_xy[:, None, :], ROBOTS_PER_TEAM, axis=1)[to_zone]
+    cond = np.zeros((len(obs), ROBOTS_PER_TEAM, COND_DIM), dtype=np.float32)
+    cond[:, :, OFFENSE] = offense[:, None]
+    cond[:, :, DEFENSE] = ~offense[:, None]
+    cond[:, :, 2] = possessed
+    cond[:, :, 3:5] = np.clip((goal - pos) / POS_NORM_M, -2.4, 2.4)
+    return cond, goal
+
+
+def relabel_demonstrations(
+    demo: dict[str, np.ndarray],
+    probs: np.ndarray,
+    next_probs: np.ndarray,
+    *,
+    weight: float,
+    epsilon_m: float = EPSILON_M,
+    cfg: ArenaConfig,
+) -> dict[str, np.ndarray]:
+    """Demonstrations as if the current coach had guided them: each transition's g and g'
+    from `fresh_decisions` at its observation and the next (with the predictor's `probs` and
+    `next_probs` there), and its reward's Eq. 1 term, `weight` r^g, recomputed for the new
+    targets from the robots' positions and velocities after the step (`next_obs`). The old
+    term is read back the same way from the old g (whose last two entries are the offset to
+    the old target). Terminal transitions keep their reward: a goal's reward replaces the
+    terms. The scripted team drove the demonstrations without a coach; labelled once, with
+    the coach of the moment, behaviour cloning would teach its moves under conditions the
+    trained coach no longer sets.
+
+    `demo` holds numpy arrays: obs, next_obs (B, 3, 40), rewards (B, 3), done (B,) or (B, 1),
+    cond (B, 3, COND_DIM); the result has new cond, next_cond and rewards."""
+    obs, nxt = np.asarray(demo["obs"]), np.asarray(demo["next_obs"])
+    cond, targets = fresh_decisions(obs, probs, epsilon_m=epsilon_m, cfg=cfg)
+    next_cond, _ = fresh_decisions(nxt, next_probs, epsilon_m=epsilon_m, cfg=cfg)
+    pos = obs[:, :, 4:6].astype(np.float64) * POS_NORM_M
+    old_targets = pos + np.asarray(demo["cond"], dtype=np.float64)[:, :, 3:5] * POS_NORM_M
+    after = nxt[:, :, 4:6].astype(np.float64) * POS_NORM_M
+    vel = nxt[:, :, 8:10].astype(np.float64) * cfg.max_speed_mps
+
+    live = 1.0 - np.asarray(demo["done"], dtype=np.float64).reshape(len(obs), 1)
+    rewards = np.asarray(demo["rewards"], dtype=np.float64)
+    rewards = rewards + weight * live * (
+        subtask_reward(after, vel, targets) - subtask_reward(after, vel, old_targets)
+    )
+    return {**demo, "cond": cond, "next_cond": next_cond,
+            "rewards": rewards.astype(np.asarray(demo["rewards"]).dtype)}  # fmt: skip

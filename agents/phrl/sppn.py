@@ -19,7 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from agents.phrl.predict import EXPERTS, layer_specs
+from agents.phrl.predict import EXPERTS, layer_specs, zone_label
+from arena.config import ArenaConfig
 from arena.observe import OBS_SIZE
 from arena.zones import N_ZONES
 
@@ -292,3 +293,29 @@ def predictor_state(model: SPPN | NNPredictor) -> dict[str, np.ndarray]:
         name: t.detach().cpu().numpy().astype(np.float32, copy=True)
         for name, t in model.state_dict().items()
     }
+
+
+class WindowPairs:
+    """One match's D2 pairs: every T_p steps the observation (robot 0's row) is paired with
+    the zone the ball is in T_p steps later, unless a restart came between them: a kickoff
+    after a goal, or a free ball's re-placement, moves the ball, so the zone after it says
+    nothing about the play before it. The pairs go to `buffer` as episode `episode` (by
+    default the buffer's current one)."""
+
+    def __init__(
+        self, t_p: int, cfg: ArenaConfig, buffer: PredictionBuffer, *, episode: int | None = None
+    ) -> None:
+        self.t_p, self.cfg, self.buffer, self.episode = t_p, cfg, buffer, episode
+        self.pending: np.ndarray | None = None
+
+    def see(self, step: int, row: np.ndarray, *, restart: bool) -> None:
+        """The observation after `step`; `restart` when that step re-placed the bodies (the
+        row is then the new placement's, and may start the next window)."""
+        if restart:
+            self.pending = None
+        if step % self.t_p:
+            return
+        row = np.asarray(row, dtype=np.float32)
+        if self.pending is not None:
+            self.buffer.add(self.pending, int(zone_label(row, self.cfg)), episode=self.episode)
+        self.pending = row

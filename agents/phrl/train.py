@@ -14,6 +14,14 @@ its hooks, so the loop, records, evaluation, checkpoints and resume are the same
   one episode are correlated, so holding out single pairs flattered the accuracy); the
   metrics record the SPPN's loss and top-1 / top-2 accuracy on them.
 
+- In the evaluated game (`--arena match`, the default) play goes on after goals and free
+  balls, whose restarts re-place the bodies: no D2 pair spans one (`WindowPairs`, as in coach
+  adaptation).
+- Demonstrations (the scripted team driving, `--demo-steps`) are relabelled when sampled:
+  their g, g' and r^g become what the current coach would set
+  (`agents.phrl.coach.relabel_demonstrations`), rather than the untrained coach's of
+  collection time.
+
 With `--envs N` (the vector env) each match has its own coach, decisions and D2 chain, and
 r^g is added by the trainer (`vector_rewards`, the same formula as the term's) rather than by
 the env, since the targets differ from match to match.
@@ -35,9 +43,22 @@ from agents.base import Team
 from agents.marl.algo import load_adam, save_adam
 from agents.marl.train import METRICS, ProgressCallback, TrainConfig, Trainer
 from agents.phrl.bundle import export_phrl_bundle
-from agents.phrl.coach import COND_DIM, EPSILON_M, T_P, Coach, CoachState, SubtaskReward
-from agents.phrl.predict import zone_label
-from agents.phrl.sppn import SPPN, PredictionBuffer, cross_entropy_step, evaluate_predictor
+from agents.phrl.coach import (
+    COND_DIM,
+    EPSILON_M,
+    T_P,
+    Coach,
+    CoachState,
+    SubtaskReward,
+    relabel_demonstrations,
+)
+from agents.phrl.sppn import (
+    SPPN,
+    PredictionBuffer,
+    WindowPairs,
+    cross_entropy_step,
+    evaluate_predictor,
+)
 from agents.phrl.sppn import predictor_state as sppn_state
 from agents.phrl.team import PhrlTeam
 from arena.config import ArenaConfig
@@ -55,6 +76,9 @@ class PhrlConfig:
     sppn_lr: float = 1e-3  # ours: the paper gives none for the SPPN
     sppn_batch: int = 256  # ours
     d2_capacity: int = 200_000
+    # relabel each sampled demonstration with the current coach (`relabel_demonstrations`);
+    # runs saved before it existed kept the labels of collection time
+    relabel_demos: bool = True
 
     def __post_init__(self) -> None:
         if self.t_p < 1 or not self.epsilon_m > 0 or self.sppn_batch < 1 or self.d2_capacity < 1:
@@ -79,9 +103,6 @@ class PhrlTrainer(Trainer):
     ) -> None:
         if cfg.algo.algo != "maddpg":
             raise ValueError("P-HRL's controllers are MADDPG (paper II.D)")
-        if cfg.arena != "rsoccer":
-            # its D2 pairs would span match mode's kickoffs and free-ball re-placements
-            raise ValueError("P-HRL trains in the rsoccer arena only: pass --arena rsoccer")
         if cfg.init:
             raise ValueError("P-HRL's controllers take a subtask input: --init cannot start them")
         cfg = dataclasses.replace(cfg, algo=dataclasses.replace(cfg.algo, cond_dim=COND_DIM))
@@ -96,9 +117,8 @@ class PhrlTrainer(Trainer):
         self.decisions: list[CoachState | None] = [None] * cfg.envs
         self._sppn_loss = float("nan")
         self._episode_t = [0] * cfg.envs
-        # each match's last D2 observation awaiting its label
-        self._pending: list[np.ndarray | None] = [None] * cfg.envs
-        self._d2_episode = [0] * cfg.envs  # each match's current episode id in D2
+        # each match's D2 pairs of its current episode (cut at restarts in match mode)
+        self._windows: list[WindowPairs | None] = [None] * cfg.envs
         super().__init__(cfg, out, name=name, progress=progress)
 
     def _coach(self) -> Coach:
@@ -126,11 +146,12 @@ class PhrlTrainer(Trainer):
 
     def begin_episode(self, obs: np.ndarray, *, match: int = 0) -> None:
         # D2 holds out whole episodes: each match's pairs carry the id of its episode
-        self._d2_episode[match] = self.d2.new_episode()
+        window = WindowPairs(self.phrl.t_p, self.arena, self.d2, episode=self.d2.new_episode())
+        window.see(0, obs[0], restart=False)
+        self._windows[match] = window
         self.coaches[match].reset()
         self._decide(obs, match)
         self._episode_t[match] = 0
-        self._pending[match] = np.array(obs[0], dtype=np.float32)
 
     def _decide(self, obs: np.ndarray, match: int) -> CoachState:
         decision = self.decisions[match] = self.coaches[match].step(obs)
@@ -162,25 +183,40 @@ class PhrlTrainer(Trainer):
         return out
 
     def extras(
-        self, next_obs: np.ndarray, done: bool, *, demo: bool, match: int = 0
+        self,
+        next_obs: np.ndarray,
+        done: bool,
+        *,
+        demo: bool,
+        match: int = 0,
+        restart: bool = False,
     ) -> dict[str, np.ndarray]:
         cond = self._decision(match).cond
         nxt = self._decide(next_obs, match)
         self._episode_t[match] += 1
-        if not demo and self._episode_t[match] % self.phrl.t_p == 0:
-            pending = self._pending[match]
-            if pending is not None:  # label: the ball's zone T_p steps after it
-                label = int(zone_label(next_obs[0], self.arena))
-                self.d2.add(pending, label, episode=self._d2_episode[match])
-            self._pending[match] = np.array(next_obs[0], dtype=np.float32)
+        window = self._windows[match]
+        if not demo and window is not None:  # every T_p steps a pair, none across a restart
+            window.see(self._episode_t[match], next_obs[0], restart=restart)
         return {"cond": cond, "next_cond": nxt.cond}
 
     def update(self, demo: dict[str, Any] | None, *, actor: bool = True) -> dict[str, float]:
+        if demo is not None and self.phrl.relabel_demos:
+            demo = self._relabelled(demo)
         losses = super().update(demo, actor=actor)
         if len(self.d2) >= self.phrl.sppn_batch:
             obs, labels = self.d2.sample(self.phrl.sppn_batch, self.rng)
             self._sppn_loss = cross_entropy_step(self.sppn, self.sppn_opt, obs, labels)
         return losses
+
+    @torch.no_grad()
+    def _relabelled(self, demo: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The demonstration minibatch with g, g' and r^g of the current coach."""
+        probs = self.sppn.probs(demo["obs"][:, 0]).double().numpy()
+        next_probs = self.sppn.probs(demo["next_obs"][:, 0]).double().numpy()
+        arrays = {k: v.numpy() for k, v in demo.items()}
+        out = relabel_demonstrations(arrays, probs, next_probs, weight=self.phrl.subtask_weight,
+                                     epsilon_m=self.phrl.epsilon_m, cfg=self.arena)  # fmt: skip
+        return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}
 
     def extra_metrics(self) -> dict[str, float]:
         nan = float("nan")
@@ -222,7 +258,7 @@ class PhrlTrainer(Trainer):
     def load_extra_state(self, tensors: dict[str, Any], meta: dict[str, Any]) -> None:
         if "phrl" not in meta:
             raise ValueError("this run's state holds no P-HRL coach: resume it with its method")
-        self.phrl = PhrlConfig(**meta["phrl"])
+        self.phrl = PhrlConfig(**{"relabel_demos": False, **meta["phrl"]})
         self.subtask_term.weight = self.phrl.subtask_weight
         self.sppn.load_state_dict(
             {k[len("sppn.") :]: v for k, v in tensors.items() if k.startswith("sppn.")}

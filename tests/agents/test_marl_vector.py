@@ -58,11 +58,11 @@ def _replay(single: Trainer, seed: int, transitions: list[Transition]) -> int:
     obs, episodes = first(seed), 0
     for t in transitions:
         np.testing.assert_array_equal(t.obs, obs)
-        next_obs, rewards, done, terminal, goal = single._env_step(t.actions)
+        next_obs, rewards, done, terminal, goal, restart = single._env_step(t.actions)
         np.testing.assert_array_equal(t.next_obs, next_obs)
         np.testing.assert_array_equal(t.rewards, rewards)
         assert (t.terminal, t.done, t.goal) == (terminal, done, goal)
-        extras = single.extras(next_obs, done, demo=False)
+        extras = single.extras(next_obs, done, demo=False, restart=restart)
         assert extras.keys() == t.extras.keys()
         for key, value in extras.items():
             np.testing.assert_array_equal(t.extras[key], value)

@@ -107,3 +107,27 @@ def test_the_clustered_bootstrap_draws_units_whole():
 def test_a_share_over_distinct_games():
     assert distinct_share(15, 20, 4) == (3.0, 4)
     assert distinct_share(15, 20, 20) == (15, 20)
+
+
+def test_the_nested_interval_carries_the_spread_between_seeds():
+    from analytics.repeats import clustered_bootstrap_mean, nested_bootstrap_mean
+
+    rng = np.random.default_rng(0)
+    # three seeds whose games differ by seed: -1, 0 and +1 on average, 20 pairs each
+    seeds = np.repeat(np.arange(3), 40)
+    pairs = np.repeat(np.arange(60), 2)
+    values = seeds - 1.0 + rng.normal(0.0, 0.3, size=120)
+    mean, lo, hi = nested_bootstrap_mean(values, seeds, pairs, rng=np.random.default_rng(1))
+    _, flat_lo, flat_hi = clustered_bootstrap_mean(values, pairs, rng=np.random.default_rng(1))
+    assert mean == pytest.approx(values.mean())
+    # the games alone look precise; drawing the seeds too makes room for any one of them
+    assert hi - lo > 3 * (flat_hi - flat_lo) and lo < -0.3 and hi > 0.3
+    # one seed: the same draws as resampling its pairs
+    one = nested_bootstrap_mean(values[:40], seeds[:40], pairs[:40], rng=np.random.default_rng(2))
+    assert one[1] < one[0] < one[2] and one[2] - one[1] < 0.5
+    # the inner ids need not be unique across seeds: (seed, unit) is the unit
+    again = nested_bootstrap_mean(values, seeds, pairs % 20, rng=np.random.default_rng(1))
+    assert again == (mean, lo, hi)
+    with pytest.raises(ValueError, match="one length"):
+        nested_bootstrap_mean(values, seeds[:-1], pairs, rng=rng)
+    assert np.isnan(nested_bootstrap_mean([], [], [], rng=rng)[0])

@@ -48,8 +48,10 @@ def test_init_must_be_an_mlp_bundle(tmp_path):
     result = vsss("train", "matd3", "--init", str(SHIPPED_DIR / "scripted-v1"),
                   "--out", str(tmp_path / "p"))  # fmt: skip
     assert result.exit_code == 2 and "an mlp bundle is needed" in " ".join(result.output.split())
-    result = vsss("train", "phrl", "--arena", "match", "--out", str(tmp_path / "q"))
-    assert result.exit_code == 2 and "rsoccer arena only" in " ".join(result.output.split())
+    # P-HRL's controllers take the coach's subtask: no clone of plain actors can start them
+    result = vsss("train", "phrl", "--init", str(SHIPPED_DIR / "dagger-v1"), "--steps", "10",
+                  "--out", str(tmp_path / "q"))  # fmt: skip
+    assert result.exit_code == 2 and "--init cannot start them" in " ".join(result.output.split())
 
 
 @pytest.mark.parametrize(

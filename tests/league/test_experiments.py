@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -32,9 +34,9 @@ from league.experiments import (
 from league.experiments_report import write_report
 
 
-def _tiny(trainer_cls, algo: str, out, **kw):
+def _tiny(trainer_cls, algo: str, out, seed: int = 0, **kw):
     cfg = TrainConfig(algo=AlgoConfig(algo=algo, batch_size=32), steps=150, warmup_steps=100,
-                      eval_every=0, checkpoint_every=0, opponent="random")  # fmt: skip
+                      eval_every=0, checkpoint_every=0, opponent="random", seed=seed)  # fmt: skip
     trainer_cls(cfg, out, name=out.name, **kw).run()
     return out
 
@@ -42,24 +44,35 @@ def _tiny(trainer_cls, algo: str, out, **kw):
 @pytest.mark.slow
 def test_the_paper_experiments_run_and_write_their_document(league_env, tmp_path):
     short = ArenaConfig(match_steps=60)
-    phrl = _tiny(PhrlTrainer, "maddpg", tmp_path / "phrl", phrl=PhrlConfig(sppn_batch=4))
-    nn, _ = adapt_coach(phrl, tmp_path / "phrl-nn", opponents=["random"], matches=2, coach="nn",
-                        adapt=AdaptConfig(epochs=1), cfg=short)  # fmt: skip
-    rn, _ = adapt_coach(phrl, tmp_path / "phrl-rn", opponents=["random"], matches=1, coach="rn")
-    setup = PaperSetup(phrl=phrl, phrl_nn=nn, phrl_rn=rn,
-                       matd3=_tiny(Trainer, "matd3", tmp_path / "matd3"),
+    phrl = tuple(_tiny(PhrlTrainer, "maddpg", tmp_path / f"phrl-s{i}", seed=i,
+                       phrl=PhrlConfig(sppn_batch=4)) for i in range(2))  # fmt: skip
+    nn, _ = adapt_coach(phrl[0], tmp_path / "phrl-nn", opponents=["random"], matches=2,
+                        coach="nn", adapt=AdaptConfig(epochs=1), cfg=short)  # fmt: skip
+    rn, _ = adapt_coach(phrl[0], tmp_path / "phrl-rn", opponents=["random"], matches=1,
+                        coach="rn")  # fmt: skip
+    matd3 = tuple(_tiny(Trainer, "matd3", tmp_path / f"matd3-s{i}", seed=i) for i in range(2))
+    setup = PaperSetup(phrl=phrl, phrl_nn=nn, phrl_rn=rn, matd3=matd3,
                        maddpg=_tiny(Trainer, "maddpg", tmp_path / "maddpg"),
                        matches=2, workers=1, match_steps=60)  # fmt: skip
     first = rq1(setup)
-    assert first.table["wins"] + first.table["draws"] + first.table["losses"] == 2
-    assert len(first.kpis) == 2 and len(first.goal_diff) == 2
-    assert 1 <= first.distinct <= 2  # the standard profile by default
+    assert [(g.label.split("@")[0], g.opponent.split("@")[0]) for g in first] == [
+        ("phrl-s0", "matd3-s0"), ("phrl-s1", "matd3-s1")]  # fmt: skip
+    for g in first:
+        assert g.table["wins"] + g.table["draws"] + g.table["losses"] == 2
+        assert len(g.kpis) == 2 and len(g.goal_diff) == 2 and len(g.units) == 2
+        assert 1 <= g.distinct <= 2  # the standard profile by default
+        # one KPI row per game, in the order of the games: the goals agree with the score
+        np.testing.assert_array_equal(g.per_match("goals") - g.per_match("opponent_goals"),
+                                      g.goal_diff)  # fmt: skip
     second = rq2(setup, tmp_path / "work")
     for method in ("P-HRL (coach adapted)", "MATD3 (fine-tuned)"):
         assert sorted(second[method]) == [0, 5, 10]
-    # the fine-tuned MATD3 played 10 matches' worth of env steps against MADDPG
-    tuned = Trainer.resume(tmp_path / "work" / "matd3-finetune")
-    assert tuned.step == 150 + 10 * 60 and tuned.cfg.opponent == str(setup.maddpg)
+        assert all(len(games) == 2 for games in second[method].values())
+    # each seed's fine-tuned MATD3 played 10 matches' worth of env steps against MADDPG
+    for i in range(2):
+        tuned = Trainer.resume(tmp_path / "work" / f"seed-{i}" / "matd3-finetune")
+        assert tuned.step == 150 + 10 * 60 and tuned.cfg.opponent == str(setup.maddpg)
+        assert tuned.cfg.seed == i
     third = rq3(setup)
     assert set(third) == {"SPPN", "NN", "RN"} and all(r.pairs > 0 for r in third.values())
     assert all(1 <= r.matches <= 2 and r.t_p == 30 for r in third.values())
@@ -69,6 +82,7 @@ def test_the_paper_experiments_run_and_write_their_document(league_env, tmp_path
     for heading in ("## RQ1", "## RQ2", "## RQ3 (Table II)", "Because the bundles are tiny."):
         assert heading in text
     assert "--variation standard" in text and "under the `standard` variation profile" in text
+    assert "with 2 training seed(s) of each method" in text
     assert "Distinct games (different trajectories) per comparison: " in text
     rows = _accuracy_rows(text)
     for coach, result in third.items():  # our measured accuracy, each beside the paper's
@@ -125,13 +139,15 @@ def test_baseline_hits_are_per_pair_and_average_to_baseline_accuracies():
     assert {k: float(v.mean()) for k, v in hits.items()} == expected
 
 
-def _gauntlet(rng: np.random.Generator, n: int) -> Gauntlet:
+def _gauntlet(rng: np.random.Generator, n: int, label: str = "us") -> Gauntlet:
     def kpis() -> pd.DataFrame:
         names = ("goals", "possession", "passes", "interceptions")
         return pd.DataFrame({k: rng.integers(0, 5, size=n).astype(float) for k in names})
 
-    table = pd.Series({"wins": n // 2, "draws": 0, "losses": n - n // 2})
-    return Gauntlet("us", "them", table, kpis(), kpis(), rng.normal(size=n), n)
+    diff = rng.integers(-2, 3, size=n).astype(float)
+    table = pd.Series({"wins": int((diff > 0).sum()), "draws": int((diff == 0).sum()),
+                       "losses": int((diff < 0).sum())})  # fmt: skip
+    return Gauntlet(label, "them", table, kpis(), kpis(), diff, n, np.arange(n) // 2)
 
 
 def _predictions(rng: np.random.Generator, coach: str, episodes: np.ndarray) -> CoachPredictions:
@@ -154,13 +170,13 @@ def _predictions(rng: np.random.Generator, coach: str, episodes: np.ndarray) -> 
 def test_the_report_sets_each_coach_beside_both_baselines(tmp_path):
     rng = np.random.default_rng(0)
     setup = PaperSetup(matches=10, match_steps=60)
-    rq2_results = {m: {k: _gauntlet(rng, 4) for k in (0, 5, 10)}
+    rq2_results = {m: {k: [_gauntlet(rng, 4)] for k in (0, 5, 10)}
                    for m in ("P-HRL (coach adapted)", "MATD3 (fine-tuned)")}  # fmt: skip
     # RN's pairs come from 8 of the 10 matches, with more pairs in some than in others
     ten, uneven = np.repeat(np.arange(10), 20), np.repeat(np.arange(8), np.arange(8) + 3)
     rq3_results = {"SPPN": _predictions(rng, "SPPN", ten), "NN": _predictions(rng, "NN", ten),
                    "RN": _predictions(rng, "RN", uneven)}  # fmt: skip
-    doc = write_report(setup, _gauntlet(rng, 4), rq2_results, rq3_results, tmp_path / "r.md")
+    doc = write_report(setup, [_gauntlet(rng, 4)], rq2_results, rq3_results, tmp_path / "r.md")
     text = doc.read_text()
     rq3_text = text[text.index("## RQ3") :]
     assert ("| coach | matches | pairs | accuracy | coach (ours) | persistence | constant "
@@ -199,3 +215,41 @@ def test_coach_predictions_need_one_hit_per_pair():
                          good.decel_top2[:-1])  # fmt: skip
     with pytest.raises(ValueError, match="expected a predictor"):
         good.hits("stay", 1)
+
+
+def test_rq1_and_rq2_show_each_seed_and_pool_them_over_seeds_and_pairs(tmp_path):
+    from league.experiments import pooled
+
+    rng = np.random.default_rng(3)
+    rq1_results = [_gauntlet(rng, 10, f"phrl-s{i}") for i in range(3)]
+    rq2_results = {m: {k: [_gauntlet(rng, 10) for _ in range(3)] for k in (0, 5, 10)}
+                   for m in ("P-HRL (coach adapted)", "MATD3 (fine-tuned)")}  # fmt: skip
+    episodes = np.repeat(np.arange(10), 5)
+    rq3_results = {c: _predictions(rng, c, episodes) for c in ("SPPN", "NN", "RN")}
+    setup = PaperSetup(phrl=("a", "b", "c"), matd3=("d", "e", "f"), matches=10, match_steps=60)
+    text = write_report(setup, rq1_results, rq2_results, rq3_results, tmp_path / "r.md").read_text()
+    rq1_text = text[text.index("## RQ1") : text.index("## RQ2")]
+    for i, g in enumerate(rq1_results):  # one row per seed pair, its interval over its pairs
+        mean, lo, hi = pooled([g], "goal_diff")
+        assert f"| {i} | `phrl-s{i}` | `them` | 10 | " in rq1_text
+        assert f"| {mean:+.2f} [{lo:+.2f}, {hi:+.2f}] |" in rq1_text
+    mean, lo, hi = pooled(rq1_results, "goal_diff")
+    assert f"| goal difference per match | {mean:+.2f} [{lo:+.2f}, {hi:+.2f}] |" in rq1_text
+    wins = sum(int(g.table["wins"]) for g in rq1_results)
+    assert f"| W / D / L | {wins} (" in rq1_text
+    rq2_text = text[text.index("## RQ2") : text.index("## RQ3")]
+    games = rq2_results["MATD3 (fine-tuned)"][5]
+    per_seed = ", ".join(f"{g.goal_diff.mean():+.2f}" for g in games)
+    mean, lo, hi = pooled(games, "goal_diff")
+    assert "| MATD3 (fine-tuned) | 5 | " in rq2_text
+    assert f"| {per_seed} | {mean:+.2f} [{lo:+.2f}, {hi:+.2f}] |" in rq2_text
+    assert "of the 3 training seeds" in rq2_text
+
+
+def test_paper_setup_pairs_the_seeds():
+    setup = PaperSetup(phrl="x", matd3=["y"])
+    assert setup.phrl == (Path("x"),) and setup.matd3 == (Path("y"),) and setup.seeds == 1
+    with pytest.raises(ValueError, match="got 2 and 1"):
+        PaperSetup(phrl=("a", "b"), matd3=("c",))
+    with pytest.raises(ValueError, match="got 0 and 0"):
+        PaperSetup(phrl=(), matd3=())
