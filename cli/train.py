@@ -49,16 +49,23 @@ def _train(
     critic_warmup: int = 0,
     td3bc_alpha: float = 0.0,
     gamma: float = 0.95,
+    subtask_weight: float | None = None,
 ) -> None:
     from agents.marl.algo import AlgoConfig
     from agents.marl.train import TrainConfig, Trainer
 
-    trainer_cls = Trainer
-    if algo == "phrl":  # P-HRL: the coach on a MADDPG learner
-        from agents.phrl.train import PhrlTrainer
-
-        trainer_cls = PhrlTrainer
+    trainer_cls, extra = Trainer, {}
     try:
+        if subtask_weight is not None and (algo != "phrl" or resume):
+            raise ValueError("--subtask-weight is P-HRL's, for a new run (a resumed run keeps "
+                             "its own)")  # fmt: skip
+        if algo == "phrl":  # P-HRL: the coach on a MADDPG learner
+            from agents.phrl.train import PhrlConfig, PhrlTrainer
+
+            trainer_cls = PhrlTrainer
+            if not resume:
+                weight = 1.0 if subtask_weight is None else subtask_weight
+                extra = {"phrl": PhrlConfig(subtask_weight=weight)}
         if resume:
             trainer = trainer_cls.resume(
                 out, steps=steps, opponent=None if opponent is None else opponent.value, envs=envs
@@ -97,7 +104,7 @@ def _train(
                 init="" if init is None else str(init),
                 critic_warmup=critic_warmup,
             )
-            trainer = trainer_cls(cfg, out, name=name or out.name)
+            trainer = trainer_cls(cfg, out, name=name or out.name, **extra)
     except ValueError as err:
         console.print(f"[red]{err}[/]", soft_wrap=True)
         raise typer.Exit(2) from None
@@ -261,6 +268,12 @@ def _command(algo: str):
             float, typer.Option(help="TD3+BC: scale the Q term to alpha / mean|Q| (0: off)")
         ] = 0.0,
         gamma: Annotated[float, typer.Option(help="discount")] = 0.95,
+        # a default rather than an annotation: the annotations are read in the module's scope
+        subtask_weight: float | None = typer.Option(  # noqa: B008
+            None,
+            help="Eq. 1's subtask reward weight (default 1, the paper's)",
+            hidden=algo != "phrl",
+        ),  # fmt: skip
     ) -> None:
         _train(algo, steps=steps, seed=seed, out=out, opponent=opponent, resume=resume,
                update_every=update_every, warmup=warmup, eval_every=eval_every,
@@ -268,7 +281,8 @@ def _command(algo: str):
                actor_hidden=actor_hidden, bc_weight=bc_weight, q_filter=q_filter,
                demo_steps=demo_steps, demo_batch=demo_batch, demo_noise=demo_noise,
                envs=envs, arena=arena.value, rsoccer_share=rsoccer_share, init=init,
-               critic_warmup=critic_warmup, td3bc_alpha=td3bc_alpha, gamma=gamma)  # fmt: skip
+               critic_warmup=critic_warmup, td3bc_alpha=td3bc_alpha, gamma=gamma,
+               subtask_weight=subtask_weight)  # fmt: skip
 
     command.__doc__ = (
         f"Train a {algo.upper()} team (three blue robots), by default in the evaluated game "

@@ -33,6 +33,7 @@ resume). The SPPN's weights and its Adam state are.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
@@ -83,8 +84,11 @@ class PhrlConfig:
     def __post_init__(self) -> None:
         if self.t_p < 1 or not self.epsilon_m > 0 or self.sppn_batch < 1 or self.d2_capacity < 1:
             raise ValueError("t_p, epsilon_m, sppn_batch and d2_capacity must be positive")
-        if self.subtask_weight < 0 or not self.sppn_lr > 0:
-            raise ValueError("subtask_weight must not be negative and sppn_lr must be positive")
+        if not (math.isfinite(self.subtask_weight) and self.subtask_weight >= 0):
+            raise ValueError(f"subtask_weight must be a finite number >= 0, got "
+                             f"{self.subtask_weight}")  # fmt: skip
+        if not (math.isfinite(self.sppn_lr) and self.sppn_lr > 0):
+            raise ValueError(f"sppn_lr must be a finite number > 0, got {self.sppn_lr}")
 
 
 class PhrlTrainer(Trainer):

@@ -90,3 +90,28 @@ def test_evaluate_says_why_when_no_match_finished(league_env, tmp_path, monkeypa
     assert result.exit_code == 1, result.output
     assert "no match finished (2 failed)" in text and "changed since it was registered" in text
     assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize(
+    ("algo", "args", "message"),
+    [("phrl", ["--subtask-weight", "nan"], "subtask_weight must be a finite number >= 0"),
+     ("phrl", ["--subtask-weight", "-1"], "subtask_weight must be a finite number >= 0"),
+     ("matd3", ["--subtask-weight", "0.5"], "--subtask-weight is P-HRL's"),
+     ("phrl", ["--subtask-weight", "0.5", "--resume"], "a resumed run keeps its own")],
+)  # fmt: skip
+def test_the_subtask_weight_is_p_hrl_s_and_checked(tmp_path, algo, args, message):
+    out = tmp_path / "run"
+    result = vsss("train", algo, "--out", str(out), "--steps", "10", *args)
+    assert result.exit_code == 2 and message in " ".join(result.output.split())
+    assert not out.exists()  # nothing written
+
+
+def test_a_p_hrl_run_records_its_subtask_weight(tmp_path):
+    import json
+
+    out = tmp_path / "run"
+    result = vsss("train", "phrl", "--out", str(out), "--steps", "40", "--warmup", "40",
+                  "--eval-every", "0", "--opponent", "random", "--subtask-weight", "0.25")  # fmt: skip
+    assert result.exit_code == 0, result.output
+    state = json.loads((out / "training" / "state.json").read_text())
+    assert state["extra"]["phrl"]["subtask_weight"] == 0.25
