@@ -111,7 +111,8 @@ def test_a_p_hrl_run_records_its_subtask_weight(tmp_path):
 
     out = tmp_path / "run"
     result = vsss("train", "phrl", "--out", str(out), "--steps", "40", "--warmup", "40",
-                  "--eval-every", "0", "--opponent", "random", "--subtask-weight", "0.25")  # fmt: skip
+                  "--eval-every", "0", "--opponent", "random",
+                  "--subtask-weight", "0.25")  # fmt: skip
     assert result.exit_code == 0, result.output
     state = json.loads((out / "training" / "state.json").read_text())
     assert state["extra"]["phrl"]["subtask_weight"] == 0.25
