@@ -19,7 +19,7 @@ import inspect
 
 import typer
 
-from cli import experiment, ladder, names, play, replay, serve, tournaments, train, users
+from cli import experiment, ladder, names, play, rarl, replay, serve, tournaments, train, users
 from cli.common import reflow
 
 app = typer.Typer(
@@ -40,6 +40,7 @@ app.add_typer(play.agents_app, name="agents")
 app.add_typer(tournaments.tournament_app, name="tournament")
 app.add_typer(tournaments.report_app, name="report")
 app.command("leaderboard")(tournaments.leaderboard_command)
+train.train_app.command("rarl")(rarl.rarl_command)
 app.add_typer(train.train_app, name="train")
 app.command("evaluate")(train.evaluate_command)
 app.add_typer(experiment.experiment_app, name="experiment")
