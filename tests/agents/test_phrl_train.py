@@ -156,8 +156,8 @@ def test_demonstrations_are_relabelled_with_the_current_coach(tmp_path):
     ).float()
     seen = []
     real = trainer.learner.update
-    trainer.learner.update = lambda batch, demo, actor=True: seen.append(demo) or real(
-        batch, demo, actor=actor
+    trainer.learner.update = lambda batch, demo, actor=True: (
+        seen.append(demo) or real(batch, demo, actor=actor)
     )
     trainer.buffer.add(d["obs"][0], demos.actions[0], d["rewards"][0], d["next_obs"][0], False,
                        cond=d["cond"][0], next_cond=d["cond"][0])  # fmt: skip
