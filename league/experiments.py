@@ -279,8 +279,9 @@ def _rq2_seed(
                 adapt=AdaptConfig(seed=setup.seed), cfg=setup.arena,
             )  # fmt: skip
             per_match = setup.arena.steps_per_match
+            # no periodic evaluation in this stage: each checkpoint is evaluated below
             trainer = Trainer.resume(run, steps=start + n * per_match,
-                                     opponent=str(setup.maddpg))  # fmt: skip
+                                     opponent=str(setup.maddpg), eval_every=0)  # fmt: skip
             trainer.run()
             matd3 = workdir / f"matd3-finetuned-{n}"
             shutil.rmtree(matd3, ignore_errors=True)

@@ -381,10 +381,12 @@ class Trainer:
         opponent: str | None = None,
         envs: int | None = None,
         progress: ProgressCallback | None = None,
+        eval_every: int | None = None,
     ) -> Trainer:
         """Continue the run saved in `out`: to `steps` env steps in all, against `opponent`
         and collecting from `envs` matches from now on, where given (a new stage of the run
-        where it changes one of them)."""
+        where it changes one of them), and evaluating every `eval_every` steps (0: not at
+        all, for a stage whose checkpoints are evaluated by its caller)."""
         records = Path(out) / "training"
         try:
             meta = json.loads((records / "state.json").read_text())
@@ -398,6 +400,8 @@ class Trainer:
             cfg = dataclasses.replace(cfg, opponent=opponent)
         if envs is not None:
             cfg = dataclasses.replace(cfg, envs=envs)
+        if eval_every is not None:
+            cfg = dataclasses.replace(cfg, eval_every=eval_every)
         trainer = cls(cfg, Path(out), name=meta["name"], progress=progress)
         trainer.learner.load_state(tensors, meta)
         trainer.load_extra_state(tensors, meta.get("extra", {}))

@@ -63,3 +63,11 @@ def test_bad_runs_and_counts_are_refused_before_any_training(runs, tmp_path):
     result = CliRunner().invoke(app, ["train", "rarl", "--first", str(phrl), "--second",
                                       str(tmp_path)])  # fmt: skip
     assert result.exit_code == 2 and "holds no resumable training run" in result.output
+
+
+def test_a_resumed_stage_may_turn_the_periodic_evaluation_off(runs):
+    _, matd3 = runs
+    assert Trainer.resume(matd3).cfg.eval_every == 0  # the tiny run's own
+    trainer = Trainer.resume(matd3, steps=run_state(matd3)["step"] + 10, eval_every=25_000)
+    assert trainer.cfg.eval_every == 25_000
+    assert Trainer.resume(matd3, eval_every=0).cfg.eval_every == 0
