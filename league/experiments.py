@@ -45,6 +45,7 @@ from analytics.repeats import (
 from analytics.stats import wilson_interval
 
 BUNDLES = Path(__file__).resolve().parent.parent / "agents" / "bundles"
+PAPER_BUNDLES = BUNDLES / "paper"  # the training seeds of the experiments
 RQ2_CHECKPOINTS = (0, 5, 10)
 RQ2_METHODS = ("P-HRL (coach adapted)", "MATD3 (fine-tuned)")
 # the zone predictors of RQ3: the coach, then the baselines of `baseline_accuracies`
@@ -57,12 +58,13 @@ class PaperSetup:
     """Which bundles play which part, and how many matches."""
 
     # one bundle per training seed, P-HRL's i-th paired with MATD3's i-th (RQ1, RQ2); RQ3's
-    # NN and RN coaches share the first P-HRL seed's controllers
-    phrl: tuple[Path, ...] = (BUNDLES / "phrl-v1",)
-    phrl_nn: Path = BUNDLES / "phrl-nn-v1"
-    phrl_rn: Path = BUNDLES / "phrl-rn-v1"
-    matd3: tuple[Path, ...] = (BUNDLES / "matd3-v3",)
-    maddpg: Path = BUNDLES / "maddpg-v3"
+    # NN and RN coaches share the first P-HRL seed's controllers. By default the seeds of
+    # agents/bundles/paper, trained by one pipeline at one budget (its README section)
+    phrl: tuple[Path, ...] = tuple(PAPER_BUNDLES / f"phrl-s{i}" for i in range(3))
+    phrl_nn: Path = PAPER_BUNDLES / "phrl-s0-nn"
+    phrl_rn: Path = PAPER_BUNDLES / "phrl-s0-rn"
+    matd3: tuple[Path, ...] = tuple(PAPER_BUNDLES / f"matd3-s{i}" for i in range(3))
+    maddpg: Path = BUNDLES / "maddpg-v3"  # a new opponent: neither method trained against it
     matches: int = 50
     seed: int = 1
     workers: int | None = None

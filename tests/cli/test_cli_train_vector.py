@@ -26,9 +26,9 @@ def test_train_with_envs_then_resume_keeps_the_run_s_envs(league_env, tmp_path, 
     training = validate_bundle(out).manifest.training
     assert training["envs"] == 4 and f"{method} --steps 400" in training["command"]
     # the CLI's defaults that differ from TrainConfig's are on record: the command reproduces
-    arena = " --arena match" if method == "matd3" else ""
+    # (the CLI trains every method in the evaluated game; TrainConfig's own default is rsoccer)
     assert training["command"].endswith(
-        f"--warmup 300 --envs 4{arena} --eval-every 0 --eval-matches 40 --out vec"
+        "--warmup 300 --envs 4 --arena match --eval-every 0 --eval-matches 40 --out vec"
     )
     state = json.loads((out / "training" / "state.json").read_text())
     assert state["config"]["envs"] == 4

@@ -253,3 +253,18 @@ def test_paper_setup_pairs_the_seeds():
         PaperSetup(phrl=("a", "b"), matd3=("c",))
     with pytest.raises(ValueError, match="got 0 and 0"):
         PaperSetup(phrl=(), matd3=())
+
+
+def test_the_default_setup_is_the_shipped_seeds_of_the_paper(tmp_path):
+    # the first P-HRL seed's controllers carry RQ3's NN and RN coaches; every default is a
+    # valid bundle, so a plain `vsss experiment paper` runs
+    from agents.bundle import validate_bundle
+
+    setup = PaperSetup()
+    assert setup.seeds == 3
+    kinds = {p.name: validate_bundle(p).manifest.kind for p in setup.bundles}
+    assert kinds == {"phrl-s0": "phrl", "phrl-s1": "phrl", "phrl-s2": "phrl",
+                     "phrl-s0-nn": "phrl", "phrl-s0-rn": "phrl", "matd3-s0": "mlp",
+                     "matd3-s1": "mlp", "matd3-s2": "mlp", "maddpg-v3": "mlp"}  # fmt: skip
+    for m in setup.matd3:  # RQ2 resumes each MATD3 run
+        assert (m / "training" / "state.safetensors").is_file()
