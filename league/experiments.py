@@ -111,7 +111,7 @@ class Gauntlet:
     distinct: int  # distinct trajectories among the games (analytics.repeats)
     # per match (in the order of goal_diff and of the KPI rows): its resampling unit, the
     # colour-swapped pair it belongs to (`analytics.repeats.resampling_units`)
-    units: np.ndarray | None = None
+    units: np.ndarray
 
     def per_match(self, key: str) -> np.ndarray:
         """Per match: "goal_diff", "win", "draw", "loss", or a KPI of the agent ("goals",
@@ -172,12 +172,8 @@ def pooled(gauntlets: list[Gauntlet], key: str, *, seed: int = 0) -> tuple[float
     colour-swapped pairs (`nested_bootstrap_mean`)."""
     values = np.concatenate([g.per_match(key) for g in gauntlets])
     outer = np.concatenate([np.full(len(g.goal_diff), i) for i, g in enumerate(gauntlets)])
-    inner = np.concatenate([_units(g) for g in gauntlets])
+    inner = np.concatenate([g.units for g in gauntlets])
     return nested_bootstrap_mean(values, outer, inner, rng=np.random.default_rng(seed))
-
-
-def _units(g: Gauntlet) -> np.ndarray:
-    return np.arange(len(g.goal_diff)) if g.units is None else np.asarray(g.units)
 
 
 def accuracy_ci(

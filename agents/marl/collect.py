@@ -168,7 +168,7 @@ class VectorCollector:
                 trainer.begin_episode(next_blue[i], match=m)
                 continue
             done = bool(terminated[i] or truncated[i])
-            restart = restarted(infos["events"][i]) or goals[i] is not None
+            restart = restarted(infos["events"][i])  # a goal's kickoff is among them
             extras = trainer.extras(next_blue[i], done, demo=False, match=m, restart=restart)
             # a goal is terminal for the TD target (in match mode play goes on after it)
             terminal = bool(terminated[i]) or goals[i] is not None

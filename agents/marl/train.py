@@ -538,8 +538,8 @@ class Trainer:
         done = bool(terminations[BLUE[0]]) or bool(truncations[BLUE[0]])
         # a goal is terminal for the TD target; in match mode play goes on from the kickoff
         terminal = bool(terminations[BLUE[0]]) or goal is not None
-        # a goal's kickoff re-places the bodies, as a free ball does
-        return next_obs, reward, done, terminal, goal, restarted(events) or goal is not None
+        # in match mode a goal's kickoff is among the events (in rsoccer a goal ends the episode)
+        return next_obs, reward, done, terminal, goal, restarted(events)
 
     def _log(self, noise: float, rate: float) -> None:
         goals = np.array(self._goals) if self._goals else np.zeros((1, 2))

@@ -49,14 +49,16 @@ Predictor = Callable[[np.ndarray], np.ndarray]
 
 
 def possession(obs: np.ndarray, epsilon_m: float = EPSILON_M) -> np.ndarray:
-    """f_bp for each robot: (3,) bool, its distance to the ball below `epsilon_m`.
+    """f_bp for each robot: (..., 3) bool, its distance to the ball below `epsilon_m`.
 
     Args:
-        obs: (3, 40) team observation (row k: ball at [0:2], robot k at [4:6], over 0.9 m).
+        obs: (..., 3, 40) team observation(s) (row k: ball at [0:2], robot k at [4:6], over
+            0.9 m).
         epsilon_m: Threshold (m).
     """
-    d = (np.asarray(obs, dtype=np.float64)[:, 4:6] - obs[:, 0:2]) * POS_NORM_M
-    return np.hypot(d[:, 0], d[:, 1]) < epsilon_m
+    obs = np.asarray(obs, dtype=np.float64)
+    d = (obs[..., 4:6] - obs[..., 0:2]) * POS_NORM_M
+    return np.hypot(d[..., 0], d[..., 1]) < epsilon_m
 
 
 @dataclasses.dataclass(slots=True)
@@ -142,13 +144,18 @@ def subtask_reward(pos_m: np.ndarray, vel_mps: np.ndarray, target_m: np.ndarray)
 
 
 def condition(
-    subtask: int, possessed: np.ndarray, pos_m: np.ndarray, target_m: np.ndarray
+    subtask: int | np.ndarray, possessed: np.ndarray, pos_m: np.ndarray, target_m: np.ndarray
 ) -> np.ndarray:
-    """The controllers' g_i input: (3, COND_DIM) float32 (see the module docstring)."""
-    out = np.zeros((ROBOTS_PER_TEAM, COND_DIM), dtype=np.float32)
-    out[:, subtask] = 1.0
-    out[:, 2] = possessed
-    out[:, 3:5] = np.clip((target_m - pos_m) / POS_NORM_M, -2.4, 2.4)
+    """The controllers' g_i input: (..., 3, COND_DIM) float32 (see the module docstring), for
+    one team's subtask, (3,) f_bp and (3, 2) positions and targets, or for B of them:
+    subtasks (B,), the rest (B, 3) and (B, 3, 2)."""
+    possessed = np.asarray(possessed)
+    offense = (np.asarray(subtask) == OFFENSE)[..., None]  # broadcast over the robots
+    out = np.zeros((*possessed.shape, COND_DIM), dtype=np.float32)
+    out[..., OFFENSE] = offense
+    out[..., DEFENSE] = ~offense
+    out[..., 2] = possessed
+    out[..., 3:5] = np.clip((target_m - pos_m) / POS_NORM_M, -2.4, 2.4)
     return out
 
 
@@ -240,21 +247,17 @@ def fresh_decisions(
     decision it would make afresh, which is what a stored transition can be relabelled with
     (`relabel_demonstrations`)."""
     obs = np.asarray(obs, dtype=np.float64)
-    d = (obs[:, :, 4:6] - obs[:, :, 0:2]) * POS_NORM_M
-    possessed = np.hypot(d[..., 0], d[..., 1]) < epsilon_m  # (B, 3) f_bp
-    offense = possessed.any(axis=1)
+    possessed = possession(obs, epsilon_m)  # (B, 3)
+    offense = possessed.any(axis=1)  # Table I: offence iff some robot has the ball
     pos = obs[:, :, 4:6] * POS_NORM_M
-    ball = obs[:, 0, 0:2] * POS_NORM_M
-    goal = np.repeat(ball[:, None, :], ROBOTS_PER_TEAM, axis=1)
+    # Eq. 1's targets (`targets`, for B teams): the ball, or in offence the predicted zone's
+    # centroid for the robots without it
+    goal = np.repeat(obs[:, :1, 0:2] * POS_NORM_M, ROBOTS_PER_TEAM, axis=1)
     zone_xy = zone_centroid(np.argmax(probs, axis=1), cfg)  # (B, 2)
     to_zone = offense[:, None] & ~possessed
     goal[to_zone] = np.repeat(zone_xy[:, None, :], ROBOTS_PER_TEAM, axis=1)[to_zone]
-    cond = np.zeros((len(obs), ROBOTS_PER_TEAM, COND_DIM), dtype=np.float32)
-    cond[:, :, OFFENSE] = offense[:, None]
-    cond[:, :, DEFENSE] = ~offense[:, None]
-    cond[:, :, 2] = possessed
-    cond[:, :, 3:5] = np.clip((goal - pos) / POS_NORM_M, -2.4, 2.4)
-    return cond, goal
+    subtask = np.where(offense, OFFENSE, DEFENSE)
+    return condition(subtask, possessed, pos, goal), goal
 
 
 def relabel_demonstrations(

@@ -16,16 +16,22 @@ from agents.registry import make_team
 from arena.config import ArenaConfig
 
 
-def test_d2_pairs_are_labelled_with_the_ball_zone_t_p_steps_later(tmp_path):
-    cfg = TrainConfig(algo=AlgoConfig(batch_size=10_000), steps=400, warmup_steps=400,
-                      eval_every=0, checkpoint_every=0, opponent="random")  # fmt: skip
-    trainer = PhrlTrainer(cfg, tmp_path / "p", name="p", phrl=PhrlConfig(t_p=10))
+def _record_d2(trainer: PhrlTrainer) -> list[tuple[np.ndarray, int]]:
+    """The (observation, label) pairs the trainer adds to D2 from now on, as it adds them."""
     added: list[tuple[np.ndarray, int]] = []
     real_add = trainer.d2.add
     trainer.d2.add = lambda obs, label, episode=None: (
         added.append((obs.copy(), label)),
         real_add(obs, label, episode=episode),
     )
+    return added
+
+
+def test_d2_pairs_are_labelled_with_the_ball_zone_t_p_steps_later(tmp_path):
+    cfg = TrainConfig(algo=AlgoConfig(batch_size=10_000), steps=400, warmup_steps=400,
+                      eval_every=0, checkpoint_every=0, opponent="random")  # fmt: skip
+    trainer = PhrlTrainer(cfg, tmp_path / "p", name="p", phrl=PhrlConfig(t_p=10))
+    added = _record_d2(trainer)
     trainer.run()
     assert len(added) >= 30  # about one pair per 10 steps, less one per episode
     cfg_arena = ArenaConfig()
@@ -94,12 +100,7 @@ def test_in_match_mode_no_d2_pair_spans_a_restart(tmp_path, envs):
         return extras(next_obs, done, demo=demo, match=match, restart=restart)
 
     trainer.begin_episode, trainer.extras = on_begin, on_extras
-    added: list[tuple[np.ndarray, int]] = []
-    real_add = trainer.d2.add
-    trainer.d2.add = lambda obs, label, episode=None: (
-        added.append((obs.copy(), label)),
-        real_add(obs, label, episode=episode),
-    )
+    added = _record_d2(trainer)
     trainer.run()
     # the rule, from the log: a pair every 10 steps of an episode unless a restart came after
     # its observation, up to and including the step of its label
