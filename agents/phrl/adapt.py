@@ -91,17 +91,20 @@ def collect_pairs(
     *,
     seed: int = 0,
     cfg: ArenaConfig | None = None,
+    stride: int | None = None,
 ) -> PredictionBuffer:
     """D2 from `matches` games of the bundle's team against the opponents in turn, each
     match an episode. Every `HOLDOUT_EVERY`-th match is held out (every `matches`-th when
     fewer are played, so that two or more give a held-out set); which matches those are is
     a permutation drawn from `seed`, so they are not all against the same opponent or in the
-    same colours. One match gives no held-out pairs."""
+    same colours. One match gives no held-out pairs. A window starts every `stride` steps
+    (`WindowPairs`; default every T_p)."""
     if matches < 1 or not opponents:
         raise ValueError("collecting the coach's data needs at least one match and opponent")
     cfg = cfg or ArenaConfig()
     team = make_team(bundle)
     t_p = team.coach.machine.t_p
+    stride = t_p if stride is None else stride
     rivals = [make_team(o) for o in opponents]
     teams = [team, *rivals]
     fixtures = []
@@ -110,11 +113,11 @@ def collect_pairs(
         ours_blue = (i // len(rivals)) % 2 == 0
         fixtures.append(Fixture(0 if ours_blue else rival, rival if ours_blue else 0, seed + i))
     sides = ["blue" if f.blue == 0 else "yellow" for f in fixtures]
-    capacity = max(1, matches * cfg.steps_per_match // t_p + 1)
+    capacity = max(1, matches * cfg.steps_per_match // stride + 1)
     every = max(2, min(HOLDOUT_EVERY, matches))
     buffer = PredictionBuffer(capacity, holdout_every=every, held_capacity=capacity)
     episodes = np.random.default_rng(seed).permutation(matches).tolist()
-    windows = [WindowPairs(t_p, cfg, buffer, episode=e) for e in episodes]
+    windows = [WindowPairs(t_p, cfg, buffer, episode=e, stride=stride) for e in episodes]
 
     def observe(i: int, result: StepResult) -> None:
         restart = result.restarted or result.goal is not None

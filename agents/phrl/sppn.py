@@ -12,6 +12,7 @@ forward pass in float64 on weights read from safetensors.
 
 from __future__ import annotations
 
+import collections
 import math
 
 import numpy as np
@@ -296,26 +297,40 @@ def predictor_state(model: SPPN | NNPredictor) -> dict[str, np.ndarray]:
 
 
 class WindowPairs:
-    """One match's D2 pairs: every T_p steps the observation (robot 0's row) is paired with
-    the zone the ball is in T_p steps later, unless a restart came between them: a kickoff
-    after a goal, or a free ball's re-placement, moves the ball, so the zone after it says
-    nothing about the play before it. The pairs go to `buffer` as episode `episode` (by
-    default the buffer's current one)."""
+    """One match's D2 pairs: the observation (robot 0's row) at a step is paired with the zone
+    the ball is in T_p steps later, unless a restart came between them: a kickoff after a
+    goal, or a free ball's re-placement, moves the ball, so the zone after it says nothing
+    about the play before it. A window starts every `stride` steps: every T_p steps (the
+    default, one pair per window and no two sharing a step), or down to every step (stride
+    1), which gives T_p times the pairs, each overlapping its neighbours. The pairs go to
+    `buffer` as episode `episode` (by default the buffer's current one)."""
 
     def __init__(
-        self, t_p: int, cfg: ArenaConfig, buffer: PredictionBuffer, *, episode: int | None = None
+        self,
+        t_p: int,
+        cfg: ArenaConfig,
+        buffer: PredictionBuffer,
+        *,
+        episode: int | None = None,
+        stride: int | None = None,
     ) -> None:
+        stride = t_p if stride is None else stride
+        if not 1 <= stride <= t_p:
+            raise ValueError(f"stride must be between 1 and T_p = {t_p}, got {stride}")
         self.t_p, self.cfg, self.buffer, self.episode = t_p, cfg, buffer, episode
-        self.pending: np.ndarray | None = None
+        self.stride = stride
+        self.pending: collections.deque[tuple[int, np.ndarray]] = collections.deque()
 
     def see(self, step: int, row: np.ndarray, *, restart: bool) -> None:
         """The observation after `step`; `restart` when that step re-placed the bodies (the
         row is then the new placement's, and may start the next window)."""
         if restart:
-            self.pending = None
-        if step % self.t_p:
-            return
+            self.pending.clear()
         row = np.asarray(row, dtype=np.float32)
-        if self.pending is not None:
-            self.buffer.add(self.pending, int(zone_label(row, self.cfg)), episode=self.episode)
-        self.pending = row
+        # windows whose T_p steps are up end here (any older were cut by a gap in the steps)
+        while self.pending and self.pending[0][0] <= step - self.t_p:
+            start, first = self.pending.popleft()
+            if start == step - self.t_p:
+                self.buffer.add(first, int(zone_label(row, self.cfg)), episode=self.episode)
+        if step % self.stride == 0:
+            self.pending.append((step, row))

@@ -8,11 +8,15 @@ its hooks, so the loop, records, evaluation, checkpoints and resume are the same
 - The env's reward gets Eq. 1's subtask reward as an extra term (`SubtaskReward`), so each
   transition's reward is r + r^g, the target of Eq. 4; D1 (the replay buffer) stores g and
   the next step's g' with each transition.
-- Every T_p steps of an episode the observation goes to D2 (`PredictionBuffer`), labelled
-  with the zone the ball is in T_p steps later; with every controller update the SPPN takes
-  one cross-entropy step on a D2 minibatch. Every tenth episode is held out whole (pairs of
-  one episode are correlated, so holding out single pairs flattered the accuracy); the
-  metrics record the SPPN's loss and top-1 / top-2 accuracy on them.
+- At every step of an episode (`d2_stride`) the observation goes to D2 (`PredictionBuffer`),
+  labelled with the zone the ball is in T_p steps later. Every tenth episode is held out
+  whole (pairs of one episode are correlated, so holding out single pairs flattered the
+  accuracy). Every `sppn_fit_every` env steps the SPPN is refitted on D2 from its current
+  weights (`agents.phrl.adapt.fit_predictor`: Adam with weight decay, stopped early on the
+  held-out loss, the best epoch's weights kept); the metrics record its held-out loss and
+  top-1 / top-2 accuracy beside the persistence and constant-deceleration baselines' top-1
+  on the same pairs. Runs saved before these settings resume as they trained: one pair per
+  T_p window and one SPPN step on a D2 minibatch with every controller update.
 
 - In the evaluated game (`--arena match`, the default) play goes on after goals and free
   balls, whose restarts re-place the bodies: no D2 pair spans one (`WindowPairs`, as in coach
@@ -33,6 +37,7 @@ resume). The SPPN's weights and its Adam state are.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from pathlib import Path
 from typing import Any
@@ -43,6 +48,7 @@ import torch
 from agents.base import Team
 from agents.marl.algo import load_adam, save_adam
 from agents.marl.train import METRICS, ProgressCallback, TrainConfig, Trainer
+from agents.phrl.adapt import AdaptConfig, fit_predictor
 from agents.phrl.bundle import export_phrl_bundle
 from agents.phrl.coach import (
     COND_DIM,
@@ -53,6 +59,7 @@ from agents.phrl.coach import (
     SubtaskReward,
     relabel_demonstrations,
 )
+from agents.phrl.predict import baseline_accuracies
 from agents.phrl.sppn import (
     SPPN,
     PredictionBuffer,
@@ -65,6 +72,8 @@ from agents.phrl.team import PhrlTeam
 from arena.config import ArenaConfig
 from arena.rewards import DEFAULT_TERMS, RewardTerm
 from arena.state import WorldState
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -80,10 +89,28 @@ class PhrlConfig:
     # relabel each sampled demonstration with the current coach (`relabel_demonstrations`);
     # runs saved before it existed kept the labels of collection time
     relabel_demos: bool = True
+    # a D2 window starts every `d2_stride` steps (`WindowPairs`): 1, every step, gives T_p
+    # times the pairs of the one-per-window stride T_p that runs saved before it used
+    d2_stride: int = 1
+    # every `sppn_fit_every` env steps the SPPN is refitted on D2 (`fit_predictor`: up to
+    # `sppn_epochs` epochs, Adam with `sppn_weight_decay`, stopped once the held-out loss has
+    # gone `sppn_patience` epochs without a new best, the best epoch kept); 0: one step on a
+    # D2 minibatch with every controller update and no hold-out check, as runs saved before
+    sppn_fit_every: int = 2500
+    sppn_epochs: int = 30
+    sppn_weight_decay: float = 1e-4
+    sppn_patience: int = 5
 
     def __post_init__(self) -> None:
         if self.t_p < 1 or not self.epsilon_m > 0 or self.sppn_batch < 1 or self.d2_capacity < 1:
             raise ValueError("t_p, epsilon_m, sppn_batch and d2_capacity must be positive")
+        if not 1 <= self.d2_stride <= self.t_p:
+            raise ValueError(f"d2_stride must be between 1 and t_p, got {self.d2_stride}")
+        if self.sppn_fit_every < 0 or self.sppn_epochs < 1 or self.sppn_patience < 1:
+            raise ValueError("sppn_fit_every must be >= 0, sppn_epochs and sppn_patience >= 1")
+        if not (math.isfinite(self.sppn_weight_decay) and self.sppn_weight_decay >= 0):
+            raise ValueError(f"sppn_weight_decay must be a finite number >= 0, got "
+                             f"{self.sppn_weight_decay}")  # fmt: skip
         if not (math.isfinite(self.subtask_weight) and self.subtask_weight >= 0):
             raise ValueError(f"subtask_weight must be a finite number >= 0, got "
                              f"{self.subtask_weight}")  # fmt: skip
@@ -94,7 +121,8 @@ class PhrlConfig:
 class PhrlTrainer(Trainer):
     """Algorithm 1 on the MADDPG trainer's loop (see the module docstring)."""
 
-    metric_fields = (*METRICS, "sppn_loss", "sppn_top1", "sppn_top2", "d2_pairs")
+    metric_fields = (*METRICS, "sppn_loss", "sppn_top1", "sppn_top2", "d2_pairs",
+                     "persistence_top1", "decel_top1")  # fmt: skip
 
     def __init__(
         self,
@@ -120,6 +148,8 @@ class PhrlTrainer(Trainer):
         self.coaches = [self._coach() for _ in range(cfg.envs)]
         self.decisions: list[CoachState | None] = [None] * cfg.envs
         self._sppn_loss = float("nan")
+        self._next_fit = self.phrl.sppn_fit_every  # the env step of the next refit
+        self._fits = 0  # refits so far, for the fit's seed
         self._episode_t = [0] * cfg.envs
         # each match's D2 pairs of its current episode (cut at restarts in match mode)
         self._windows: list[WindowPairs | None] = [None] * cfg.envs
@@ -150,7 +180,8 @@ class PhrlTrainer(Trainer):
 
     def begin_episode(self, obs: np.ndarray, *, match: int = 0) -> None:
         # D2 holds out whole episodes: each match's pairs carry the id of its episode
-        window = WindowPairs(self.phrl.t_p, self.arena, self.d2, episode=self.d2.new_episode())
+        window = WindowPairs(self.phrl.t_p, self.arena, self.d2, episode=self.d2.new_episode(),
+                             stride=self.phrl.d2_stride)  # fmt: skip
         window.see(0, obs[0], restart=False)
         self._windows[match] = window
         self.coaches[match].reset()
@@ -199,7 +230,7 @@ class PhrlTrainer(Trainer):
         nxt = self._decide(next_obs, match)
         self._episode_t[match] += 1
         window = self._windows[match]
-        if not demo and window is not None:  # every T_p steps a pair, none across a restart
+        if not demo and window is not None:  # T_p-step pairs, none across a restart
             window.see(self._episode_t[match], next_obs[0], restart=restart)
         return {"cond": cond, "next_cond": nxt.cond}
 
@@ -207,10 +238,31 @@ class PhrlTrainer(Trainer):
         if demo is not None and self.phrl.relabel_demos:
             demo = self._relabelled(demo)
         losses = super().update(demo, actor=actor)
-        if len(self.d2) >= self.phrl.sppn_batch:
-            obs, labels = self.d2.sample(self.phrl.sppn_batch, self.rng)
-            self._sppn_loss = cross_entropy_step(self.sppn, self.sppn_opt, obs, labels)
+        if not self.phrl.sppn_fit_every:
+            if len(self.d2) >= self.phrl.sppn_batch:
+                obs, labels = self.d2.sample(self.phrl.sppn_batch, self.rng)
+                self._sppn_loss = cross_entropy_step(self.sppn, self.sppn_opt, obs, labels)
+        elif self.step >= self._next_fit:
+            self._refit()
         return losses
+
+    def _refit(self) -> None:
+        """Refit the SPPN on D2 (`fit_predictor`, from its current weights), or wait for the
+        next update while D2 holds no held-out episode or less than a batch to train on: early
+        stopping needs the one and an epoch the other."""
+        if not self.d2.n_held_out or len(self.d2) < self.phrl.sppn_batch:
+            return
+        fit = AdaptConfig(epochs=self.phrl.sppn_epochs, batch=self.phrl.sppn_batch,
+                          lr=self.phrl.sppn_lr, seed=self.cfg.seed * 1_000_003 + self._fits,
+                          weight_decay=self.phrl.sppn_weight_decay,
+                          patience=self.phrl.sppn_patience)  # fmt: skip
+        history = fit_predictor(self.sppn, self.d2, fit)
+        self._sppn_loss = history.held_losses[history.best_epoch]
+        self._fits += 1
+        self._next_fit = self.step + self.phrl.sppn_fit_every
+        log.info("step %d: SPPN refitted on %d pairs, %d epochs (kept %d), held-out loss "
+                 "%.3f -> %.3f", self.step, len(self.d2), history.epochs_run,
+                 history.best_epoch, history.held_losses[0], self._sppn_loss)  # fmt: skip
 
     @torch.no_grad()
     def _relabelled(self, demo: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -226,9 +278,14 @@ class PhrlTrainer(Trainer):
         nan = float("nan")
         out = {"sppn_loss": self._sppn_loss, "sppn_top1": nan, "sppn_top2": nan,
                "d2_pairs": len(self.d2) + self.d2.n_held_out}  # fmt: skip
+        out |= {"persistence_top1": nan, "decel_top1": nan}
         if self.d2.n_held_out:
-            held = evaluate_predictor(self.sppn, *self.d2.held_out())
+            obs, labels = self.d2.held_out()
+            held = evaluate_predictor(self.sppn, obs, labels)
             out |= {"sppn_top1": held["top1"], "sppn_top2": held["top2"]}
+            base = baseline_accuracies(obs.numpy(), labels.numpy(), cfg=self.arena,
+                                       t_p=self.phrl.t_p)  # fmt: skip
+            out |= {k: base[k] for k in ("persistence_top1", "decel_top1")}
         return out
 
     def eval_team(self) -> Team:
@@ -256,13 +313,19 @@ class PhrlTrainer(Trainer):
         tensors = {f"sppn.{k}": v.detach().clone().contiguous()
                    for k, v in self.sppn.state_dict().items()}  # fmt: skip
         meta = {"phrl": dataclasses.asdict(self.phrl),
-                "sppn_opt": save_adam(self.sppn_opt, "sppn_opt", tensors)}  # fmt: skip
+                "sppn_opt": save_adam(self.sppn_opt, "sppn_opt", tensors),
+                "sppn_fits": self._fits, "sppn_next_fit": self._next_fit}  # fmt: skip
         return tensors, meta
 
     def load_extra_state(self, tensors: dict[str, Any], meta: dict[str, Any]) -> None:
         if "phrl" not in meta:
             raise ValueError("this run's state holds no P-HRL coach: resume it with its method")
-        self.phrl = PhrlConfig(**{"relabel_demos": False, **meta["phrl"]})
+        # what a run saved before a setting existed did: keep it on resume
+        before = {"relabel_demos": False, "d2_stride": meta["phrl"].get("t_p", T_P),
+                  "sppn_fit_every": 0}  # fmt: skip
+        self.phrl = PhrlConfig(**{**before, **meta["phrl"]})
+        self._fits = int(meta.get("sppn_fits", 0))
+        self._next_fit = int(meta.get("sppn_next_fit", self.phrl.sppn_fit_every))
         self.subtask_term.weight = self.phrl.subtask_weight
         self.sppn.load_state_dict(
             {k[len("sppn.") :]: v for k, v in tensors.items() if k.startswith("sppn.")}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from agents.marl.algo import AlgoConfig
 from agents.marl.train import TrainConfig
 from agents.phrl.coach import COND_DIM
 from agents.phrl.predict import zone_label
+from agents.phrl.sppn import PredictionBuffer
 from agents.phrl.train import PhrlConfig, PhrlTrainer
 from agents.play import play_match
 from agents.registry import make_team
@@ -30,7 +33,9 @@ def _record_d2(trainer: PhrlTrainer) -> list[tuple[np.ndarray, int]]:
 def test_d2_pairs_are_labelled_with_the_ball_zone_t_p_steps_later(tmp_path):
     cfg = TrainConfig(algo=AlgoConfig(batch_size=10_000), steps=400, warmup_steps=400,
                       eval_every=0, checkpoint_every=0, opponent="random")  # fmt: skip
-    trainer = PhrlTrainer(cfg, tmp_path / "p", name="p", phrl=PhrlConfig(t_p=10))
+    # one window per T_p steps, so each pair's label is the next pair's ball
+    phrl = PhrlConfig(t_p=10, d2_stride=10)
+    trainer = PhrlTrainer(cfg, tmp_path / "p", name="p", phrl=phrl)
     added = _record_d2(trainer)
     trainer.run()
     assert len(added) >= 30  # about one pair per 10 steps, less one per episode
@@ -61,15 +66,22 @@ def test_a_short_phrl_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_p
                       log_every=300, eval_every=900, eval_matches=2, checkpoint_every=450,
                       opponent="mixed", demo_steps=200, demo_batch=16)  # fmt: skip
     out = tmp_path / "phrl"
-    PhrlTrainer(cfg, out, name="phrl", phrl=PhrlConfig(sppn_batch=8)).run()
+    # the SPPN refitted every 300 steps, once a held-out episode has come: every second
+    # episode here, as the run is too short for ten
+    trainer = PhrlTrainer(cfg, out, name="phrl", phrl=PhrlConfig(sppn_batch=8, sppn_fit_every=300))
+    trainer.d2 = PredictionBuffer(10_000, holdout_every=2)
+    trainer.run()
     manifest = validate_bundle(out).manifest
     assert manifest.kind == "phrl" and manifest.training["method"] == "phrl"
     assert manifest.training["command"].startswith("vsss train phrl --steps 900")
     report = play_match(make_team(out), make_team("random"), cfg=ArenaConfig(match_steps=200))
     assert report.steps == 200 and report.faults == {"blue": 0, "yellow": 0}
-    header, *rows = (out / "training" / "metrics.csv").read_text().splitlines()
-    assert header.endswith("sppn_loss,sppn_top1,sppn_top2,d2_pairs") and len(rows) == 3
-    assert rows[-1].split(",")[-4] != "nan"  # the SPPN trained
+    with (out / "training" / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 and rows[-1]["sppn_loss"] != "nan"  # the SPPN trained
+    # its held-out accuracy is recorded beside the baselines' on the same pairs
+    assert all(0 <= float(rows[-1][k]) <= 1 for k in ("sppn_top1", "decel_top1",
+                                                       "persistence_top1"))  # fmt: skip
     resumed = PhrlTrainer.resume(out, steps=1000)
     assert resumed.phrl.sppn_batch == 8 and resumed.step == 900
     before = {k: v.clone() for k, v in resumed.sppn.state_dict().items()}
@@ -79,14 +91,15 @@ def test_a_short_phrl_run_writes_a_bundle_that_validates_plays_and_resumes(tmp_p
     assert validate_bundle(out).manifest.version == "1.1.0"
 
 
-@pytest.mark.parametrize("envs", [1, 3])
-def test_in_match_mode_no_d2_pair_spans_a_restart(tmp_path, envs):
+@pytest.mark.parametrize(("envs", "stride"), [(1, 10), (3, 10), (3, 1)])
+def test_in_match_mode_no_d2_pair_spans_a_restart(tmp_path, envs, stride):
     # the evaluated game: kickoffs after goals and free-ball re-placements move the ball, so a
     # D2 pair whose T_p window holds one would label the play before it with a placement
     cfg = TrainConfig(algo=AlgoConfig(batch_size=10_000), steps=3000, warmup_steps=3000,
                       eval_every=0, checkpoint_every=0, opponent="random", arena="match",
                       envs=envs, rsoccer_share=0.0)  # fmt: skip
-    trainer = PhrlTrainer(cfg, tmp_path / "p", name="p", phrl=PhrlConfig(t_p=10))
+    phrl = PhrlConfig(t_p=10, d2_stride=stride)
+    trainer = PhrlTrainer(cfg, tmp_path / "p", name="p", phrl=phrl)
     seen: dict[int, list[tuple[int, bool, np.ndarray]]] = {}  # match -> (t, restart, row)
     begin, extras = trainer.begin_episode, trainer.extras
 
@@ -102,21 +115,21 @@ def test_in_match_mode_no_d2_pair_spans_a_restart(tmp_path, envs):
     trainer.begin_episode, trainer.extras = on_begin, on_extras
     added = _record_d2(trainer)
     trainer.run()
-    # the rule, from the log: a pair every 10 steps of an episode unless a restart came after
-    # its observation, up to and including the step of its label
+    # the rule, from the log: a pair every `stride` steps of an episode unless a restart came
+    # after its observation, up to and including the step of its label 10 steps on
     expected, restarts = [], 0
     for log in seen.values():
         starts = [i for i, (t, _, _) in enumerate(log) if t == 0] + [len(log)]
         for a, b in zip(starts[:-1], starts[1:], strict=True):
             episode = log[a:b]
             restarts += sum(r for _, r, _ in episode)
-            for i in range(0, len(episode) - 10, 10):
+            for i in range(0, len(episode) - 10, stride):
                 if not any(r for _, r, _ in episode[i + 1 : i + 11]):
                     label = int(zone_label(episode[i + 10][2], ArenaConfig()))
                     expected.append((episode[i][2], label))
     assert restarts >= 2  # the run did restart play, so the cut was exercised
     key = lambda pairs: sorted((p[0].tobytes(), p[1]) for p in pairs)  # noqa: E731
-    assert len(added) == len(expected) > 100 and key(added) == key(expected)
+    assert len(added) == len(expected) > 100 * (10 // stride) and key(added) == key(expected)
 
 
 def test_demonstrations_are_relabelled_with_the_current_coach(tmp_path):
@@ -169,3 +182,82 @@ def test_demonstrations_are_relabelled_with_the_current_coach(tmp_path):
     for key in ("cond", "next_cond", "rewards"):
         np.testing.assert_allclose(seen[0][key].numpy(), want[key], atol=1e-6)
     assert not np.array_equal(seen[0]["cond"].numpy(), sample["cond"].numpy())
+
+
+def _persistent_pairs(trainer: PhrlTrainer, episodes: range, rng: np.random.Generator) -> None:
+    """Add 200 pairs per episode whose label is the zone the ball is in now (learnable)."""
+    for e in episodes:
+        obs = rng.uniform(-1, 1, size=(200, 40)).astype(np.float32)
+        labels = np.array([zone_label(o, ArenaConfig()) for o in obs])
+        trainer.d2.add(obs, labels, episode=e)
+
+
+def test_the_sppn_is_refitted_with_early_stopping_on_held_out_episodes(tmp_path, monkeypatch):
+    import torch
+
+    import agents.phrl.train as phrl_train
+    from agents.phrl.sppn import evaluate_predictor
+
+    cfg = TrainConfig(algo=AlgoConfig(batch_size=64), steps=1, warmup_steps=1, eval_every=0,
+                      checkpoint_every=0, opponent="random")  # fmt: skip
+    phrl = PhrlConfig(sppn_fit_every=100, sppn_epochs=40, sppn_patience=3,
+                      sppn_weight_decay=1e-3)  # fmt: skip
+    trainer = PhrlTrainer(cfg, tmp_path / "p", name="p", phrl=phrl)
+    fits = []
+    real_fit = phrl_train.fit_predictor
+    monkeypatch.setattr(
+        phrl_train,
+        "fit_predictor",
+        lambda model, data, fit: fits.append(fit) or real_fit(model, data, fit),
+    )
+    rng = np.random.default_rng(0)
+    _persistent_pairs(trainer, range(9), rng)  # episodes 0-8: none held out
+    before = {k: v.clone() for k, v in trainer.sppn.state_dict().items()}
+    trainer.step = 100
+    trainer._refit()  # no held-out episode yet: early stopping could not work, so it waits
+    assert not fits and trainer._next_fit == 100
+    assert all(torch.equal(before[k], v) for k, v in trainer.sppn.state_dict().items())
+    _persistent_pairs(trainer, range(9, 30), rng)  # episodes 9, 19 and 29 are held out
+    held = trainer.d2.held_out()
+    start = evaluate_predictor(trainer.sppn, *held)
+    trainer._refit()
+    assert len(fits) == 1 and fits[0].weight_decay == 1e-3 and fits[0].patience == 3
+    assert trainer._next_fit == 200
+    after = evaluate_predictor(trainer.sppn, *held)
+    assert after["top1"] > start["top1"] + 0.2
+    # the weights kept are the best epoch's, whose held-out loss is the one recorded
+    assert after["loss"] == pytest.approx(trainer._sppn_loss, rel=1e-6)
+
+
+def test_a_run_saved_before_the_refits_resumes_as_it_trained(tmp_path):
+    import json
+
+    cfg = TrainConfig(algo=AlgoConfig(batch_size=64), steps=10, warmup_steps=10, eval_every=0,
+                      checkpoint_every=0, opponent="random")  # fmt: skip
+    out = tmp_path / "old"
+    PhrlTrainer(cfg, out, name="old").run()
+    path = out / "training" / "state.json"
+    meta = json.loads(path.read_text())
+    for key in ("d2_stride", "sppn_fit_every", "sppn_epochs", "sppn_weight_decay",
+                "sppn_patience", "relabel_demos"):  # fmt: skip
+        del meta["extra"]["phrl"][key]
+    del meta["extra"]["sppn_fits"], meta["extra"]["sppn_next_fit"]
+    path.write_text(json.dumps(meta))
+    resumed = PhrlTrainer.resume(out, steps=20)
+    # one window per T_p and one SPPN step per controller update, as such runs trained
+    assert resumed.phrl.d2_stride == resumed.phrl.t_p and resumed.phrl.sppn_fit_every == 0
+    assert not resumed.phrl.relabel_demos
+    # a run saved with them keeps its own
+    PhrlTrainer(cfg, tmp_path / "new", name="new").run()
+    new = PhrlTrainer.resume(tmp_path / "new", steps=20)
+    assert new.phrl == PhrlConfig() and new.phrl.d2_stride == 1 and new.phrl.sppn_fit_every
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("d2_stride", 0), ("d2_stride", 31), ("sppn_fit_every", -1), ("sppn_epochs", 0),
+     ("sppn_patience", 0), ("sppn_weight_decay", float("nan")), ("sppn_weight_decay", -1.0)],
+)  # fmt: skip
+def test_bad_sppn_settings_are_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        PhrlConfig(**{field: value})
