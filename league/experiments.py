@@ -59,7 +59,8 @@ class PaperSetup:
 
     # one bundle per training seed, P-HRL's i-th paired with MATD3's i-th (RQ1, RQ2); RQ3's
     # NN and RN coaches share the first P-HRL seed's controllers. By default the seeds of
-    # agents/bundles/paper, trained by one pipeline at one budget (its README section)
+    # agents/bundles/paper, trained by one pipeline at one budget, then two stages of mutual
+    # training, each pair's P-HRL run against its MATD3 run and back (its README section)
     phrl: tuple[Path, ...] = tuple(PAPER_BUNDLES / f"phrl-s{i}" for i in range(3))
     phrl_nn: Path = PAPER_BUNDLES / "phrl-s0-nn"
     phrl_rn: Path = PAPER_BUNDLES / "phrl-s0-rn"
