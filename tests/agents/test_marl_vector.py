@@ -8,6 +8,7 @@ transition across an autoreset, the opponent restarted with the single env's see
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 
 import numpy as np
@@ -18,6 +19,7 @@ from agents.marl.algo import AlgoConfig
 from agents.marl.collect import Transition, vector_transitions
 from agents.marl.opponents import EpisodeSeeds
 from agents.marl.train import BLUE, TrainConfig, Trainer
+from agents.phrl.sppn import PredictionBuffer
 from agents.phrl.train import PhrlConfig, PhrlTrainer
 from arena.config import ArenaConfig, Mode
 from arena.env import VsssParallelEnv
@@ -176,11 +178,16 @@ def test_a_vector_phrl_run_trains_its_coach_and_resumes(tmp_path):
                       eval_every=600, eval_matches=2, checkpoint_every=300, opponent="mixed",
                       demo_steps=100, demo_batch=16, envs=4)  # fmt: skip
     out = tmp_path / "phrl"
-    PhrlTrainer(cfg, out, name="phrl", phrl=PhrlConfig(sppn_batch=8)).run()
+    # the SPPN refitted every 100 steps; every second episode held out (the first four
+    # matches are episodes 0-3), as the run is too short for ten
+    trainer = PhrlTrainer(cfg, out, name="phrl", phrl=PhrlConfig(sppn_batch=8, sppn_fit_every=100))
+    trainer.d2 = PredictionBuffer(10_000, holdout_every=2)
+    trainer.run()
     manifest = validate_bundle(out).manifest
     assert manifest.kind == "phrl" and manifest.training["envs"] == 4
-    header, *rows = (out / "training" / "metrics.csv").read_text().splitlines()
-    assert len(rows) == 2 and rows[-1].split(",")[-4] != "nan"  # the SPPN trained
+    with (out / "training" / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 and rows[-1]["sppn_loss"] != "nan"  # the SPPN trained
     resumed = PhrlTrainer.resume(out, steps=700)
     assert len(resumed.coaches) == 4
     resumed.run()

@@ -79,6 +79,8 @@ def test_a_chunked_200_mb_upload_without_a_token_is_refused_while_it_streams(tmp
 
 
 CHROMIUM_ARGS = chromium_args()
+# third-party hosts the pages' own scripts try to reach, which the policy is meant to block
+BLOCKED = ("cdn.redoc.ly", "api.github.com/repos/rerun-io", "tel.rerun.io")
 
 
 @pytest.mark.browser
@@ -123,10 +125,11 @@ def test_the_pages_and_the_api_docs_work_under_the_content_security_policy(tmp_p
                 page.goto(f"{served.url}{path}")
                 expect(page.locator(selector).first).to_be_visible(timeout=30_000)
                 page.wait_for_load_state("networkidle")
-                # ReDoc's "by Redocly" badge is an image from its CDN: blocked on purpose (no
-                # visitor's address goes to a third party), the page works without it
-                violations = [
-                    e for e in errors if "Content Security Policy" in e and "cdn.redoc.ly" not in e
-                ]
+                # blocked on purpose (no visitor's address goes to a third party), and the
+                # pages work without them: ReDoc's "by Redocly" badge, an image from its CDN,
+                # and the Rerun viewer's release check and usage report (sent while the page
+                # is open, so whether they come within the visit depends on the machine's pace)
+                csp = [e for e in errors if "Content Security Policy" in e]
+                violations = [e for e in csp if not any(host in e for host in BLOCKED)]
                 assert violations == [], (path, violations)
             browser.close()
