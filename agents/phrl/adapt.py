@@ -105,6 +105,8 @@ def collect_pairs(
     team = make_team(bundle)
     t_p = team.coach.machine.t_p
     stride = t_p if stride is None else stride
+    if isinstance(stride, bool) or not isinstance(stride, int) or not 1 <= stride <= t_p:
+        raise ValueError(f"stride must be an integer between 1 and T_p = {t_p}, got {stride!r}")
     rivals = [make_team(o) for o in opponents]
     teams = [team, *rivals]
     fixtures = []

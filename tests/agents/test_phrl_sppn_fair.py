@@ -106,6 +106,18 @@ def test_collected_matches_are_held_out_whole(phrl_bundle):
     assert data.n_held_out == held[2] and len(data) == train[0] + train[1]
 
 
+def test_collected_windows_start_at_every_step_with_stride_1(phrl_bundle):
+    # overlapping windows: T_p times the pairs of the default, less the ends cut off
+    sparse = collect_pairs(phrl_bundle, ["random"], 2, seed=5, cfg=SHORT)
+    dense = collect_pairs(phrl_bundle, ["random"], 2, seed=5, cfg=SHORT, stride=1)
+    n_sparse = len(sparse) + sparse.n_held_out
+    n_dense = len(dense) + dense.n_held_out
+    assert n_sparse > 0 and 20 * n_sparse < n_dense <= 30 * (n_sparse + 2)
+    for bad in (0, 31, 1.5):
+        with pytest.raises(ValueError, match="stride"):
+            collect_pairs(phrl_bundle, ["random"], 1, cfg=SHORT, stride=bad)
+
+
 # --- early stopping and weight decay -------------------------------------------------------
 def _linear() -> nn.Linear:
     """A zero-initialised linear predictor: every zone at 1/36 to start with (skip_init
