@@ -4,17 +4,20 @@
 
 Collects D2 from `matches` games of a P-HRL bundle against the rival(s) under the `standard`
 variation, a window at every step (`collect_pairs(..., stride=1)`), whole matches held out,
-and fits three predictors with Adam (lr 1e-3, weight decay 1e-4), early stopping on the
+and fits four predictors with Adam (lr 1e-3, weight decay 1e-4), early stopping on the
 held-out loss (patience 5), the best epoch kept:
 
 - `sppn`: the paper's SPPN on the observation row (`fit_predictor`, as training and
   adaptation fit it);
 - `sppn+decel`: the SPPN's logits plus those of a 2 -> 128 -> 128 -> 36 net over the point
   constant deceleration predicts (`ball_extrapolation`, normalised), trained together;
-- `decel-net`: that net alone.
+- `decel-net`: that net alone;
+- `sppn-decel`: the coach kind of that name (`DecelSPPN`): the SPPN mixed with a
+  distribution around the deceleration point, the mixing weight and the spread learned,
+  fitted as the SPPN is (`fit_predictor`).
 
-Prints the held-out pairs, the two baselines' top-1 on them, and each predictor's epochs,
-best epoch, held-out loss and top-1.
+Prints the held-out pairs, the two baselines' top-1 and top-2 on them, and each predictor's
+epochs, best epoch, held-out loss, top-1 and top-2.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from torch import nn
 
 from agents.phrl.adapt import AdaptConfig, collect_pairs, fit_predictor
 from agents.phrl.predict import POS_NORM_M, ball_extrapolation, baseline_accuracies
-from agents.phrl.sppn import SPPN, evaluate_predictor
+from agents.phrl.sppn import SPPN, DecelSPPN, evaluate_predictor
 from arena.config import ArenaConfig
 from arena.variation import profile
 
@@ -87,8 +90,9 @@ def main() -> None:
     base = baseline_accuracies(hx.numpy(), hy.numpy(), cfg=cfg, t_p=30)
     matches = len(np.unique(data.episodes(held_out=True)))
     print(f"{len(y)} training pairs, {len(hy)} held out ({matches} matches); persistence "
-          f"top-1 {base['persistence_top1']:.3f}, constant deceleration "
-          f"{base['decel_top1']:.3f}")  # fmt: skip
+          f"top-1 {base['persistence_top1']:.3f} (top-2 {base['persistence_top2']:.3f}), "
+          f"constant deceleration {base['decel_top1']:.3f} "
+          f"({base['decel_top2']:.3f})")  # fmt: skip
 
     def point(obs: torch.Tensor) -> torch.Tensor:
         return torch.from_numpy((ball_extrapolation(obs.numpy(), cfg, t_p=30) / POS_NORM_M)
@@ -101,6 +105,10 @@ def main() -> None:
     rows.append(("sppn+decel", *fit_arrays(WithDecel(), torch.cat([x, point(x)], 1), y,
                                            torch.cat([hx, point(hx)], 1), hy)))  # fmt: skip
     rows.append(("decel-net", *fit_arrays(point_net(), point(x), y, point(hx), hy)))
+    mixed = DecelSPPN(FIT.seed)
+    history = fit_predictor(mixed, data, FIT)
+    rows.append(("sppn-decel", history.epochs_run, history.best_epoch,
+                 evaluate_predictor(mixed, hx, hy)))  # fmt: skip
     for name, epochs, best, m in rows:
         print(f"{name:<11} epochs {epochs:>2} (best {best:>2})  held-out loss {m['loss']:.3f}"
               f"  top-1 {m['top1']:.3f}  top-2 {m['top2']:.3f}")  # fmt: skip

@@ -41,11 +41,16 @@ def paper_command(
     phrl_rn: Annotated[
         Path | None, typer.Option(help="RQ3's RN coach on the first --phrl's controllers")
     ] = None,
+    phrl_sd: Annotated[
+        Path | None,
+        typer.Option(help="RQ3's SPPN-over-deceleration coach on the first --phrl's controllers"),
+    ] = None,
     maddpg: Annotated[Path | None, typer.Option(help="RQ2's new opponent")] = None,
 ) -> None:
     """RQ1 (P-HRL vs MATD3), RQ2 (adapting to MADDPG after 0, 5, 10 matches) and RQ3 (the
-    SPPN, NN and RN coaches), each as league tournaments, written with figures to OUT; RQ1 and
-    RQ2 for every training seed (--phrl and --matd3 give one bundle per seed)."""
+    SPPN, NN and RN coaches, and the SPPN mixed with constant deceleration), each as league
+    tournaments, written with figures to OUT; RQ1 and RQ2 for every training seed (--phrl and
+    --matd3 give one bundle per seed)."""
     from agents.manifest import BundleError
     from league.db import DatabaseError
     from league.experiments import PaperSetup, rq1, rq2, rq3
@@ -64,7 +69,7 @@ def paper_command(
                       f"{', '.join(PROFILES)}", style="red", markup=False)  # fmt: skip
         raise typer.Exit(2)
     given = {"phrl": _paths(phrl), "matd3": _paths(matd3), "phrl_nn": phrl_nn,
-             "phrl_rn": phrl_rn, "maddpg": maddpg}  # fmt: skip
+             "phrl_rn": phrl_rn, "phrl_sd": phrl_sd, "maddpg": maddpg}  # fmt: skip
     try:
         setup = PaperSetup(matches=matches, seed=seed, workers=workers, match_steps=steps,
                            variation=variation,

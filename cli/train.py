@@ -50,22 +50,24 @@ def _train(
     td3bc_alpha: float = 0.0,
     gamma: float = 0.95,
     subtask_weight: float | None = None,
+    coach: str | None = None,
 ) -> None:
     from agents.marl.algo import AlgoConfig
     from agents.marl.train import TrainConfig, Trainer
 
     trainer_cls, extra = Trainer, {}
     try:
-        if subtask_weight is not None and (algo != "phrl" or resume):
-            raise ValueError("--subtask-weight is P-HRL's, for a new run (a resumed run keeps "
-                             "its own)")  # fmt: skip
+        for flag, value in (("--subtask-weight", subtask_weight), ("--coach", coach)):
+            if value is not None and (algo != "phrl" or resume):
+                raise ValueError(f"{flag} is P-HRL's, for a new run (a resumed run keeps "
+                                 "its own)")  # fmt: skip
         if algo == "phrl":  # P-HRL: the coach on a MADDPG learner
             from agents.phrl.train import PhrlConfig, PhrlTrainer
 
             trainer_cls = PhrlTrainer
             if not resume:
                 weight = 1.0 if subtask_weight is None else subtask_weight
-                extra = {"phrl": PhrlConfig(subtask_weight=weight)}
+                extra = {"phrl": PhrlConfig(subtask_weight=weight, coach=coach or "sppn")}
         if resume:
             trainer = trainer_cls.resume(
                 out, steps=steps, opponent=None if opponent is None else opponent.value, envs=envs
@@ -274,6 +276,12 @@ def _command(algo: str):
             help="Eq. 1's subtask reward weight (default 1, the paper's)",
             hidden=algo != "phrl",
         ),  # fmt: skip
+        coach: str | None = typer.Option(  # noqa: B008
+            None,
+            help="the coach's predictor: sppn (default, the paper's), sppn-decel (the SPPN "
+            "mixed with constant deceleration) or nn (the paper's ablation)",
+            hidden=algo != "phrl",
+        ),  # fmt: skip
     ) -> None:
         _train(algo, steps=steps, seed=seed, out=out, opponent=opponent, resume=resume,
                update_every=update_every, warmup=warmup, eval_every=eval_every,
@@ -282,7 +290,7 @@ def _command(algo: str):
                demo_steps=demo_steps, demo_batch=demo_batch, demo_noise=demo_noise,
                envs=envs, arena=arena.value, rsoccer_share=rsoccer_share, init=init,
                critic_warmup=critic_warmup, td3bc_alpha=td3bc_alpha, gamma=gamma,
-               subtask_weight=subtask_weight)  # fmt: skip
+               subtask_weight=subtask_weight, coach=coach)  # fmt: skip
 
     command.__doc__ = (
         f"Train a {algo.upper()} team (three blue robots), by default in the evaluated game "
@@ -377,6 +385,7 @@ class CoachKind(enum.StrEnum):
     SPPN = "sppn"
     NN = "nn"
     RN = "rn"
+    SPPN_DECEL = "sppn-decel"
 
 
 @train_app.command("phrl-adapt")
@@ -392,9 +401,14 @@ def phrl_adapt(
     coach: Annotated[
         CoachKind | None,
         typer.Option(
-            help="coach kind (default the source's; nn and rn are the paper's ablations)"
+            help="coach kind (default the source's; nn and rn are the paper's ablations, "
+            "sppn-decel the SPPN mixed with constant deceleration)"
         ),  # fmt: skip
     ] = None,
+    stride: Annotated[
+        int | None, typer.Option(help="a pair every STRIDE steps, 1 to T_p (default T_p)")
+    ] = None,
+    variation: Annotated[str, typer.Option(help="opening variation of every game")] = "standard",
     epochs: Annotated[int, typer.Option(help="most passes over the collected pairs")] = 30,
     patience: Annotated[
         int, typer.Option(help="stop after this many epochs without a better held-out loss")
@@ -407,6 +421,8 @@ def phrl_adapt(
     MATCHES games against the opponent, then fit the coach's zone predictor to them."""
     from agents.manifest import BundleError
     from agents.phrl.adapt import AdaptConfig, adapt_coach
+    from arena.config import ArenaConfig
+    from arena.variation import profile
 
     target = out or source.with_name(f"{source.name}-adapted")
     opponents = [o.strip() for o in opponent.split(",") if o.strip()]
@@ -418,6 +434,7 @@ def phrl_adapt(
             coach=None if coach is None else coach.value, name=name,
             adapt=AdaptConfig(epochs=epochs, seed=seed, patience=patience,
                               weight_decay=weight_decay),
+            cfg=ArenaConfig(variation=profile(variation)), stride=stride,
         )  # fmt: skip
     except (ValueError, BundleError, OSError) as err:
         console.print(str(err), style="red", soft_wrap=True, markup=False)

@@ -17,7 +17,8 @@ runs is in the interval rather than hidden by the number of games.
   MADDPG bundle, a match's length of env steps per match, the replay buffer refilled),
   checkpoints after 0, 5 and 10 matches, each evaluated over `matches` games.
 - RQ3 (Table II): the SPPN, NN and RN coaches on the same controllers (the first P-HRL seed's)
-  against the first MATD3 seed: score and the coach's top-1 / top-2 accuracy on the zone the
+  against the first MATD3 seed, and ours, the SPPN mixed with constant deceleration
+  (`agents.phrl.sppn.DecelSPPN`): score and the coach's top-1 / top-2 accuracy on the zone the
   ball is in T_p steps later, measured on a separate set of matches (one pass of
   `collect_pairs` per coach), beside two physics baselines on the same pairs (persistence and
   constant deceleration, `agents.phrl.predict.baseline_hits`), each with an interval from a
@@ -64,8 +65,11 @@ class PaperSetup:
     phrl: tuple[Path, ...] = tuple(PAPER_BUNDLES / f"phrl-s{i}" for i in range(3))
     phrl_nn: Path = PAPER_BUNDLES / "phrl-s0-nn"
     phrl_rn: Path = PAPER_BUNDLES / "phrl-s0-rn"
+    phrl_sd: Path = PAPER_BUNDLES / "phrl-s0-sd"  # the SPPN mixed with constant deceleration
     matd3: tuple[Path, ...] = tuple(PAPER_BUNDLES / f"matd3-s{i}" for i in range(3))
-    maddpg: Path = BUNDLES / "maddpg-v3"  # a new opponent: neither method trained against it
+    # a new opponent, neither method trained against it: MADDPG by the seeds' pipeline and
+    # budget (the bundles README)
+    maddpg: Path = PAPER_BUNDLES / "maddpg-s0b"
     matches: int = 50
     seed: int = 1
     workers: int | None = None
@@ -85,7 +89,7 @@ class PaperSetup:
     @property
     def bundles(self) -> tuple[Path, ...]:
         """Every bundle the experiments play."""
-        return (*self.phrl, self.phrl_nn, self.phrl_rn, *self.matd3, self.maddpg)
+        return (*self.phrl, self.phrl_nn, self.phrl_rn, self.phrl_sd, *self.matd3, self.maddpg)
 
     @property
     def seeds(self) -> int:
@@ -310,18 +314,20 @@ def rq3(setup: PaperSetup) -> dict[str, CoachPredictions]:
     cfg = setup.arena
     out = {}
     matd3 = setup.matd3[0]
-    for coach, bundle in (("SPPN", setup.phrl[0]), ("NN", setup.phrl_nn), ("RN", setup.phrl_rn)):
+    coaches = (("SPPN", setup.phrl[0]), ("NN", setup.phrl_nn), ("RN", setup.phrl_rn),
+               ("SPPN+decel", setup.phrl_sd))  # fmt: skip
+    for coach, bundle in coaches:
         games = gauntlet(bundle, matd3, setup, f"paper RQ3: {coach} coach vs MATD3")
         data = collect_pairs(bundle, [str(matd3)], setup.matches, seed=setup.seed + 7,
                              cfg=cfg)  # fmt: skip
         obs, labels = data.all_pairs()
         team = make_team(bundle)
         t_p = team.coach.machine.t_p
-        if coach == "RN":
+        if team.coach_kind == "rn":
             rn, rng = RandomNearest(cfg), np.random.default_rng(setup.seed)
             ranked = np.stack([rn.ranked(o, rng)[:2] for o in obs])
         else:
-            probs = numpy_probs(team.predictor_state, obs, coach.lower())
+            probs = numpy_probs(team.predictor_state, obs, team.coach_kind, t_p=t_p, cfg=cfg)
             ranked = np.argsort(-probs, axis=1)[:, :2]
         out[coach] = CoachPredictions(
             games=games, episodes=data.all_episodes(), t_p=t_p, top1=ranked[:, 0] == labels,

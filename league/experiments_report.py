@@ -27,7 +27,8 @@ PAPER_RQ1 = {"wdl": "26 / 11 / 13 (52 % / 22 % / 26 %)", "possession": ("70.25 %
              "goals": ("more than MATD3 (Fig. 2a)", "")}  # fmt: skip
 PAPER_RQ3 = {"SPPN": ("2.40 ± 1.78 : 1.48 ± 1.05", "0.70 ± 0.06", "0.85 ± 0.04"),
              "NN": ("2.15 ± 1.22 : 1.55 ± 1.31", "0.59 ± 0.06", "0.80 ± 0.05"),
-             "RN": ("1.85 ± 1.35 : 2.15 ± 1.39", "0.06 ± 0.11", "0.12 ± 0.06")}  # fmt: skip
+             "RN": ("1.85 ± 1.35 : 2.15 ± 1.39", "0.06 ± 0.11", "0.12 ± 0.06"),
+             "SPPN+decel": ("not in the paper",) * 3}  # fmt: skip
 
 
 # the column of each of `league.experiments.PREDICTORS` in the RQ3 table

@@ -1,17 +1,19 @@
 """Coach-only training with the controllers frozen: the paper's RQ2 adaptation to a new
-opponent, and the NN and RN ablation coaches that share a P-HRL team's controllers.
+opponent, the NN and RN ablation coaches that share a P-HRL team's controllers, and our
+SPPN-over-deceleration coach on them.
 
 A P-HRL bundle plays `matches` `match`-mode games against the opponent(s), colours
-alternating; every T_p steps its observation (team frame, robot 0's row) is stored with the
-zone the ball is in T_p steps later, skipping windows cut by a restart (a goal's kickoff or a
-free ball's re-placement: `WindowPairs`). Each match is one episode of D2, and whole
-matches are held out (one in ten, one in `matches` below ten, chosen by the seed), since the
-pairs of one match are correlated. The coach's predictor then trains on the other matches'
-pairs with cross-entropy and Adam with weight decay (from the bundle's weights when the kind
-is the same, else from a fresh init), stopping early once the held-out loss has not improved
-for `patience` epochs and keeping the best epoch's weights. The record reports its held-out accuracy
-before and after, beside two physics baselines on the same pairs (`baseline_accuracies`). The
-new bundle keeps the controllers' file byte for byte.
+alternating; every T_p steps (or every `stride`) its observation (team frame, robot 0's
+row) is stored with the zone the ball is in T_p steps later, skipping windows cut by a
+restart (a goal's kickoff or a free ball's re-placement: `WindowPairs`). Each match is one
+episode of D2, and whole matches are held out (one in ten, one in `matches` below ten,
+chosen by the seed), since the pairs of one match are correlated. The coach's predictor then
+trains on the other matches' pairs with cross-entropy and Adam with weight decay (from the
+bundle's weights when the kind is the same, else from a fresh init), stopping early once the
+held-out loss has not improved for `patience` epochs and keeping the best epoch's weights.
+The record reports its held-out accuracy before and after, beside two physics baselines on
+the same pairs (`baseline_accuracies`). The new bundle keeps the controllers' file byte for
+byte.
 """
 
 from __future__ import annotations
@@ -30,12 +32,11 @@ from agents.bundle import load_bundle
 from agents.phrl.bundle import CONTROLLER, export_phrl_bundle, load_team
 from agents.phrl.predict import baseline_accuracies
 from agents.phrl.sppn import (
-    SPPN,
-    NNPredictor,
     PredictionBuffer,
     WindowPairs,
     cross_entropy_step,
     evaluate_predictor,
+    new_predictor,
     predictor_state,
 )
 from agents.phrl.team import COACHES
@@ -43,6 +44,7 @@ from agents.play import Fixture, play_matches
 from agents.registry import make_team
 from arena.config import ArenaConfig
 from arena.match import StepResult
+from arena.variation import profile_name
 
 log = logging.getLogger(__name__)
 
@@ -185,11 +187,13 @@ def train_predictor(
     data: PredictionBuffer,
     adapt: AdaptConfig,
     init: dict[str, np.ndarray] | None = None,
+    *,
+    t_p: int = 30,
 ) -> tuple[dict[str, np.ndarray], dict[str, float]]:
-    """Train an SPPN or NN predictor on D2 (`fit_predictor`); returns its state and metrics:
-    the pairs, held-out loss, top1 and top2 before and after, the epochs run and the epoch
-    kept."""
-    model = SPPN(adapt.seed) if kind == "sppn" else NNPredictor(adapt.seed)
+    """Train an SPPN, NN or SPPN-over-deceleration predictor (of `t_p` steps) on D2
+    (`fit_predictor`); returns its state and metrics: the pairs, held-out loss, top1 and top2
+    before and after, the epochs run and the epoch kept."""
+    model = new_predictor(kind, adapt.seed, t_p=t_p)
     if init is not None:
         model.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in init.items()})
     held = data.held_out() if data.n_held_out else None
@@ -218,9 +222,11 @@ def adapt_coach(
     version: str = "1.0.0",
     adapt: AdaptConfig | None = None,
     cfg: ArenaConfig | None = None,
+    stride: int | None = None,
 ) -> tuple[Path, dict[str, Any]]:
     """Write a bundle with `source`'s controllers and a coach (of kind `coach`, default the
-    source's) trained on `matches` games against `opponents`. Returns (path, training record)."""
+    source's) trained on `matches` games against `opponents`, a D2 window every `stride` steps
+    (`collect_pairs`; default every T_p). Returns (path, training record)."""
     adapt, cfg = adapt or AdaptConfig(), cfg or ArenaConfig()
     src = load_bundle(source)
     if src.manifest.kind != "phrl":
@@ -233,12 +239,14 @@ def adapt_coach(
     record: dict[str, Any] = {"method": "phrl-coach", "from": f"{src.manifest.name}@"
                               f"{src.manifest.version}", "from_sha256": src.sha256,
                               "coach": coach, "opponents": list(opponents), "matches": matches,
+                              "stride": stride or team.coach.machine.t_p,
+                              "variation": profile_name(cfg.variation) or "custom",
                               **dataclasses.asdict(adapt)}  # fmt: skip
     state = None
     if coach != "rn":
-        data = collect_pairs(source, opponents, matches, seed=adapt.seed, cfg=cfg)
+        data = collect_pairs(source, opponents, matches, seed=adapt.seed, cfg=cfg, stride=stride)
         init = team.predictor_state if coach == arch["coach"] else None
-        state, metrics = train_predictor(coach, data, adapt, init)
+        state, metrics = train_predictor(coach, data, adapt, init, t_p=team.coach.machine.t_p)
         if data.n_held_out:  # the baselines, on the pairs the predictor is scored on
             obs, labels = (t.numpy() for t in data.held_out())
             metrics |= baseline_accuracies(obs, labels, cfg=cfg, t_p=team.coach.machine.t_p)

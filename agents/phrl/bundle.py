@@ -3,12 +3,13 @@
 A phrl bundle holds:
 
 - agent.toml with kind = "phrl" and an [architecture] table: `hidden` (the controllers' hidden
-  sizes), `activation`, `coach` ("sppn", "nn" or "rn"), `epsilon_m` and `t_p` (the coach's
-  f_bp threshold and subtask length), and the file names `controller` and `predictor`;
+  sizes), `activation`, `coach` ("sppn", "nn", "rn" or "sppn-decel"), `epsilon_m` and `t_p`
+  (the coach's f_bp threshold and subtask length), and the file names `controller` and
+  `predictor`;
 - the controllers (default controller.safetensors): robot{k}.layers.{i}.weight / .bias for
   the three robots, input 40 + 5 (the observation and the subtask g_k);
-- the predictor (default coach.safetensors), absent for an RN coach: the SPPN's or the NN's
-  tensors (`agents.phrl.sppn.predictor_shapes`).
+- the predictor (default coach.safetensors), absent for an RN coach: the SPPN's, the NN's or
+  the SPPN-over-deceleration's tensors (`agents.phrl.predict.predictor_shapes`).
 
 As for every kind, nothing in a bundle is executed: the weights are checked (names, shapes,
 float32, finite) and run by our numpy code. Importing this module registers the kind's handler
@@ -130,7 +131,7 @@ def export_phrl_bundle(
         out_dir: Bundle directory.
         controller_layers: The controllers as batched (W^T (3, in, out), b (3, 1, out)) layers,
             `agents.marl.networks.BatchedMLP.numpy_layers()` of the learner's actor.
-        coach: "sppn", "nn" or "rn".
+        coach: "sppn", "nn", "rn" or "sppn-decel".
         predictor_state: The predictor's tensors (`agents.phrl.sppn.predictor_state`), None
             for RN.
     """

@@ -1,6 +1,7 @@
 """The P-HRL coach's zone predictors at play time, without torch: the networks' layout, the
-numpy forward passes of SPPN and NN on a bundle's weights, the RN ablation, zone labels, and
-the physics baselines a predictor is judged against (`baseline_accuracies`).
+numpy forward passes of SPPN, NN and SPPN-over-deceleration on a bundle's weights, the RN
+ablation, zone labels, and the physics baselines a predictor is judged against
+(`baseline_accuracies`).
 
 The layout (Eq. 2, section III; see `agents.phrl.sppn` for the torch models and the choices
 the paper leaves open) lives here once, for the torch models, the numpy passes and the bundle
@@ -27,7 +28,16 @@ AWAY = slice(25, 40)
 HIDDEN = 128
 
 
-KINDS = ("sppn", "nn")
+KINDS = ("sppn", "nn", "sppn-decel")
+
+# "sppn-decel" (ours, not the paper's): the hidden size of the net giving the SPPN's weight in
+# the mixture, and the initial values of that weight's logit and of the prior's spread (see
+# `decel_prior`): w = sigmoid(-2) = 0.12; the spread a metre and a fraction of the travel, as
+# a prior alone fitted on 330,000 pairs of real play (docs/results.md, RQ3)
+MIX_HIDDEN = 64
+MIX_LOGIT_INIT = -2.0
+SPREAD_INIT_M = (0.05, 0.13)
+SPREAD = "prior.spread"  # the state's (2,) tensor: log of the spread's metre and travel parts
 
 
 # Eq. 2's experts in order (home team, away team, ball) and the part of o each one reads
@@ -35,11 +45,14 @@ EXPERTS = {"home": HOME, "away": AWAY, "ball": BALL}
 
 
 def layer_specs(kind: str) -> dict[str, tuple[tuple[int, ...], bool]]:
-    """Sub-network name -> (layer sizes, ReLU after the last layer) for "sppn" or "nn"."""
+    """Sub-network name -> (layer sizes, ReLU after the last layer) for a kind of `KINDS`:
+    "sppn-decel" is the SPPN's plus `mix`, the logit of the SPPN's weight in the mixture."""
     expert = (HIDDEN, HIDDEN, HIDDEN)
-    if kind == "sppn":
+    if kind in ("sppn", "sppn-decel"):
         specs = {name: ((part.stop - part.start, *expert), True) for name, part in EXPERTS.items()}
         specs["gate"] = ((OBS_SIZE, HIDDEN, len(EXPERTS)), False)
+        if kind == "sppn-decel":
+            specs["mix"] = ((OBS_SIZE, MIX_HIDDEN, 1), False)
     elif kind == "nn":
         specs = {"expert": ((OBS_SIZE, *expert), True)}
     else:
@@ -56,6 +69,8 @@ def predictor_shapes(kind: str) -> dict[str, tuple[int, ...]]:
         for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
             shapes[f"{name}.layers.{i}.weight"] = (n_out, n_in)
             shapes[f"{name}.layers.{i}.bias"] = (n_out,)
+    if kind == "sppn-decel":
+        shapes[SPREAD] = (2,)
     return shapes
 
 
@@ -124,6 +139,46 @@ def nearest_zones(xy: np.ndarray, cfg: ArenaConfig) -> np.ndarray:
     dist = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
     np.put_along_axis(dist, own[..., None], np.inf, axis=-1)
     return np.stack([own, dist.argmin(axis=-1)], axis=-1)
+
+
+def decel_point(obs: np.ndarray, cfg: ArenaConfig, *, t_p: int) -> tuple[np.ndarray, np.ndarray]:
+    """`ball_extrapolation`'s point (..., 2) and its distance from the ball (...), metres."""
+    arr = np.asarray(obs, dtype=np.float64)
+    point = ball_extrapolation(arr, cfg, t_p=t_p)
+    return point, np.linalg.norm(point - arr[..., 0:2] * POS_NORM_M, axis=-1)
+
+
+def zone_log_masses(point, scale, cfg: ArenaConfig, *, tanh, log, asarray):
+    """Unnormalised log-probabilities (..., 36) of a logistic distribution of scale `scale`
+    (...) on each axis around `point` (..., 2), cut to the field: the log of each zone's
+    mass, the product of its column's and its row's. Written once for numpy and torch (the
+    caller passes its library's `tanh`, `log` and a float64 `asarray`), as the torch model
+    needs the gradient in `scale`; the CDF is written with tanh, which cannot overflow."""
+    log_mass = []
+    for axis, (half, n) in enumerate(((cfg.half_length_m, ZONES_X), (cfg.half_width_m, ZONES_Y))):
+        edges = asarray(np.linspace(-half, half, n + 1))
+        cdf = 0.5 * (1 + tanh((edges - point[..., axis : axis + 1]) / (2 * scale[..., None])))
+        log_mass.append(log(cdf[..., 1:] - cdf[..., :-1] + 1e-12))
+    lx, ly = log_mass
+    return (lx[..., :, None] + ly[..., None, :]).reshape(*lx.shape[:-1], N_ZONES)
+
+
+def decel_prior(
+    obs: np.ndarray, log_spread: np.ndarray, cfg: ArenaConfig, *, t_p: int
+) -> np.ndarray:
+    """Log-probabilities (..., 36) over the zones from constant deceleration, for
+    observations (..., 40): a logistic distribution on each axis around the point
+    `ball_extrapolation` gives, of scale s = a + b d (a, b = exp(`log_spread`), d the metres
+    from the ball to that point), cut to the field and renormalised (`zone_log_masses`). As
+    the zones are equal, the point's own zone is always the most likely, so the prior ranks
+    first what the deceleration baseline does; the spread says how far to trust it, growing
+    with the distance the ball has to roll."""
+    point, travel = decel_point(obs, cfg, t_p=t_p)
+    a, b = np.exp(np.asarray(log_spread, dtype=np.float64))
+    logp = zone_log_masses(point, a + b * travel, cfg, tanh=np.tanh, log=np.log,
+                           asarray=np.asarray)  # fmt: skip
+    top = logp.max(axis=-1, keepdims=True)
+    return logp - top - np.log(np.exp(logp - top).sum(axis=-1, keepdims=True))
 
 
 def baseline_hits(
@@ -223,17 +278,25 @@ def _numpy_input(state: dict[str, np.ndarray], obs: np.ndarray, kind: str) -> np
 
 
 def numpy_gates(state: dict[str, np.ndarray], obs: np.ndarray, kind: str) -> np.ndarray:
-    """Gating weights in float64: (..., 3) for "sppn" (home, away, ball), ones (..., 1)
-    for "nn"; obs is (40,) or (B, 40)."""
+    """Gating weights in float64: (..., 3) for "sppn" and "sppn-decel" (home, away, ball),
+    ones (..., 1) for "nn"; obs is (40,) or (B, 40)."""
     x = _numpy_input(state, obs, kind)
     if kind == "nn":
         return np.ones((*x.shape[:-1], 1))
     return _softmax(_numpy_mlp(state, "gate", kind, x))
 
 
-def numpy_probs(state: dict[str, np.ndarray], obs: np.ndarray, kind: str) -> np.ndarray:
+def numpy_probs(
+    state: dict[str, np.ndarray],
+    obs: np.ndarray,
+    kind: str,
+    *,
+    t_p: int = 30,
+    cfg: ArenaConfig | None = None,
+) -> np.ndarray:
     """Zone probabilities in float64, the torch model's `probs` without torch: obs (40,)
-    -> (36,), (B, 40) -> (B, 36)."""
+    -> (36,), (B, 40) -> (B, 36). `t_p` and `cfg` (default the standard field) are the
+    deceleration prior's, for "sppn-decel": (1 - w) prior + w SPPN, w = sigmoid(mix(o))."""
     x = _numpy_input(state, obs, kind)
     if kind == "nn":
         feats = _numpy_mlp(state, "expert", kind, x)
@@ -243,4 +306,9 @@ def numpy_probs(state: dict[str, np.ndarray], obs: np.ndarray, kind: str) -> np.
             g[..., k : k + 1] * _numpy_mlp(state, name, kind, x[..., part])
             for k, (name, part) in enumerate(EXPERTS.items())
         )
-    return _softmax(_numpy_mlp(state, "fusion", kind, feats))
+    probs = _softmax(_numpy_mlp(state, "fusion", kind, feats))
+    if kind != "sppn-decel":
+        return probs
+    w = 1.0 / (1.0 + np.exp(-_numpy_mlp(state, "mix", kind, x)))
+    prior = np.exp(decel_prior(x, state[SPREAD], cfg or ArenaConfig(), t_p=t_p))
+    return (1.0 - w) * prior + w * probs

@@ -8,6 +8,10 @@ expert layer (the gate mixes hidden features); the gate is 40 -> 128 -> 3, ReLU 
 128 -> 128 -> 128 -> 36, ReLU between, ending in logits; nn.Linear's default init, drawn from
 an explicit generator. Bundles run without torch: `numpy_probs` and `numpy_gates` repeat the
 forward pass in float64 on weights read from safetensors.
+
+`DecelSPPN` (coach kind "sppn-decel", ours) mixes the SPPN with a physics prior: the paper's
+SPPN alone predicts worse than extrapolating the ball's roll (docs/results.md, RQ3), so the
+mixture starts from that extrapolation and learns where, and how far, to leave it.
 """
 
 from __future__ import annotations
@@ -20,7 +24,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from agents.phrl.predict import EXPERTS, layer_specs, zone_label
+from agents.phrl.predict import (
+    EXPERTS,
+    MIX_LOGIT_INIT,
+    SPREAD_INIT_M,
+    decel_point,
+    layer_specs,
+    zone_label,
+    zone_log_masses,
+)
 from arena.config import ArenaConfig
 from arena.observe import OBS_SIZE
 from arena.zones import N_ZONES
@@ -111,6 +123,67 @@ class NNPredictor(_Predictor):
         """Zone logits, (..., 40) -> (..., 36)."""
         self._check(obs)
         return self.fusion(self.expert(obs))
+
+
+class _Spread(nn.Module):
+    """The deceleration prior's spread, (log a, log b) of s = a + b d (`decel_prior`)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.spread = nn.Parameter(torch.tensor(SPREAD_INIT_M, dtype=torch.float32).log())
+
+
+class DecelSPPN(SPPN):
+    """The SPPN mixed with constant deceleration (ours; kind "sppn-decel"):
+    p(z | o) = (1 - w(o)) prior(z | o) + w(o) SPPN(z | o), w = sigmoid(mix(o)), where the
+    prior is `decel_prior`, a distribution around the point the rolling ball would reach in
+    T_p steps whose spread is learned. The mix net (40 -> 64 -> 1) starts at w = 0.12, so the
+    untrained predictor ranks zones as the deceleration baseline does; training moves weight
+    to the SPPN where the ball will not roll freely (a robot about to strike it, a wall). The
+    forward pass returns log p, which cross-entropy and `probs` take as logits."""
+
+    kind = "sppn-decel"
+    mix: _MLP
+
+    def __init__(
+        self, seed: int | torch.Generator = 0, *, t_p: int = 30, cfg: ArenaConfig | None = None
+    ) -> None:
+        super().__init__(seed)
+        self.t_p, self.cfg = t_p, cfg or ArenaConfig()
+        self.prior = _Spread()
+        with torch.no_grad():
+            self.mix.layers[-1].bias.fill_(MIX_LOGIT_INIT)
+
+    def prior_logp(self, obs: torch.Tensor) -> torch.Tensor:
+        """`decel_prior` with gradients for the spread: the point depends on the observation
+        alone (data, no gradient), so it comes from numpy; the masses from torch."""
+        self._check(obs)
+        point, travel = decel_point(obs.detach().cpu().numpy(), self.cfg, t_p=self.t_p)
+        a, b = self.prior.spread.double().exp()
+        scale = a + b * torch.from_numpy(travel)
+        logp = zone_log_masses(torch.from_numpy(point), scale, self.cfg, tanh=torch.tanh,
+                               log=torch.log, asarray=torch.as_tensor)  # fmt: skip
+        return torch.log_softmax(logp, dim=-1).to(obs.dtype)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Log zone probabilities, (..., 40) -> (..., 36)."""
+        lw = self.mix(obs)
+        sppn = torch.log_softmax(super().forward(obs), dim=-1)
+        return torch.logaddexp(F.logsigmoid(-lw) + self.prior_logp(obs), F.logsigmoid(lw) + sppn)
+
+
+PREDICTOR_CLASSES: dict[str, type[SPPN] | type[NNPredictor]] = {
+    "sppn": SPPN, "nn": NNPredictor, "sppn-decel": DecelSPPN}  # fmt: skip
+
+
+def new_predictor(kind: str, seed: int = 0, *, t_p: int = 30) -> SPPN | NNPredictor:
+    """A freshly initialised predictor of a learned kind ("sppn", "nn", "sppn-decel")."""
+    if kind not in PREDICTOR_CLASSES:
+        raise ValueError(f"unknown predictor kind {kind!r}: expected one of "
+                         f"{', '.join(PREDICTOR_CLASSES)}")  # fmt: skip
+    if kind == "sppn-decel":
+        return DecelSPPN(seed, t_p=t_p)
+    return PREDICTOR_CLASSES[kind](seed)
 
 
 class PredictionBuffer:

@@ -19,13 +19,14 @@ from agents.phrl.coach import EPSILON_M, T_P, Coach, CoachState, Predictor
 from agents.phrl.predict import RandomNearest, numpy_probs
 from arena.config import ArenaConfig
 
-COACHES = ("sppn", "nn", "rn")
+COACHES = ("sppn", "nn", "rn", "sppn-decel")
 
 
 def make_predictor(
-    coach: str, state: dict[str, np.ndarray] | None, rng: np.random.Generator
+    coach: str, state: dict[str, np.ndarray] | None, rng: np.random.Generator, *, t_p: int = T_P
 ) -> Predictor:
-    """The zone predictor of a coach kind: a trained SPPN or NN (numpy weights), or RN."""
+    """The zone predictor of a coach kind: a trained SPPN, NN or SPPN over deceleration
+    (numpy weights; the last predicts `t_p` steps ahead), or RN."""
     if coach == "rn":
         rn = RandomNearest(ArenaConfig())
         return lambda row: rn.probs(row, rng)
@@ -33,7 +34,7 @@ def make_predictor(
         raise ValueError(f"unknown coach {coach!r}: expected one of {', '.join(COACHES)}")
     if state is None:
         raise ValueError(f"a {coach} coach needs its predictor weights")
-    return lambda row: numpy_probs(state, row, coach)
+    return lambda row: numpy_probs(state, row, coach, t_p=t_p)
 
 
 class PhrlTeam(BaseTeam):
@@ -84,7 +85,7 @@ class PhrlTeam(BaseTeam):
 
     def _new_coach(self, seed: int | None) -> Coach:
         rng = np.random.default_rng(seed)
-        predictor = make_predictor(self.coach_kind, self._predictor_state, rng)
+        predictor = make_predictor(self.coach_kind, self._predictor_state, rng, t_p=self._t_p)
         return Coach(predictor, epsilon_m=self._epsilon_m, t_p=self._t_p)
 
     def reset(self, seed: int | None = None) -> None:

@@ -61,11 +61,12 @@ from agents.phrl.coach import (
 )
 from agents.phrl.predict import baseline_accuracies
 from agents.phrl.sppn import (
-    SPPN,
+    PREDICTOR_CLASSES,
     PredictionBuffer,
     WindowPairs,
     cross_entropy_step,
     evaluate_predictor,
+    new_predictor,
 )
 from agents.phrl.sppn import predictor_state as sppn_state
 from agents.phrl.team import PhrlTeam
@@ -82,6 +83,9 @@ class PhrlConfig:
 
     t_p: int = T_P
     epsilon_m: float = EPSILON_M
+    # the coach's predictor: the paper's SPPN, or ours, the SPPN mixed with constant
+    # deceleration ("sppn-decel", `agents.phrl.sppn.DecelSPPN`); "nn" is the paper's ablation
+    coach: str = "sppn"
     subtask_weight: float = 1.0  # Eq. 4 adds r^g to r unweighted
     sppn_lr: float = 1e-3  # ours: the paper gives none for the SPPN
     sppn_batch: int = 256  # ours
@@ -102,6 +106,9 @@ class PhrlConfig:
     sppn_patience: int = 5
 
     def __post_init__(self) -> None:
+        if self.coach not in PREDICTOR_CLASSES:
+            raise ValueError(f"the coach must be one of {', '.join(PREDICTOR_CLASSES)}, got "
+                             f"{self.coach!r}")  # fmt: skip
         if self.t_p < 1 or not self.epsilon_m > 0 or self.sppn_batch < 1 or self.d2_capacity < 1:
             raise ValueError("t_p, epsilon_m, sppn_batch and d2_capacity must be positive")
         if not 1 <= self.d2_stride <= self.t_p:
@@ -140,7 +147,7 @@ class PhrlTrainer(Trainer):
         cfg = dataclasses.replace(cfg, algo=dataclasses.replace(cfg.algo, cond_dim=COND_DIM))
         self.phrl = phrl or PhrlConfig()
         self.subtask_term = SubtaskReward(team="blue", weight=self.phrl.subtask_weight)
-        self.sppn = SPPN(seed=cfg.seed)
+        self.sppn = new_predictor(self.phrl.coach, cfg.seed, t_p=self.phrl.t_p)
         self.sppn_opt = torch.optim.Adam(self.sppn.parameters(), lr=self.phrl.sppn_lr)
         self.d2 = PredictionBuffer(self.phrl.d2_capacity)
         self.arena = ArenaConfig()
@@ -163,6 +170,18 @@ class PhrlTrainer(Trainer):
     def _predict(self, row: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(np.asarray(row, dtype=np.float32)[None])
         return self.sppn.probs(x)[0].double().numpy()
+
+    def command(self, *, resume: bool = False) -> str:
+        """The MADDPG trainer's command, with the coach's options that differ from their
+        defaults (a new run's: a resumed stage keeps its run's)."""
+        out = super().command(resume=resume)
+        if resume:
+            return out
+        base = PhrlConfig()
+        extra = "".join(f" --{key.replace('_', '-')} {getattr(self.phrl, key)}"
+                        for key in ("coach", "subtask_weight")
+                        if getattr(self.phrl, key) != getattr(base, key))  # fmt: skip
+        return out.replace(" --out ", f"{extra} --out ", 1)
 
     # --- the hooks ---------------------------------------------------------------------------
     @property
@@ -289,20 +308,21 @@ class PhrlTrainer(Trainer):
         return out
 
     def eval_team(self) -> Team:
-        return PhrlTeam("learner", self.learner.actor.numpy_layers(), coach="sppn",
+        return PhrlTeam("learner", self.learner.actor.numpy_layers(), coach=self.phrl.coach,
                         predictor_state=sppn_state(self.sppn), epsilon_m=self.phrl.epsilon_m,
                         t_p=self.phrl.t_p)  # fmt: skip
 
     def export(self, training: dict[str, Any], out: Path | None = None) -> None:
-        training = {**training, "coach": "sppn", **dataclasses.asdict(self.phrl)}
+        training = {**training, **dataclasses.asdict(self.phrl)}
         export_phrl_bundle(
             out or self.out,
             self.learner.actor.numpy_layers(),
-            coach="sppn",
+            coach=self.phrl.coach,
             predictor_state=sppn_state(self.sppn),
             name=self.name,
             version=self.version,
-            description=f"P-HRL team (SPPN coach) trained with `{self.stages[0]['command']}`",
+            description=f"P-HRL team ({self.phrl.coach} coach) trained with "
+            f"`{self.stages[0]['command']}`",
             training=training,
             epsilon_m=self.phrl.epsilon_m,
             t_p=self.phrl.t_p,
@@ -327,6 +347,7 @@ class PhrlTrainer(Trainer):
         self._fits = int(meta.get("sppn_fits", 0))
         self._next_fit = int(meta.get("sppn_next_fit", self.phrl.sppn_fit_every))
         self.subtask_term.weight = self.phrl.subtask_weight
+        self.sppn = new_predictor(self.phrl.coach, self.cfg.seed, t_p=self.phrl.t_p)
         self.sppn.load_state_dict(
             {k[len("sppn.") :]: v for k, v in tensors.items() if k.startswith("sppn.")}
         )

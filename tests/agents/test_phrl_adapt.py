@@ -27,13 +27,15 @@ def test_pairs_are_every_t_p_steps_labelled_with_the_next_ball_zone(phrl_bundle)
     assert len(np.unique(zone_label(obs.numpy(), SHORT))) > 1
 
 
-@pytest.mark.parametrize("coach", ["sppn", "nn", "rn"])
+@pytest.mark.parametrize("coach", ["sppn", "nn", "rn", "sppn-decel"])
 def test_a_coach_trains_on_frozen_controllers(phrl_bundle, tmp_path, coach):
+    stride = 10 if coach == "sppn-decel" else None
     out, record = adapt_coach(phrl_bundle, tmp_path / coach, opponents=["random", "still"],
                               matches=2, coach=coach, adapt=AdaptConfig(epochs=3),
-                              cfg=SHORT)  # fmt: skip
+                              cfg=SHORT, stride=stride)  # fmt: skip
     new, old = validate_bundle(out), load_bundle(phrl_bundle)
     assert new.manifest.architecture["coach"] == coach
+    assert record["stride"] == (stride or 30) and record["variation"] == "deterministic"
     assert new.files["controller.safetensors"] == old.files["controller.safetensors"]
     assert new.manifest.training["from_sha256"] == old.sha256
     if coach == "rn":

@@ -239,24 +239,47 @@ def test_a_run_saved_before_the_refits_resumes_as_it_trained(tmp_path):
     path = out / "training" / "state.json"
     meta = json.loads(path.read_text())
     for key in ("d2_stride", "sppn_fit_every", "sppn_epochs", "sppn_weight_decay",
-                "sppn_patience", "relabel_demos"):  # fmt: skip
+                "sppn_patience", "relabel_demos", "coach"):  # fmt: skip
         del meta["extra"]["phrl"][key]
     del meta["extra"]["sppn_fits"], meta["extra"]["sppn_next_fit"]
     path.write_text(json.dumps(meta))
     resumed = PhrlTrainer.resume(out, steps=20)
     # one window per T_p and one SPPN step per controller update, as such runs trained
     assert resumed.phrl.d2_stride == resumed.phrl.t_p and resumed.phrl.sppn_fit_every == 0
-    assert not resumed.phrl.relabel_demos
+    assert not resumed.phrl.relabel_demos and resumed.phrl.coach == "sppn"
     # a run saved with them keeps its own
     PhrlTrainer(cfg, tmp_path / "new", name="new").run()
     new = PhrlTrainer.resume(tmp_path / "new", steps=20)
     assert new.phrl == PhrlConfig() and new.phrl.d2_stride == 1 and new.phrl.sppn_fit_every
 
 
+def test_a_run_with_the_mixed_coach_trains_exports_and_resumes_it(tmp_path):
+    import torch
+
+    from agents.phrl.sppn import DecelSPPN
+
+    cfg = TrainConfig(algo=AlgoConfig(batch_size=64), steps=10, warmup_steps=10, eval_every=0,
+                      checkpoint_every=0, opponent="random")  # fmt: skip
+    out = tmp_path / "mixed"
+    trainer = PhrlTrainer(cfg, out, name="mixed", phrl=PhrlConfig(coach="sppn-decel", t_p=20))
+    assert isinstance(trainer.sppn, DecelSPPN) and trainer.sppn.t_p == 20
+    trainer.run()
+    manifest = validate_bundle(out).manifest
+    assert manifest.architecture["coach"] == "sppn-decel"
+    assert manifest.training["coach"] == "sppn-decel" and "--coach sppn-decel" in (
+        manifest.training["command"])  # fmt: skip
+    resumed = PhrlTrainer.resume(out, steps=20)
+    assert isinstance(resumed.sppn, DecelSPPN) and resumed.sppn.t_p == 20
+    for key, value in trainer.sppn.state_dict().items():
+        assert torch.equal(resumed.sppn.state_dict()[key], value), key
+    assert resumed.eval_team().coach_kind == "sppn-decel"
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [("d2_stride", 0), ("d2_stride", 31), ("sppn_fit_every", -1), ("sppn_epochs", 0),
-     ("sppn_patience", 0), ("sppn_weight_decay", float("nan")), ("sppn_weight_decay", -1.0)],
+     ("sppn_patience", 0), ("sppn_weight_decay", float("nan")), ("sppn_weight_decay", -1.0),
+     ("coach", "rn"), ("coach", "")],
 )  # fmt: skip
 def test_bad_sppn_settings_are_refused(field, value):
     with pytest.raises(ValueError, match=field):

@@ -97,3 +97,20 @@ def test_train_phrl_then_adapt_its_coach(league_env, tmp_path):
     bad = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "nobody",
                "--out", str(tmp_path / "z"))  # fmt: skip
     assert bad.exit_code == 2 and "neither a built-in team" in bad.output
+    mixed = tmp_path / "phrl-sd"
+    flags = ["--matches", "2", "--coach", "sppn-decel", "--stride", "15", "--epochs", "1"]
+    result = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "scripted", *flags,
+                  "--out", str(mixed))  # fmt: skip
+    assert result.exit_code == 0, result.output
+    manifest = validate_bundle(mixed).manifest
+    assert manifest.architecture["coach"] == "sppn-decel"
+    assert (manifest.training["stride"], manifest.training["variation"]) == (15, "standard")
+    for option, value, message in (
+        ("--stride", "0", "stride must be an integer between 1"),
+        ("--stride", "31", "between 1 and T_p = 30"),
+        ("--variation", "wild", "unknown variation profile 'wild'"),
+    ):
+        bad = vsss("train", "phrl-adapt", "--from", str(out), "--opponent", "scripted",
+                   option, value, "--out", str(tmp_path / "w"))  # fmt: skip
+        assert bad.exit_code == 2 and message in " ".join(bad.output.split()), bad.output
+        assert not (tmp_path / "w").exists()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 from typer.testing import CliRunner
 
+from agents.bundle import validate_bundle
 from cli import app
 
 
@@ -97,7 +98,11 @@ def test_evaluate_says_why_when_no_match_finished(league_env, tmp_path, monkeypa
     [("phrl", ["--subtask-weight", "nan"], "subtask_weight must be a finite number >= 0"),
      ("phrl", ["--subtask-weight", "-1"], "subtask_weight must be a finite number >= 0"),
      ("matd3", ["--subtask-weight", "0.5"], "--subtask-weight is P-HRL's"),
-     ("phrl", ["--subtask-weight", "0.5", "--resume"], "a resumed run keeps its own")],
+     ("phrl", ["--subtask-weight", "0.5", "--resume"], "a resumed run keeps its own"),
+     ("phrl", ["--coach", "oracle"], "the coach must be one of sppn, nn, sppn-decel"),
+     ("phrl", ["--coach", "rn"], "the coach must be one of sppn, nn, sppn-decel"),
+     ("maddpg", ["--coach", "sppn"], "--coach is P-HRL's"),
+     ("phrl", ["--coach", "nn", "--resume"], "a resumed run keeps its own")],
 )  # fmt: skip
 def test_the_subtask_weight_is_p_hrl_s_and_checked(tmp_path, algo, args, message):
     out = tmp_path / "run"
@@ -106,13 +111,18 @@ def test_the_subtask_weight_is_p_hrl_s_and_checked(tmp_path, algo, args, message
     assert not out.exists()  # nothing written
 
 
-def test_a_p_hrl_run_records_its_subtask_weight(tmp_path):
+def test_a_p_hrl_run_records_its_subtask_weight_and_coach(tmp_path):
     import json
 
     out = tmp_path / "run"
     result = vsss("train", "phrl", "--out", str(out), "--steps", "40", "--warmup", "40",
                   "--eval-every", "0", "--opponent", "random",
-                  "--subtask-weight", "0.25")  # fmt: skip
+                  "--subtask-weight", "0.25", "--coach", "sppn-decel")  # fmt: skip
     assert result.exit_code == 0, result.output
     state = json.loads((out / "training" / "state.json").read_text())
     assert state["extra"]["phrl"]["subtask_weight"] == 0.25
+    assert state["extra"]["phrl"]["coach"] == "sppn-decel"
+    manifest = validate_bundle(out).manifest
+    assert manifest.architecture["coach"] == "sppn-decel"
+    # the recorded command reproduces the run, the coach's options with it
+    assert "--coach sppn-decel --subtask-weight 0.25 --out run" in manifest.training["command"]

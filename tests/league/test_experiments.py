@@ -50,8 +50,11 @@ def test_the_paper_experiments_run_and_write_their_document(league_env, tmp_path
                         coach="nn", adapt=AdaptConfig(epochs=1), cfg=short)  # fmt: skip
     rn, _ = adapt_coach(phrl[0], tmp_path / "phrl-rn", opponents=["random"], matches=1,
                         coach="rn")  # fmt: skip
+    sd, _ = adapt_coach(phrl[0], tmp_path / "phrl-sd", opponents=["random"], matches=2,
+                        coach="sppn-decel", adapt=AdaptConfig(epochs=1), cfg=short,
+                        stride=10)  # fmt: skip
     matd3 = tuple(_tiny(Trainer, "matd3", tmp_path / f"matd3-s{i}", seed=i) for i in range(2))
-    setup = PaperSetup(phrl=phrl, phrl_nn=nn, phrl_rn=rn, matd3=matd3,
+    setup = PaperSetup(phrl=phrl, phrl_nn=nn, phrl_rn=rn, phrl_sd=sd, matd3=matd3,
                        maddpg=_tiny(Trainer, "maddpg", tmp_path / "maddpg"),
                        matches=2, workers=1, match_steps=60)  # fmt: skip
     first = rq1(setup)
@@ -74,7 +77,8 @@ def test_the_paper_experiments_run_and_write_their_document(league_env, tmp_path
         assert tuned.step == 150 + 10 * 60 and tuned.cfg.opponent == str(setup.maddpg)
         assert tuned.cfg.seed == i
     third = rq3(setup)
-    assert set(third) == {"SPPN", "NN", "RN"} and all(r.pairs > 0 for r in third.values())
+    assert set(third) == {"SPPN", "NN", "RN", "SPPN+decel"}
+    assert all(r.pairs > 0 for r in third.values())
     assert all(1 <= r.matches <= 2 and r.t_p == 30 for r in third.values())
     doc = write_report(setup, first, second, third, tmp_path / "docs" / "results.md",
                        notes="Because the bundles are tiny.")  # fmt: skip
@@ -256,15 +260,16 @@ def test_paper_setup_pairs_the_seeds():
 
 
 def test_the_default_setup_is_the_shipped_seeds_of_the_paper(tmp_path):
-    # the first P-HRL seed's controllers carry RQ3's NN and RN coaches; every default is a
-    # valid bundle, so a plain `vsss experiment paper` runs
+    # the first P-HRL seed's controllers carry RQ3's NN, RN and SPPN-over-deceleration
+    # coaches; every default is a valid bundle, so a plain `vsss experiment paper` runs
     from agents.bundle import validate_bundle
 
     setup = PaperSetup()
     assert setup.seeds == 3
     kinds = {p.name: validate_bundle(p).manifest.kind for p in setup.bundles}
     assert kinds == {"phrl-s0": "phrl", "phrl-s1": "phrl", "phrl-s2": "phrl",
-                     "phrl-s0-nn": "phrl", "phrl-s0-rn": "phrl", "matd3-s0": "mlp",
-                     "matd3-s1": "mlp", "matd3-s2": "mlp", "maddpg-v3": "mlp"}  # fmt: skip
+                     "phrl-s0-nn": "phrl", "phrl-s0-rn": "phrl", "phrl-s0-sd": "phrl",
+                     "matd3-s0": "mlp", "matd3-s1": "mlp", "matd3-s2": "mlp",
+                     "maddpg-s0b": "mlp"}  # fmt: skip
     for m in setup.matd3:  # RQ2 resumes each MATD3 run
         assert (m / "training" / "state.safetensors").is_file()
