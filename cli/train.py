@@ -298,9 +298,10 @@ def _command(algo: str):
     )
     if algo == "phrl":
         command.__doc__ = (
-            "Train a P-HRL team (paper Algorithm 1): the SPPN coach and the subtask-conditioned "
-            "MADDPG controllers of the three blue robots in parallel, by default in the evaluated "
-            "game (--arena match); --arena rsoccer is the paper's setting."
+            "Train a P-HRL team (paper Algorithm 1): the coach's predictor (the SPPN unless "
+            "--coach) and the subtask-conditioned MADDPG controllers of the three blue robots "
+            "in parallel, by default in the evaluated game (--arena match); --arena rsoccer is "
+            "the paper's setting."
         )
     return command
 
