@@ -32,8 +32,8 @@ KINDS = ("sppn", "nn", "sppn-decel")
 
 # "sppn-decel" (ours, not the paper's): the hidden size of the net giving the SPPN's weight in
 # the mixture, and the initial values of that weight's logit and of the prior's spread (see
-# `decel_prior`): w = sigmoid(-2) = 0.12; the spread a metre and a fraction of the travel, as
-# a prior alone fitted on 330,000 pairs of real play (docs/results.md, RQ3)
+# `decel_prior`): w = sigmoid(-2) = 0.12; a spread of 5 cm plus 13 % of the travel, which the
+# fit moves (phrl-s0-sd's ended at 5 mm plus 1.8 %)
 MIX_HIDDEN = 64
 MIX_LOGIT_INIT = -2.0
 SPREAD_INIT_M = (0.05, 0.13)
