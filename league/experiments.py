@@ -52,6 +52,10 @@ RQ2_METHODS = ("P-HRL (coach adapted)", "MATD3 (fine-tuned)")
 # the zone predictors of RQ3: the coach, then the baselines of `baseline_accuracies`
 PREDICTORS = ("coach", "persistence", "decel")
 ACCURACY_SEED = 0  # one seed for every accuracy: each predictor resampled over the same matches
+# RQ3's pairs come from matches seeded from here on (plus the tournament seed): far from the
+# seeds a coach is fitted on (`phrl-adapt --seed S` plays seeds S, S + 1, ...), so that no
+# scoring match opens as one the coach learned from (the opening variation follows the seed)
+RQ3_PAIR_SEEDS = 1_000_000
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -318,8 +322,8 @@ def rq3(setup: PaperSetup) -> dict[str, CoachPredictions]:
                ("SPPN+decel", setup.phrl_sd))  # fmt: skip
     for coach, bundle in coaches:
         games = gauntlet(bundle, matd3, setup, f"paper RQ3: {coach} coach vs MATD3")
-        data = collect_pairs(bundle, [str(matd3)], setup.matches, seed=setup.seed + 7,
-                             cfg=cfg)  # fmt: skip
+        data = collect_pairs(bundle, [str(matd3)], setup.matches,
+                             seed=RQ3_PAIR_SEEDS + setup.seed, cfg=cfg)  # fmt: skip
         obs, labels = data.all_pairs()
         team = make_team(bundle)
         t_p = team.coach.machine.t_p
