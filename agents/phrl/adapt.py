@@ -30,10 +30,9 @@ import torch
 
 from agents.bundle import load_bundle
 from agents.phrl.bundle import CONTROLLER, export_phrl_bundle, load_team
+from agents.phrl.d2 import PredictionBuffer, WindowPairs
 from agents.phrl.predict import baseline_accuracies
 from agents.phrl.sppn import (
-    PredictionBuffer,
-    WindowPairs,
     cross_entropy_step,
     evaluate_predictor,
     new_predictor,

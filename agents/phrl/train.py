@@ -59,11 +59,10 @@ from agents.phrl.coach import (
     SubtaskReward,
     relabel_demonstrations,
 )
+from agents.phrl.d2 import PredictionBuffer, WindowPairs
 from agents.phrl.predict import baseline_accuracies
 from agents.phrl.sppn import (
     PREDICTOR_CLASSES,
-    PredictionBuffer,
-    WindowPairs,
     cross_entropy_step,
     evaluate_predictor,
     new_predictor,

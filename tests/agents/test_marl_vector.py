@@ -19,7 +19,7 @@ from agents.marl.algo import AlgoConfig
 from agents.marl.collect import Transition, vector_transitions
 from agents.marl.opponents import EpisodeSeeds
 from agents.marl.train import BLUE, TrainConfig, Trainer
-from agents.phrl.sppn import PredictionBuffer
+from agents.phrl.d2 import PredictionBuffer
 from agents.phrl.train import PhrlConfig, PhrlTrainer
 from arena.config import ArenaConfig, Mode
 from arena.env import VsssParallelEnv

@@ -61,7 +61,7 @@ def test_adapting_needs_a_phrl_bundle_and_a_known_coach(phrl_bundle, tmp_path):
 def test_no_pair_spans_a_restart() -> None:
     """A free ball's re-placement moves the ball as a goal's kickoff does: the window it cuts
     gives no pair (only a goal did before), and the re-placed state starts the next one."""
-    from agents.phrl.sppn import PredictionBuffer, WindowPairs
+    from agents.phrl.d2 import PredictionBuffer, WindowPairs
 
     buffer = PredictionBuffer(100, holdout_every=1000)
     windows = WindowPairs(3, SHORT, buffer)

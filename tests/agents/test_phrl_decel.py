@@ -17,6 +17,7 @@ from agents.marl.algo import AlgoConfig, Learner
 from agents.phrl.adapt import AdaptConfig, fit_predictor
 from agents.phrl.bundle import export_phrl_bundle
 from agents.phrl.coach import COND_DIM
+from agents.phrl.d2 import PredictionBuffer
 from agents.phrl.predict import (
     SPREAD,
     ball_extrapolation,
@@ -26,7 +27,7 @@ from agents.phrl.predict import (
     numpy_probs,
     predictor_shapes,
 )
-from agents.phrl.sppn import DecelSPPN, PredictionBuffer, new_predictor, predictor_state
+from agents.phrl.sppn import DecelSPPN, new_predictor, predictor_state
 from agents.registry import make_team
 from arena.config import ArenaConfig
 from arena.observe import POS_NORM_M

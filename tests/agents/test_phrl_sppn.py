@@ -10,6 +10,7 @@ import pytest
 import torch
 from safetensors.numpy import load_file, save_file
 
+from agents.phrl.d2 import PredictionBuffer
 from agents.phrl.predict import (
     AWAY,
     BALL,
@@ -24,7 +25,6 @@ from agents.phrl.predict import (
 from agents.phrl.sppn import (
     SPPN,
     NNPredictor,
-    PredictionBuffer,
     cross_entropy_step,
     evaluate_predictor,
     predictor_state,

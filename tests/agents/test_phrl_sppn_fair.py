@@ -17,12 +17,9 @@ from agents.phrl.adapt import (
     predictor_optimizer,
     train_predictor,
 )
+from agents.phrl.d2 import PredictionBuffer
 from agents.phrl.predict import ball_extrapolation, baseline_accuracies, zone_label
-from agents.phrl.sppn import (
-    NNPredictor,
-    PredictionBuffer,
-    evaluate_predictor,
-)
+from agents.phrl.sppn import NNPredictor, evaluate_predictor
 from arena.config import ArenaConfig
 from arena.observe import DEFAULT_MAX_SPEED_MPS, POS_NORM_M
 from arena.physics import Physics

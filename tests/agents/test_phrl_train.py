@@ -11,8 +11,8 @@ from agents.bundle import validate_bundle
 from agents.marl.algo import AlgoConfig
 from agents.marl.train import TrainConfig
 from agents.phrl.coach import COND_DIM
+from agents.phrl.d2 import PredictionBuffer
 from agents.phrl.predict import zone_label
-from agents.phrl.sppn import PredictionBuffer
 from agents.phrl.train import PhrlConfig, PhrlTrainer
 from agents.play import play_match
 from agents.registry import make_team
