@@ -3,7 +3,8 @@
 - `play`: `vsss demo`, `vsss match`, `vsss agents validate|pack|list`
 - `names`: `vsss agents owners|transfer` (who may register under a name)
 - `tournaments`: `vsss tournament ...`, `vsss leaderboard`, `vsss report ...`
-- `train`: `vsss train ...`, `vsss evaluate`
+- `train`: `vsss train ...`, `vsss evaluate`; `coach`: `vsss train phrl-adapt`; `rarl`:
+  `vsss train rarl`
 - `users`: `vsss users ...`
 - `replay`: `vsss replay`
 - `experiment`: `vsss experiment paper`
@@ -19,7 +20,19 @@ import inspect
 
 import typer
 
-from cli import experiment, ladder, names, play, rarl, replay, serve, tournaments, train, users
+from cli import (
+    coach,
+    experiment,
+    ladder,
+    names,
+    play,
+    rarl,
+    replay,
+    serve,
+    tournaments,
+    train,
+    users,
+)
 from cli.common import reflow
 
 app = typer.Typer(
@@ -40,6 +53,7 @@ app.add_typer(play.agents_app, name="agents")
 app.add_typer(tournaments.tournament_app, name="tournament")
 app.add_typer(tournaments.report_app, name="report")
 app.command("leaderboard")(tournaments.leaderboard_command)
+train.train_app.command("phrl-adapt")(coach.phrl_adapt_command)
 train.train_app.command("rarl")(rarl.rarl_command)
 app.add_typer(train.train_app, name="train")
 app.command("evaluate")(train.evaluate_command)
