@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import pytest
+import torch
 
 from agents.marl.algo import AlgoConfig, Learner
 from agents.phrl.bundle import export_phrl_bundle
@@ -17,3 +20,12 @@ def phrl_bundle(tmp_path):
     return export_phrl_bundle(tmp_path / "src", layers, coach="sppn",
                               predictor_state=predictor_state(SPPN(4)), name="src",
                               version="1.0.0", description="test")  # fmt: skip
+
+
+@pytest.fixture
+def one_torch_thread() -> Iterator[None]:
+    """torch on one thread for the test (fixed-order sums), the setting restored after."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

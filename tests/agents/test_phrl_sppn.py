@@ -3,8 +3,6 @@ forward pass against torch, the D2 buffer's split and a few training steps."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 import torch
@@ -36,12 +34,7 @@ from arena.observe import POS_NORM_M
 CFG = ArenaConfig()
 
 
-@pytest.fixture(autouse=True)
-def _one_thread() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _obs(n: int, seed: int) -> np.ndarray:
